@@ -1,0 +1,182 @@
+"""The one interface every fluid solver implements, and the registry that names them.
+
+A fluid solver turns point forces G and point torques M exerted **on the fluid** at markers X
+into the fluid velocity U and angular velocity W = ½∇×u at the same markers. It knows nothing
+about rods, bodies or motors.
+
+Lifecycle (identical for every backend)
+---------------------------------------
+``solver = make_solver(name, mu=..., eps=..., **settings)``
+    unknown name or bad setting -> ValueError at once
+``U, W = solver.velocities(X, G, M)``
+    any number of times; X changes every step
+``U, W = solver.velocities_at(targets, X, G, M)``
+    (U, W) at passive targets from the sources (X, G, M) (flow fields, tracers)
+``solver.close()``
+    release backend resources (PETSc objects, FFT plans); idempotent
+
+Conventions: arrays (N, 3) float64, lab frame, units g–µm–s; M may be None (no torques), W is
+still returned. ``eps`` is a scalar or one value per marker [µm].
+"""
+from __future__ import annotations
+
+import abc
+import importlib
+from dataclasses import dataclass, field
+from typing import Any, Callable, ClassVar, Mapping
+
+import numpy as np
+from numpy.typing import NDArray
+
+Array = NDArray[np.float64]
+
+__all__ = [
+    "Array", "FluidSolver", "SolverInfo", "register", "available", "registered",
+    "make_solver", "as_points",
+]
+
+
+@dataclass(frozen=True)
+class SolverInfo:
+    """What a solver reports about itself, stored in output metadata."""
+
+    name: str
+    domain: str
+    mu: float
+    options: Mapping[str, Any] = field(default_factory=dict)
+
+
+def as_points(name: str, A: Any, n: int | None = None, *, allow_none: bool = False) -> Array | None:
+    """Return ``A`` as a C-contiguous (n, 3) float64 array, or raise ValueError naming ``name``.
+
+    ``n`` (if given) is the required number of rows. With ``allow_none``, None passes through.
+    Non-finite entries are rejected: a NaN in a force would silently poison every velocity.
+    """
+    if A is None:
+        if allow_none:
+            return None
+        raise ValueError(f"{name}: expected an (N, 3) array, got None")
+    A = np.ascontiguousarray(A, dtype=np.float64)
+    if A.ndim != 2 or A.shape[1] != 3:
+        raise ValueError(f"{name}: expected shape (N, 3), got {A.shape}")
+    if n is not None and A.shape[0] != n:
+        raise ValueError(f"{name}: expected {n} rows (one per marker), got {A.shape[0]}")
+    if not np.all(np.isfinite(A)):
+        bad = np.argwhere(~np.isfinite(A))[0]
+        raise ValueError(f"{name}: non-finite value at row {bad[0]}, column {bad[1]}")
+    return A
+
+
+class FluidSolver(abc.ABC):
+    """Base class of all fluid solvers.
+
+    Subclasses set ``name`` and ``domain``, parse their own settings in ``__init__`` (an unknown
+    setting is a ``TypeError``/``ValueError`` from the constructor, never swallowed) and
+    implement :meth:`velocities_at`; :meth:`velocities` (targets = sources) follows from it.
+    """
+
+    name: ClassVar[str]
+    domain: ClassVar[str]  # "free", "periodic", ...
+
+    def __init__(self, mu: float) -> None:
+        mu = float(mu)
+        if not np.isfinite(mu) or mu <= 0.0:
+            raise ValueError(f"mu: viscosity must be positive and finite, got {mu!r}")
+        self.mu = mu
+        self._closed = False
+
+    def velocities(self, X: Array, G: Array, M: Array | None = None) -> tuple[Array, Array]:
+        """Return (U, W), each (N, 3), at the markers X (N, 3) [µm/s, 1/s].
+
+        G (N, 3) [g µm s⁻²] and M (N, 3) or None [g µm² s⁻²] are the point forces and torques
+        exerted on the fluid at X. The map (G, M) -> (U, W) is linear and symmetric
+        (reciprocity); the conformance tests hold every backend to it.
+        """
+        return self.velocities_at(X, X, G, M, _self_targets=True)
+
+    @abc.abstractmethod
+    def velocities_at(self, targets: Array, X: Array, G: Array, M: Array | None = None,
+                      *, _self_targets: bool = False) -> tuple[Array, Array]:
+        """Return (U, W), each (K, 3), at passive points ``targets`` (K, 3) from the sources
+        (X, G, M). ``_self_targets`` tells the backend that targets are the source markers
+        themselves (so per-marker blob widths pair up target by target)."""
+
+    def info(self) -> SolverInfo:
+        """Name, domain, viscosity and resolved options, for provenance."""
+        return SolverInfo(self.name, self.domain, self.mu, self._options())
+
+    def _options(self) -> Mapping[str, Any]:
+        return {}
+
+    def close(self) -> None:
+        """Release backend resources; idempotent."""
+        self._closed = True
+
+    def __enter__(self) -> "FluidSolver":
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        self.close()
+
+
+# name -> (module that defines it, class once imported). Backends with optional dependencies
+# are imported only when asked for, so `import ibsolver` works without petsc4py.
+_REGISTRY: dict[str, type[FluidSolver]] = {}
+_LAZY: dict[str, str] = {
+    "stokeslet": "ibsolver.fluids.stokeslet",
+    "fft": "ibsolver.fluids.fft",
+    "mac": "ibsolver.fluids.mac",
+}
+
+
+def register(name: str) -> Callable[[type[FluidSolver]], type[FluidSolver]]:
+    """Class decorator adding a solver under ``name``; a duplicate name raises ValueError."""
+
+    def deco(cls: type[FluidSolver]) -> type[FluidSolver]:
+        if name in _REGISTRY and _REGISTRY[name] is not cls:
+            raise ValueError(f"fluid solver {name!r} is already registered")
+        cls.name = name
+        _REGISTRY[name] = cls
+        return cls
+
+    return deco
+
+
+def _load(name: str) -> type[FluidSolver]:
+    if name not in _REGISTRY:
+        if name not in _LAZY:
+            raise ValueError(f"unknown fluid solver {name!r}; known: {', '.join(registered())}")
+        importlib.import_module(_LAZY[name])
+        if name not in _REGISTRY:
+            raise ImportError(f"module {_LAZY[name]} did not register fluid solver {name!r}")
+    return _REGISTRY[name]
+
+
+def registered() -> tuple[str, ...]:
+    """All solver names known to the registry (importable or not)."""
+    return tuple(sorted(set(_LAZY) | set(_REGISTRY)))
+
+
+def available() -> tuple[str, ...]:
+    """Names of the registered solvers whose dependencies import here."""
+    names = []
+    for name in registered():
+        try:
+            _load(name)
+        except ImportError:
+            continue
+        names.append(name)
+    return tuple(names)
+
+
+def make_solver(name: str, **settings: Any) -> FluidSolver:
+    """Build the registered solver ``name`` with its settings (mu, eps, and the backend's own).
+
+    An unknown name raises ValueError listing the known ones; the case file's [fluid] table is
+    turned into exactly this call.
+    """
+    cls = _load(name)
+    try:
+        return cls(**settings)
+    except TypeError as exc:  # unknown or missing keyword: say which solver rejected it
+        raise ValueError(f"fluid solver {name!r}: {exc}") from None

@@ -1,0 +1,1 @@
+"""Analysis of ibsolver runs (reads output through ibsolver.io only)."""
