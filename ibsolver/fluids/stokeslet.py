@@ -1,0 +1,254 @@
+"""Free-space regularized Stokeslets and rotlets: the paper's fluid method.
+
+For a target x and a source X_k carrying a point force g_k and a point torque m_k exerted **on
+the fluid**, with r = x − X_k, r = |r| and R² = r² + ε² (MODEL.md §1; Cortez, Fauci & Medovikov
+2005; Olson, Lim & Cortez 2013, blob ψ_ε = 15ε⁴ / (8π(r²+ε²)^{7/2})):
+
+    u(x) = (1/μ) Σ_k [ H1 g_k + H2 (g_k·r) r + ½ Q (m_k × r) ]
+    w(x) = (1/μ) Σ_k [ ½ Q (g_k × r) + ¼ D1 m_k + ¼ D2 (m_k·r) r ]
+
+    H1 = (r² + 2ε²) / (8π R³)        H2 = 1 / (8π R³)
+    Q  = (2r² + 5ε²) / (8π R⁵)
+    D1 = (10ε⁴ − 7ε² r² − 2r⁴) / (8π R⁷)
+    D2 = (21ε² + 6r²) / (8π R⁷)
+
+w = ½∇×u is the fluid's angular velocity. The self terms (r = 0) are u = g/(4πμε) and
+w = 5m/(16πμε³).
+
+Per-marker blob widths
+----------------------
+``eps`` may be one value or one per marker. A pair (target i, source k) of markers then uses
+ε_ik² = (ε_i² + ε_k²)/2, a rule symmetric in i and k, so the mobility stays exactly symmetric
+(a per-source ε would break reciprocity). Passive targets (:func:`velocities_at`) carry no blob
+of their own and see each source with its own ε_k.
+
+Cost: a direct O(N·K) sum in a numba-parallel kernel, O(N + K) memory (no N×N matrix).
+
+Arrays: X, G, M, targets are (N, 3) / (K, 3) float64 [µm, g µm s⁻², g µm² s⁻², µm]; U [µm/s],
+W [1/s] are returned in the same layout.
+"""
+from __future__ import annotations
+
+from typing import Any, Mapping
+
+import numba
+import numpy as np
+
+from ibsolver.fluids.base import Array, FluidSolver, as_points, register
+
+__all__ = ["velocities", "velocities_at", "mobility_matrix", "StokesletSolver"]
+
+_INV8PI = 1.0 / (8.0 * np.pi)
+
+
+@numba.njit(parallel=True, fastmath=True, cache=True)
+def _sum_kernel(tx, ty, tz, ta, sx, sy, sz, sb, gx, gy, gz, mx, my, mz, inv_mu, U, W):
+    """U, W at K targets (tx, ty, tz) from N sources; pair ε² = ta[i] + sb[k] (see module doc).
+
+    Structure-of-arrays inputs so the inner loop over sources vectorizes (one sqrt and one
+    division per pair).
+    """
+    K = tx.shape[0]
+    N = sx.shape[0]
+    c = inv_mu / (8.0 * np.pi)
+    for i in numba.prange(K):
+        xi = tx[i]
+        yi = ty[i]
+        zi = tz[i]
+        ai = ta[i]
+        ux = 0.0
+        uy = 0.0
+        uz = 0.0
+        wx = 0.0
+        wy = 0.0
+        wz = 0.0
+        for k in range(N):
+            rx = xi - sx[k]
+            ry = yi - sy[k]
+            rz = zi - sz[k]
+            e2 = ai + sb[k]
+            r2 = rx * rx + ry * ry + rz * rz
+            R2 = r2 + e2
+            iR = 1.0 / np.sqrt(R2)
+            iR2 = iR * iR
+            iR3 = iR * iR2
+            iR5 = iR3 * iR2
+            iR7 = iR5 * iR2
+            h1 = (r2 + 2.0 * e2) * iR3
+            h2 = iR3
+            q = 0.5 * (2.0 * r2 + 5.0 * e2) * iR5
+            d1 = 0.25 * (10.0 * e2 * e2 - 7.0 * e2 * r2 - 2.0 * r2 * r2) * iR7
+            d2 = 0.25 * (21.0 * e2 + 6.0 * r2) * iR7
+            fx = gx[k]
+            fy = gy[k]
+            fz = gz[k]
+            nx = mx[k]
+            ny = my[k]
+            nz = mz[k]
+            gr = h2 * (fx * rx + fy * ry + fz * rz)
+            mr = d2 * (nx * rx + ny * ry + nz * rz)
+            # u: H1 g + H2 (g·r) r + ½Q (m × r)
+            ux += h1 * fx + gr * rx + q * (ny * rz - nz * ry)
+            uy += h1 * fy + gr * ry + q * (nz * rx - nx * rz)
+            uz += h1 * fz + gr * rz + q * (nx * ry - ny * rx)
+            # w: ½Q (g × r) + ¼D1 m + ¼D2 (m·r) r
+            wx += q * (fy * rz - fz * ry) + d1 * nx + mr * rx
+            wy += q * (fz * rx - fx * rz) + d1 * ny + mr * ry
+            wz += q * (fx * ry - fy * rx) + d1 * nz + mr * rz
+        U[i, 0] = c * ux
+        U[i, 1] = c * uy
+        U[i, 2] = c * uz
+        W[i, 0] = c * wx
+        W[i, 1] = c * wy
+        W[i, 2] = c * wz
+
+
+def _eps_array(eps: Any, n: int) -> Array:
+    """Return ε as an (n,) positive float64 array, or raise ValueError naming the problem."""
+    e = np.asarray(eps, dtype=np.float64)
+    if e.ndim == 0:
+        e = np.full(n, float(e))
+    elif e.shape != (n,):
+        raise ValueError(f"eps: expected a scalar or one value per marker ({n},), got shape {e.shape}")
+    if not np.all(np.isfinite(e)) or np.any(e <= 0.0):
+        raise ValueError("eps: blob widths must be positive and finite "
+                         f"(min {np.nanmin(e) if e.size else 'n/a'})")
+    return np.ascontiguousarray(e)
+
+
+def _check_mu(mu: float) -> float:
+    mu = float(mu)
+    if not np.isfinite(mu) or mu <= 0.0:
+        raise ValueError(f"mu: viscosity must be positive and finite, got {mu!r}")
+    return mu
+
+
+def _evaluate(targets: Array, ta: Array, X: Array, sb: Array, G: Array, M: Array | None,
+              mu: float) -> tuple[Array, Array]:
+    K = targets.shape[0]
+    U = np.empty((K, 3))
+    W = np.empty((K, 3))
+    if M is None:
+        M = np.zeros_like(G)
+    T = np.ascontiguousarray(targets.T)
+    S = np.ascontiguousarray(X.T)
+    Gt = np.ascontiguousarray(G.T)
+    Mt = np.ascontiguousarray(M.T)
+    _sum_kernel(tx=T[0], ty=T[1], tz=T[2], ta=ta, sx=S[0], sy=S[1], sz=S[2], sb=sb,
+                gx=Gt[0], gy=Gt[1], gz=Gt[2], mx=Mt[0], my=Mt[1], mz=Mt[2],
+                inv_mu=1.0 / mu, U=U, W=W)
+    return U, W
+
+
+def velocities(X: Array, G: Array, M: Array | None, eps: Any, mu: float) -> tuple[Array, Array]:
+    """Velocity U and angular velocity W at every marker, free space.
+
+    Parameters
+    ----------
+    X : (N, 3) marker positions [µm].
+    G : (N, 3) point forces on the fluid [g µm s⁻²].
+    M : (N, 3) point torques on the fluid [g µm² s⁻²], or None.
+    eps : float or (N,) blob widths [µm]; pairs use ε_ik² = (ε_i² + ε_k²)/2.
+    mu : viscosity [g µm⁻¹ s⁻¹].
+
+    Returns
+    -------
+    U, W : (N, 3) each [µm s⁻¹], [s⁻¹].
+    """
+    X = as_points("X", X)
+    n = X.shape[0]
+    G = as_points("G", G, n)
+    M = as_points("M", M, n, allow_none=True)
+    e2h = 0.5 * _eps_array(eps, n) ** 2
+    return _evaluate(X, e2h, X, e2h, G, M, _check_mu(mu))
+
+
+def velocities_at(targets: Array, X: Array, G: Array, M: Array | None, eps: Any,
+                  mu: float) -> tuple[Array, Array]:
+    """(U, W) at passive points ``targets`` (K, 3) [µm] from sources (X, G, M) with widths eps.
+
+    A passive target carries no blob: each source is seen with its own ε_k. Use it for flow
+    fields on grids and for tracers. Shapes and units as in :func:`velocities`.
+    """
+    X = as_points("X", X)
+    n = X.shape[0]
+    targets = as_points("targets", targets)
+    G = as_points("G", G, n)
+    M = as_points("M", M, n, allow_none=True)
+    e2 = _eps_array(eps, n) ** 2
+    return _evaluate(targets, np.zeros(targets.shape[0]), X, e2, G, M, _check_mu(mu))
+
+
+def mobility_matrix(X: Array, eps: Any, mu: float, *, rotlets: bool = True) -> Array:
+    """Dense (6N, 6N) mobility: [U; W] = 𝓜 [G; M] with U, W, G, M flattened marker by marker.
+
+    Rows/columns 0…3N−1 are the translational components (x0, y0, z0, x1, …), 3N…6N−1 the
+    rotational ones. With ``rotlets=False`` only the (3N, 3N) force-to-velocity block. Built in
+    plain numpy from the formulas in the module docstring, for small N (memory ~300 N² bytes)
+    and for local blocks of an implicit integrator.
+    """
+    X = as_points("X", X)
+    n = X.shape[0]
+    e = _eps_array(eps, n)
+    mu = _check_mu(mu)
+    r = X[:, None, :] - X[None, :, :]                       # (N, N, 3): target − source
+    e2 = 0.5 * (e[:, None] ** 2 + e[None, :] ** 2)
+    r2 = np.einsum("ijk,ijk->ij", r, r)
+    R2 = r2 + e2
+    iR = 1.0 / np.sqrt(R2)
+    iR3 = iR ** 3
+    iR5 = iR3 / R2
+    iR7 = iR5 / R2
+    c = _INV8PI / mu
+    H1 = c * (r2 + 2 * e2) * iR3
+    H2 = c * iR3
+    I3 = np.eye(3)
+    rr = r[..., :, None] * r[..., None, :]
+    UG = H1[..., None, None] * I3 + H2[..., None, None] * rr
+    if not rotlets:
+        return UG.transpose(0, 2, 1, 3).reshape(3 * n, 3 * n)
+    Q = c * 0.5 * (2 * r2 + 5 * e2) * iR5
+    D1 = c * 0.25 * (10 * e2 ** 2 - 7 * e2 * r2 - 2 * r2 ** 2) * iR7
+    D2 = c * 0.25 * (21 * e2 + 6 * r2) * iR7
+    cross = np.zeros((n, n, 3, 3))                          # [r]_x, so [r]_x v = r × v
+    cross[..., 0, 1], cross[..., 0, 2] = -r[..., 2], r[..., 1]
+    cross[..., 1, 0], cross[..., 1, 2] = r[..., 2], -r[..., 0]
+    cross[..., 2, 0], cross[..., 2, 1] = -r[..., 1], r[..., 0]
+    UM = -Q[..., None, None] * cross                        # ½Q (m × r) = −½Q [r]_x m
+    WG = UM                                                 # ½Q (g × r) = −½Q [r]_x g
+    WM = D1[..., None, None] * I3 + D2[..., None, None] * rr
+    blocks = np.block([[UG.transpose(0, 2, 1, 3).reshape(3 * n, 3 * n),
+                        UM.transpose(0, 2, 1, 3).reshape(3 * n, 3 * n)],
+                       [WG.transpose(0, 2, 1, 3).reshape(3 * n, 3 * n),
+                        WM.transpose(0, 2, 1, 3).reshape(3 * n, 3 * n)]])
+    return blocks
+
+
+@register("stokeslet")
+class StokesletSolver(FluidSolver):
+    """Free-space regularized Stokeslet/rotlet sums (the reference backend).
+
+    Settings: ``mu`` [g µm⁻¹ s⁻¹], ``eps`` (float or per-marker (N,) array [µm]).
+    """
+
+    domain = "free"
+
+    def __init__(self, *, mu: float, eps: Any) -> None:
+        super().__init__(mu)
+        e = np.asarray(eps, dtype=np.float64)
+        if e.ndim > 1:
+            raise ValueError(f"eps: expected a scalar or a 1-D array, got shape {e.shape}")
+        if not np.all(np.isfinite(e)) or np.any(e <= 0.0):
+            raise ValueError("eps: blob widths must be positive and finite")
+        self.eps = e if e.ndim == 1 else float(e)
+
+    def velocities_at(self, targets: Array, X: Array, G: Array, M: Array | None = None,
+                      *, _self_targets: bool = False) -> tuple[Array, Array]:
+        if _self_targets:
+            return velocities(X, G, M, self.eps, self.mu)
+        return velocities_at(targets, X, G, M, self.eps, self.mu)
+
+    def _options(self) -> Mapping[str, Any]:
+        e = self.eps
+        return {"eps": e if isinstance(e, float) else
+                {"per_marker": True, "min": float(np.min(e)), "max": float(np.max(e))}}
