@@ -1,0 +1,229 @@
+"""Periodic spectral (FFT) Stokes solver, registered as ``"fft"`` (GRID.md §1).
+
+Solves μΔu − ∇p + g = 0, ∇·u = 0 in the periodic box [0, L₁)×[0, L₂)×[0, L₃) with, for
+point forces g_j and point torques m_j exerted on the fluid at markers X_j,
+
+    g(x) = Σ_j g_j δ(x − X_j) + ½ ∇×(m_j δ(x − X_j)),
+
+where δ is the blob ψ_ε of MODEL.md §1 (``kernel="blob"``) or an IB kernel δ_h (kernels.py).
+In Fourier space, k = 2π m / L:
+
+    û(k) = (I − k kᵀ/|k|²) ĝ(k) / (μ |k|²)   (k ≠ 0),     û(0) = 0,     ŵ = ½ i k × û.
+
+Net force (k = 0): a periodic solution needs ∫g = 0, so the k = 0 mode of g is dropped (a
+uniform pressure gradient balances the net force) and the mean velocity is set to zero. For a
+force-free swimmer nothing is dropped. Torques carry no k = 0 mode.
+
+``kernel="blob"`` (the regularized Stokeslet itself, for cross-checks): spreading and evaluation
+happen on the Fourier side with the exact transform ψ̂(k) = ½(εk)²K₂(εk):
+
+    ĝ(k) = (1/V) ψ̂(|k|) Σ_j (g_j + ½ i k × m_j) e^{−i k·X_j},   u(x) = Σ_k û(k) e^{i k·x},
+
+a type-1 then a type-2 NUFFT (FINUFFT when installed, else an exact direct sum). u and w are
+evaluated pointwise, so the result is the periodic regularized-Stokeslet sum truncated to the
+modes |m_d| < n_d/2 (Nyquist planes dropped so the mode set is conjugate-symmetric). The
+truncation error of the self-mobility is 1.4e−5 at ε/h = 4, 3e−8 at 6, 7e−11 at 8 and round-off
+from ε/h ≈ 12 on (GRID.md §1). ``n`` is then only the size of the mode set; no real-space grid
+is formed.
+
+IB kernels (``peskin4``, ``bkp6``, ``gaussian``): forces and torques are spread to the nodes
+x_i = i h, the torque density becomes ½∇×(m δ_h) spectrally, and u, w = ½∇×u are interpolated
+back with the same kernel (adjoint pair, so the mobility is symmetric).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, Mapping, Sequence
+
+import numpy as np
+import scipy.fft as sfft
+
+from ibsolver.fluids import kernels as _k
+from ibsolver.fluids import spreading as _s
+from ibsolver.fluids.base import Array, FluidSolver, as_points, register
+
+__all__ = ["FFTStokes", "FFTOptions", "as_triple"]
+
+KERNELS = ("blob",) + _k.IB_KERNELS
+
+
+def as_triple(name: str, v: Any, kind: type) -> tuple:
+    """Return a scalar or 3-sequence setting as a 3-tuple of ``kind``; ValueError naming it."""
+    if np.ndim(v) == 0:
+        v = (v, v, v)
+    v = tuple(v)
+    if len(v) != 3:
+        raise ValueError(f"{name}: expected a scalar or 3 values, got {v!r}")
+    try:
+        out = tuple(kind(x) for x in v)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name}: expected numbers, got {v!r}") from None
+    if kind is int and any(int(x) != x for x in v):
+        raise ValueError(f"{name}: expected integers, got {v!r}")
+    if any(not np.isfinite(x) or x <= 0 for x in out):
+        raise ValueError(f"{name}: values must be positive, got {v!r}")
+    return out
+
+
+def scalar_eps(eps: Any) -> float:
+    """Grid solvers use one blob width: accept a scalar or an array of equal values [µm]."""
+    e = np.atleast_1d(np.asarray(eps, dtype=np.float64))
+    if e.size == 0 or not np.all(np.isfinite(e)) or np.any(e <= 0):
+        raise ValueError(f"eps: must be positive and finite, got {eps!r}")
+    if np.ptp(e) > 1e-14 * e.max():
+        raise ValueError("eps: the grid solvers support a single blob width; got several values "
+                         f"({e.min()} … {e.max()})")
+    return float(e[0])
+
+
+@dataclass(frozen=True)
+class FFTOptions:
+    """Settings of the FFT solver.
+
+    Attributes
+    ----------
+    box : 3 floats, box edges L_d [µm].
+    n : 3 ints, grid nodes (or Fourier modes) per dimension.
+    kernel : "blob" | "peskin4" | "bkp6" | "gaussian".
+    eps : float or None, blob width ε [µm] (required for "blob"; recorded otherwise).
+    sigma : float or None, Gaussian kernel width [µm] (default one grid spacing).
+    nufft : "auto" | "finufft" | "direct", Fourier-side summation for the blob.
+    nufft_tol : float, FINUFFT relative accuracy.
+    """
+
+    box: tuple[float, float, float]
+    n: tuple[int, int, int]
+    kernel: str = "blob"
+    eps: float | None = None
+    sigma: float | None = None
+    nufft: str = "auto"
+    nufft_tol: float = 1e-13
+
+    def __post_init__(self) -> None:
+        if self.kernel not in KERNELS:
+            raise ValueError(f"kernel: expected one of {KERNELS}, got {self.kernel!r}")
+        if self.kernel == "blob" and self.eps is None:
+            raise ValueError("eps: kernel 'blob' needs the blob width eps")
+        if self.nufft not in ("auto", "finufft", "direct"):
+            raise ValueError(f"nufft: expected 'auto', 'finufft' or 'direct', got {self.nufft!r}")
+        if self.nufft == "finufft" and not _s.have_finufft():
+            raise ValueError("nufft: 'finufft' requested but the finufft package is not installed")
+        if not (0.0 < self.nufft_tol < 1e-2):
+            raise ValueError(f"nufft_tol: expected a value in (0, 1e-2), got {self.nufft_tol!r}")
+        if self.sigma is not None and not self.sigma > 0:
+            raise ValueError(f"sigma: must be positive, got {self.sigma!r}")
+
+    @property
+    def h(self) -> tuple[float, float, float]:
+        """Grid spacing per dimension [µm]."""
+        return tuple(L / m for L, m in zip(self.box, self.n))
+
+
+@register("fft")
+class FFTStokes(FluidSolver):
+    """Periodic spectral Stokes solver (see the module docstring for the method).
+
+    Parameters
+    ----------
+    mu : float
+        Viscosity [g µm⁻¹ s⁻¹].
+    eps : float, optional
+        Blob width ε [µm]; required with kernel "blob".
+    box : float or 3 floats
+        Box edges [µm].
+    n : int or 3 ints
+        Grid nodes / Fourier modes per dimension.
+    kernel : str
+        "blob" (default), "peskin4", "bkp6" or "gaussian".
+    sigma : float, optional
+        Gaussian width [µm], default h (kernel "gaussian" only).
+    nufft : str
+        "auto" (FINUFFT if installed, else direct sums), "finufft" or "direct".
+    nufft_tol : float
+        FINUFFT accuracy, default 1e−13.
+    """
+
+    domain = "periodic"
+
+    def __init__(self, mu: float, box: Any, n: Any, eps: Any = None, kernel: str = "blob",
+                 sigma: float | None = None, nufft: str = "auto",
+                 nufft_tol: float = 1e-13) -> None:
+        super().__init__(mu)
+        self.opts = FFTOptions(box=as_triple("box", box, float), n=as_triple("n", n, int),
+                               kernel=str(kernel),
+                               eps=None if eps is None else scalar_eps(eps),
+                               sigma=None if sigma is None else float(sigma), nufft=str(nufft),
+                               nufft_tol=float(nufft_tol))
+        o = self.opts
+        self._method = ("finufft" if _s.have_finufft() else "direct") if o.nufft == "auto" \
+            else o.nufft
+        self._vol = float(np.prod(o.box))
+        if o.kernel == "blob":
+            k = _s.wavenumbers(o.box, o.n)
+            keep = [np.abs(np.fft.fftfreq(m) * m) < m / 2.0 for m in o.n]   # drop Nyquist
+            kx, ky, kz = np.meshgrid(*k, indexing="ij", sparse=True)
+            mask = keep[0][:, None, None] & keep[1][None, :, None] & keep[2][None, None, :]
+        else:
+            k = [2 * np.pi * np.fft.fftfreq(o.n[0], o.h[0]),
+                 2 * np.pi * np.fft.fftfreq(o.n[1], o.h[1]),
+                 2 * np.pi * np.fft.rfftfreq(o.n[2], o.h[2])]
+            kx, ky, kz = np.meshgrid(*k, indexing="ij", sparse=True)
+            mask = np.ones((1, 1, 1), dtype=bool)
+        self._k = (kx, ky, kz)
+        k2 = kx**2 + ky**2 + kz**2
+        with np.errstate(divide="ignore", invalid="ignore"):
+            inv = np.where(k2 > 0, 1.0 / (self.mu * k2), 0.0)
+        if o.kernel == "blob":
+            inv = inv * _k.blob_hat(np.sqrt(k2), o.eps) * mask / self._vol
+        self._inv = inv * mask
+        self._k2 = k2
+        # odd-derivative symbols (curl) with the Nyquist planes zeroed
+        kn = []
+        for d, kd in enumerate((kx, ky, kz)):
+            m = o.n[d]
+            nyq = np.isclose(np.abs(kd), np.pi * m / o.box[d]) if m % 2 == 0 else False
+            kn.append(np.where(nyq, 0.0, kd))
+        self._kodd = tuple(kn)
+        self._sigma_grid = (o.sigma / min(o.h)) if o.sigma is not None else 1.0
+
+    def _options(self) -> Mapping[str, Any]:
+        o = self.opts
+        return {"box": o.box, "n": o.n, "kernel": o.kernel, "eps": o.eps, "sigma": o.sigma,
+                "nufft": self._method, "nufft_tol": o.nufft_tol}
+
+    # the Fourier-space Stokes solve shared by both spreading routes
+    def _solve_hat(self, Fg: Array, Fm: Array | None) -> tuple[Array, Array]:
+        """û, ŵ (3, ...) from force and torque coefficients, both (3, ...) in FFT order."""
+        kx, ky, kz = self._k
+        g = Fg if Fm is None else Fg + _s.half_curl_hat(Fm, self._kodd)
+        g = g * self._inv                       # ψ̂/(μk²V) or 1/(μk²), zero at k = 0
+        kdotg = kx * g[0] + ky * g[1] + kz * g[2]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            r = np.where(self._k2 > 0, kdotg / self._k2, 0.0)
+        u = np.stack([g[0] - kx * r, g[1] - ky * r, g[2] - kz * r])
+        return u, _s.half_curl_hat(u, self._kodd)
+
+    def velocities_at(self, targets: Array, X: Array, G: Array, M: Array | None = None,
+                      *, _self_targets: bool = False) -> tuple[Array, Array]:
+        """Return (U, W), each (K, 3) [µm s⁻¹, s⁻¹], at targets (K, 3) from markers X (N, 3)
+        with forces G (N, 3) [g µm s⁻²] and torques M (N, 3) or None [g µm² s⁻²] on the fluid.
+        The net force is removed (k = 0 dropped), see the module docstring."""
+        X = as_points("X", X)
+        G = as_points("G", G, X.shape[0])
+        M = as_points("M", M, X.shape[0], allow_none=True)
+        T = as_points("targets", targets)
+        o = self.opts
+        if o.kernel == "blob":
+            C = G if M is None else np.concatenate([G, M], axis=1)
+            S = _s.fourier_sums(X, C, o.box, o.n, method=self._method, tol=o.nufft_tol)
+            u, w = self._solve_hat(S[:3], None if M is None else S[3:])
+            out = _s.fourier_eval(np.concatenate([u, w]), T, o.box, method=self._method,
+                                  tol=o.nufft_tol).real
+            return np.ascontiguousarray(out[:, :3]), np.ascontiguousarray(out[:, 3:])
+        C = G if M is None else np.concatenate([G, M], axis=1)
+        f = _s.spread(X, C, h=o.h, n=o.n, kernel=o.kernel, sigma=self._sigma_grid)
+        Fh = sfft.rfftn(f, axes=(1, 2, 3))
+        u, w = self._solve_hat(Fh[:3], None if M is None else Fh[3:])
+        grid = sfft.irfftn(np.concatenate([u, w]), s=o.n, axes=(1, 2, 3))
+        out = _s.interpolate(grid, T, h=o.h, kernel=o.kernel, sigma=self._sigma_grid)
+        return np.ascontiguousarray(out[:, :3]), np.ascontiguousarray(out[:, 3:])

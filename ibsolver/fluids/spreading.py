@@ -1,0 +1,309 @@
+"""Spreading and interpolation between markers and a grid (IB kernels) or a Fourier mode set (blob).
+
+Real-space IB kernels (kernels.py)
+----------------------------------
+A grid field component lives on nodes x_i = (i + shift) ∘ h, i in [0, n) per dimension (shift in
+cell units: 0 for cell corners, ½ for centres; the MAC solver uses one shift per staggered
+component). Spreading a per-marker quantity F_j (for example a force [g µm s⁻²]) gives the density
+
+    f(x_i) = Σ_j F_j δ_h(x_i − X_j),         δ_h(x) = Π_d φ(x_d/h_d)/h_d      [F / µm³]
+
+and interpolation of a field f gives  f(X_j) = Σ_i f(x_i) h³ δ_h(x_i − X_j). The two are adjoint
+in the grid inner product ⟨a, b⟩_h = h³ Σ_i a_i b_i, so grid mobilities J L⁻¹ S stay symmetric
+whenever the grid operator L is (tested).
+
+Per dimension the grid is periodic, or bounded by walls (``fold``): nodes that fall outside
+[0, n) are reflected back into the domain with the sign of the boundary condition (GRID.md §5).
+For a wall at the node plane i = 0 (a w-face, value fixed at 0) use fold = ("node", −1): node −i
+maps to +i with weight sign −1, and node 0 itself receives nothing (it is the Dirichlet value).
+For a wall half-way between nodes (u, v, p at cell centres, wall at i = −½) use fold = ("cell", s):
+node −1−i maps to i with sign s (−1 for the no-slip tangential velocity, +1 for pressure).
+
+Blob (Fourier side, GRID.md §1)
+-------------------------------
+The blob must not be sampled on the grid. The periodic solvers instead need, for the mode set
+k = 2π m / L with |m_d| < n_d/2,
+
+    Ĝ(k) = Σ_j c_j e^{−i k·X_j}            (type-1 NUFFT, :func:`fourier_sums`)
+    u(x_p) = Σ_k û(k) e^{+i k·x_p}         (type-2 NUFFT, :func:`fourier_eval`)
+
+Both are done with FINUFFT when it is installed (``method="finufft"``, relative accuracy
+``tol``), or by an exact direct sum (``method="direct"``, cost O(P n³), for small problems and as
+the test reference). The direct sum is separable: e^{−ik·X} = e^{−ik₁x}e^{−ik₂y}e^{−ik₃z}.
+"""
+from __future__ import annotations
+
+from typing import Sequence
+
+import numpy as np
+from numba import njit
+from numpy.typing import NDArray
+
+from ibsolver.fluids import kernels as _k
+
+Array = NDArray[np.float64]
+
+__all__ = ["spread", "interpolate", "fourier_sums", "fourier_eval", "have_finufft",
+           "wavenumbers", "half_curl_hat"]
+
+try:  # optional dependency: exact (to tol) fast Fourier-side spreading of the blob
+    import finufft as _finufft
+except ImportError:  # pragma: no cover - exercised only without finufft
+    _finufft = None
+
+
+def have_finufft() -> bool:
+    """True when the optional FINUFFT package imports here."""
+    return _finufft is not None
+
+
+# --------------------------------------------------------------------------------------------
+# real-space IB kernels
+# --------------------------------------------------------------------------------------------
+
+def _node_map(n: int, W: int, fold: tuple[str, float] | None, i0: NDArray[np.int64]
+              ) -> tuple[NDArray[np.int64], Array]:
+    """Map unwrapped node indices i0 + (0..W-1) to (index in [0, n), sign); index −1 = dropped."""
+    idx = i0[:, None] + np.arange(W)[None, :]
+    sign = np.ones(idx.shape)
+    if fold is None:
+        return np.mod(idx, n), sign
+    kind, s = fold
+    if kind == "node":          # wall on node plane 0 (Dirichlet, value 0) and on plane n
+        lo = idx < 0
+        idx = np.where(lo, -idx, idx)
+        sign = np.where(lo, s, sign)
+        hi = idx > n
+        idx = np.where(hi, 2 * n - idx, idx)
+        sign = np.where(hi, s, sign)
+        drop = (idx == 0) | (idx == n) | (idx < 0) | (idx > n)
+    elif kind == "cell":        # walls half-way: at −½ and at n − ½
+        lo = idx < 0
+        idx = np.where(lo, -1 - idx, idx)
+        sign = np.where(lo, s, sign)
+        hi = idx >= n
+        idx = np.where(hi, 2 * n - 1 - idx, idx)
+        sign = np.where(hi, s, sign)
+        drop = (idx < 0) | (idx >= n)
+    else:
+        raise ValueError(f"fold: unknown kind {kind!r} (use 'node' or 'cell')")
+    idx = np.where(drop, -1, idx)
+    return idx, np.where(drop, 0.0, sign)
+
+
+def _weights(X: Array, h: Sequence[float], n: Sequence[int], shift: Sequence[float],
+             kernel: str, sigma: float, folds: Sequence[tuple[str, float] | None]):
+    out = []
+    for d in range(3):
+        i0, w = _k.stencil(kernel, X[:, d] / h[d] - shift[d], sigma)
+        idx, sgn = _node_map(int(n[d]), w.shape[1], folds[d], i0)
+        out.append((np.ascontiguousarray(idx), np.ascontiguousarray(w * sgn)))
+    return out
+
+
+@njit(cache=True)
+def _spread_kernel(ix, wx, iy, wy, iz, wz, F, out):
+    P = F.shape[0]
+    C = F.shape[1]
+    for p in range(P):
+        for a in range(ix.shape[1]):
+            i = ix[p, a]
+            if i < 0:
+                continue
+            for b in range(iy.shape[1]):
+                j = iy[p, b]
+                if j < 0:
+                    continue
+                wab = wx[p, a] * wy[p, b]
+                for c in range(iz.shape[1]):
+                    k = iz[p, c]
+                    if k < 0:
+                        continue
+                    w = wab * wz[p, c]
+                    for q in range(C):
+                        out[q, i, j, k] += w * F[p, q]
+
+
+@njit(cache=True)
+def _interp_kernel(ix, wx, iy, wy, iz, wz, f, out):
+    P = out.shape[0]
+    C = out.shape[1]
+    for p in range(P):
+        for a in range(ix.shape[1]):
+            i = ix[p, a]
+            if i < 0:
+                continue
+            for b in range(iy.shape[1]):
+                j = iy[p, b]
+                if j < 0:
+                    continue
+                wab = wx[p, a] * wy[p, b]
+                for c in range(iz.shape[1]):
+                    k = iz[p, c]
+                    if k < 0:
+                        continue
+                    w = wab * wz[p, c]
+                    for q in range(C):
+                        out[p, q] += w * f[q, i, j, k]
+
+
+def spread(X: Array, F: Array, *, h: Sequence[float], n: Sequence[int],
+           kernel: str = "peskin4", shift: Sequence[float] = (0.0, 0.0, 0.0), sigma: float = 1.0,
+           folds: Sequence[tuple[str, float] | None] = (None, None, None),
+           out: Array | None = None) -> Array:
+    """Spread per-marker values onto grid nodes with an IB kernel.
+
+    Parameters
+    ----------
+    X : (P, 3) array
+        Marker positions [µm]; the grid origin is the point 0.
+    F : (P, C) array
+        Per-marker values (forces [g µm s⁻²], torques, …), C components.
+    h : 3 floats
+        Grid spacing per dimension [µm].
+    n : 3 ints
+        Number of nodes per dimension.
+    kernel : {"peskin4", "bkp6", "gaussian"}
+    shift : 3 floats
+        Node offset in cell units: node i sits at (i + shift_d) h_d.
+    sigma : float
+        Gaussian width in grid units.
+    folds : 3 entries, None (periodic) or (kind, sign)
+        Wall treatment per dimension, see the module docstring.
+    out : (C, n1, n2, n3) array, optional
+        Accumulated into in place when given.
+
+    Returns
+    -------
+    (C, n1, n2, n3) array: the density Σ_j F_j δ_h(x_i − X_j) [F / µm³].
+    """
+    X = np.ascontiguousarray(X, dtype=np.float64)
+    F = np.ascontiguousarray(F, dtype=np.float64).reshape(X.shape[0], -1)
+    if out is None:
+        out = np.zeros((F.shape[1],) + tuple(int(v) for v in n))
+    (ix, wx), (iy, wy), (iz, wz) = _weights(X, h, n, shift, kernel, sigma, folds)
+    vol = float(h[0]) * float(h[1]) * float(h[2])
+    _spread_kernel(ix, wx / vol, iy, wy, iz, wz, F, out)
+    return out
+
+
+def interpolate(f: Array, X: Array, *, h: Sequence[float], kernel: str = "peskin4",
+                shift: Sequence[float] = (0.0, 0.0, 0.0), sigma: float = 1.0,
+                folds: Sequence[tuple[str, float] | None] = (None, None, None)) -> Array:
+    """Interpolate grid fields to markers: the adjoint of :func:`spread` (times h³).
+
+    Parameters
+    ----------
+    f : (C, n1, n2, n3) array
+        Grid field(s) on nodes (i + shift) ∘ h.
+    X : (P, 3) array
+        Marker positions [µm].
+    h, kernel, shift, sigma, folds
+        As in :func:`spread`.
+
+    Returns
+    -------
+    (P, C) array: Σ_i f_i φ(X/h − shift − i) (units of f).
+    """
+    X = np.ascontiguousarray(X, dtype=np.float64)
+    f = np.ascontiguousarray(f, dtype=np.float64)
+    n = f.shape[1:]
+    (ix, wx), (iy, wy), (iz, wz) = _weights(X, h, n, shift, kernel, sigma, folds)
+    out = np.zeros((X.shape[0], f.shape[0]))
+    _interp_kernel(ix, wx, iy, wy, iz, wz, f, out)
+    return out
+
+
+# --------------------------------------------------------------------------------------------
+# Fourier side (blob)
+# --------------------------------------------------------------------------------------------
+
+def wavenumbers(box: Sequence[float], n: Sequence[int]) -> list[Array]:
+    """k_d = 2π m / L_d in FFT order (np.fft.fftfreq), one (n_d,) array per dimension [µm⁻¹]."""
+    return [2.0 * np.pi * np.fft.fftfreq(int(n[d]), d=float(box[d]) / int(n[d])) for d in range(3)]
+
+
+def _scaled(X: Array, box: Sequence[float]) -> list[Array]:
+    return [np.ascontiguousarray(2.0 * np.pi * np.mod(X[:, d], box[d]) / box[d])
+            for d in range(3)]
+
+
+def fourier_sums(X: Array, C: Array, box: Sequence[float], n: Sequence[int], *,
+                 method: str = "finufft", tol: float = 1e-14) -> Array:
+    """Return S[c, k] = Σ_j C[j, c] e^{−i k·X_j} on the mode set of an n-grid, FFT order.
+
+    Parameters
+    ----------
+    X : (P, 3) array
+        Source positions [µm] (any real values; the sum is periodic in the box).
+    C : (P, Q) array
+        Real or complex strengths, Q components.
+    box : 3 floats
+        Box edges L_d [µm].
+    n : 3 ints
+        Mode counts; modes m_d = −n_d/2 … n_d/2 − 1 in np.fft order.
+    method : {"finufft", "direct"}
+    tol : float
+        FINUFFT relative accuracy (ignored by "direct").
+
+    Returns
+    -------
+    (Q, n1, n2, n3) complex array.
+    """
+    X = np.ascontiguousarray(X, dtype=np.float64)
+    C = np.ascontiguousarray(np.asarray(C).reshape(X.shape[0], -1), dtype=np.complex128)
+    n = tuple(int(v) for v in n)
+    if method == "finufft":
+        if _finufft is None:
+            raise ImportError("fourier_sums: method 'finufft' needs the finufft package")
+        x, y, z = _scaled(X, box)
+        out = _finufft.nufft3d1(x, y, z, np.ascontiguousarray(C.T), n, isign=-1, eps=tol,
+                                modeord=1)
+        return np.asarray(out).reshape((C.shape[1],) + n)
+    if method == "direct":
+        k = wavenumbers(box, n)
+        e = [np.exp(-1j * np.outer(X[:, d], k[d])) for d in range(3)]
+        return np.einsum("pq,pa,pb,pc->qabc", C, e[0], e[1], e[2], optimize=True)
+    raise ValueError(f"method: expected 'finufft' or 'direct', got {method!r}")
+
+
+def fourier_eval(F: Array, X: Array, box: Sequence[float], *, method: str = "finufft",
+                 tol: float = 1e-14) -> Array:
+    """Return u[p, c] = Σ_k F[c, k] e^{+i k·X_p} (complex), the adjoint of :func:`fourier_sums`.
+
+    Parameters
+    ----------
+    F : (Q, n1, n2, n3) complex array
+        Fourier coefficients in FFT order.
+    X : (P, 3) array
+        Evaluation points [µm].
+    box, method, tol
+        As in :func:`fourier_sums`.
+
+    Returns
+    -------
+    (P, Q) complex array.
+    """
+    X = np.ascontiguousarray(X, dtype=np.float64)
+    F = np.ascontiguousarray(F, dtype=np.complex128)
+    n = F.shape[1:]
+    if method == "finufft":
+        if _finufft is None:
+            raise ImportError("fourier_eval: method 'finufft' needs the finufft package")
+        x, y, z = _scaled(X, box)
+        out = _finufft.nufft3d2(x, y, z, F, isign=1, eps=tol, modeord=1)
+        return np.asarray(out).reshape(F.shape[0], X.shape[0]).T
+    if method == "direct":
+        k = wavenumbers(box, n)
+        e = [np.exp(1j * np.outer(X[:, d], k[d])) for d in range(3)]
+        return np.einsum("qabc,pa,pb,pc->pq", F, e[0], e[1], e[2], optimize=True)
+    raise ValueError(f"method: expected 'finufft' or 'direct', got {method!r}")
+
+
+def half_curl_hat(A: Array, k: Sequence[Array]) -> Array:
+    """Return ½ i k × Â for Fourier coefficients Â (3, n1, n2, n3) and broadcastable wavenumbers
+    k = (kx, ky, kz) [µm⁻¹]: the Fourier symbol of ½∇×. Used both for torque spreading
+    (force density ½∇×(n δ)) and for the angular velocity w = ½∇×u (GRID.md §1). The caller
+    zeroes k on Nyquist planes (odd-derivative symbols there have no real counterpart)."""
+    kx, ky, kz = k
+    return 0.5j * np.stack([ky * A[2] - kz * A[1], kz * A[0] - kx * A[2], kx * A[1] - ky * A[0]])
