@@ -1,0 +1,252 @@
+"""Frozen, validated parameter dataclasses of the swimmer, the fluid and the time integrator.
+
+Every default is defined once, next to its field, and explained in docs/parameters.md. Units:
+g, um, s. Build from nested dicts (a case file's tables) with ``X.from_dict(d)``; an unknown key
+raises ValueError naming it (and the nearest valid key).
+
+    SimulationParams
+      swimmer: SwimmerParams
+        body: BodyParams
+        flagellum: FlagellumParams      (all flagella identical)
+        attachment: AttachmentParams
+        repulsion: RepulsionConfig
+        motors: tuple[TorqueSchedule, ...]   (one per flagellum)
+      fluid: FluidParams
+      integrator: IntegratorParams
+"""
+from __future__ import annotations
+
+import dataclasses
+import difflib
+import math
+from dataclasses import dataclass, field
+from typing import Any, Mapping
+
+from ibsolver.structures.motor import TorqueSchedule
+
+__all__ = ["BodyParams", "FlagellumParams", "AttachmentParams", "RepulsionConfig",
+           "SwimmerParams", "FluidParams", "IntegratorParams", "SimulationParams"]
+
+
+def _positive(obj: Any, *names: str) -> None:
+    for n in names:
+        v = getattr(obj, n)
+        if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+            raise ValueError(f"{type(obj).__name__}.{n}: must be a positive number, got {v!r}")
+
+
+def _check_keys(cls: type, d: Mapping[str, Any]) -> None:
+    if not isinstance(d, Mapping):
+        raise ValueError(f"{cls.__name__}: expected a table (dict), got {type(d).__name__}")
+    names = [f.name for f in dataclasses.fields(cls)]
+    bad = [k for k in d if k not in names]
+    if bad:
+        hints = []
+        for k in bad:
+            near = difflib.get_close_matches(k, names, n=1)
+            hints.append(f"{k!r}" + (f" (did you mean {near[0]!r}?)" if near else ""))
+        raise ValueError(f"{cls.__name__}: unknown key(s) {', '.join(hints)}; valid: {', '.join(names)}")
+
+
+class _FromDict:
+    @classmethod
+    def from_dict(cls, d: Mapping[str, Any] | None = None):
+        """Build from a flat table; unknown keys raise ValueError naming them."""
+        d = {} if d is None else d
+        _check_keys(cls, d)
+        return cls(**{k: (float(v) if isinstance(v, int) and not isinstance(v, bool)
+                          and isinstance(getattr(cls, k, None), float) else v)
+                      for k, v in d.items()})
+
+
+@dataclass(frozen=True)
+class BodyParams(_FromDict):
+    """Rigid capsule body (MODEL.md section 3).
+
+    length, radius [um]: total length (cylinder + caps) and radius; spacing [um]: target surface
+    marker spacing h_B; eps [um]: blob width of body markers; alpha [g s^-2]: penalty spring
+    between the fluid and rigid copies."""
+
+    length: float = 2.5
+    radius: float = 0.45
+    spacing: float = 0.1
+    eps: float = 0.1
+    alpha: float = 0.1
+
+    def __post_init__(self) -> None:
+        _positive(self, "length", "radius", "spacing", "eps", "alpha")
+        if self.length <= 2 * self.radius:
+            raise ValueError(f"BodyParams.length: must exceed 2 radius = {2 * self.radius}, got {self.length}")
+
+
+@dataclass(frozen=True)
+class FlagellumParams(_FromDict):
+    """One flagellum: hook + filament (MODEL.md section 2, paper eq. 4).
+
+    Lengths are arclengths [um]; helix_radius, pitch [um] of the intrinsic (and initial) helix;
+    ramp_c [um^-2] of r(s) = R (1 - exp(-c (s - L_h)^2)); handedness -1 = left; ds [um]; eps [um];
+    bend/twist moduli [g um^3 s^-2] for filament and hook; shear/stretch [g um s^-2]."""
+
+    hook_length: float = 0.2
+    filament_length: float = 6.0
+    helix_radius: float = 0.25
+    pitch: float = 2.0
+    ramp_c: float = 2.0
+    handedness: int = -1
+    ds: float = 0.05
+    eps: float = 0.1
+    bend_filament: float = 3.5e-3
+    twist_filament: float = 3.5e-3
+    bend_hook: float = 1.0e-4
+    twist_hook: float = 3.5e-3
+    shear: float = 0.8
+    stretch: float = 0.8
+
+    def __post_init__(self) -> None:
+        _positive(self, "filament_length", "helix_radius", "pitch", "ramp_c", "ds", "eps",
+                  "bend_filament", "twist_filament", "bend_hook", "twist_hook", "shear", "stretch")
+        if not (isinstance(self.hook_length, (int, float)) and self.hook_length >= 0):
+            raise ValueError(f"FlagellumParams.hook_length: must be >= 0, got {self.hook_length!r}")
+        if self.handedness not in (1, -1):
+            raise ValueError(f"FlagellumParams.handedness: must be +1 or -1, got {self.handedness!r}")
+        if self.hook_length + self.filament_length < 4 * self.ds:
+            raise ValueError("FlagellumParams: need at least 4 segments (hook + filament >= 4 ds)")
+
+    @property
+    def n_points(self) -> int:
+        return int(round((self.hook_length + self.filament_length) / self.ds)) + 1
+
+
+@dataclass(frozen=True)
+class AttachmentParams(_FromDict):
+    """Where and how stiffly the flagella are attached (MODEL.md section 4).
+
+    polar_angle_deg: angle of the attachment normals from the body axis at the flagellated pole;
+    azimuth0_deg: azimuth of flagellum 0 (the others at equal steps); beta [g s^-2], gamma
+    [g um^2 s^-2]: position and orientation penalties."""
+
+    polar_angle_deg: float = 20.0
+    azimuth0_deg: float = 0.0
+    beta: float = 1.0
+    gamma: float = 0.05
+
+    def __post_init__(self) -> None:
+        _positive(self, "beta", "gamma")
+        if not 0 <= self.polar_angle_deg < 90:
+            raise ValueError(f"AttachmentParams.polar_angle_deg: must lie in [0, 90), got {self.polar_angle_deg}")
+
+
+@dataclass(frozen=True)
+class RepulsionConfig(_FromDict):
+    """Steric repulsion (MODEL.md section 5): strength [g um s^-2] = pair force at contact,
+    range [um] = D; same-flagellum pairs closer than ``range`` along the arc are skipped;
+    body_skip first points (s <= body_skip ds, the paper's L' = 5 ds) do not feel the body."""
+
+    strength: float = 5.0e-3
+    range: float = 0.12
+    body_skip: int = 5
+
+    def __post_init__(self) -> None:
+        if not (isinstance(self.strength, (int, float)) and self.strength >= 0):
+            raise ValueError(f"RepulsionConfig.strength: must be >= 0, got {self.strength!r}")
+        _positive(self, "range")
+        if not (isinstance(self.body_skip, int) and self.body_skip >= 0):
+            raise ValueError(f"RepulsionConfig.body_skip: must be an integer >= 0, got {self.body_skip!r}")
+
+
+@dataclass(frozen=True)
+class SwimmerParams:
+    """The whole swimmer: body, n_flagella identical flagella, attachment, repulsion, motors.
+
+    motors: one TorqueSchedule per flagellum (tau [g um^2 s^-2]; tau < 0 CCW push)."""
+
+    body: BodyParams = field(default_factory=BodyParams)
+    flagellum: FlagellumParams = field(default_factory=FlagellumParams)
+    n_flagella: int = 2
+    attachment: AttachmentParams = field(default_factory=AttachmentParams)
+    repulsion: RepulsionConfig = field(default_factory=RepulsionConfig)
+    motors: tuple[TorqueSchedule, ...] = (TorqueSchedule.constant(-0.0025),
+                                          TorqueSchedule.constant(-0.0025))
+
+    def __post_init__(self) -> None:
+        if not (isinstance(self.n_flagella, int) and self.n_flagella >= 0):
+            raise ValueError(f"SwimmerParams.n_flagella: must be an integer >= 0, got {self.n_flagella!r}")
+        motors = tuple(self.motors)
+        object.__setattr__(self, "motors", motors)
+        if len(motors) != self.n_flagella:
+            raise ValueError(f"SwimmerParams.motors: need one schedule per flagellum "
+                             f"({self.n_flagella}), got {len(motors)}")
+        if not all(isinstance(m, TorqueSchedule) for m in motors):
+            raise ValueError("SwimmerParams.motors: entries must be TorqueSchedule")
+
+    @classmethod
+    def from_dict(cls, d: Mapping[str, Any] | None = None) -> "SwimmerParams":
+        """Nested tables body/flagellum/attachment/repulsion, n_flagella, and motors: a list (one
+        entry per flagellum; a number = constant torque, or a schedule table, see
+        TorqueSchedule.from_dict) or a single entry used for every flagellum."""
+        d = {} if d is None else dict(d)
+        _check_keys(cls, d)
+        n = d.get("n_flagella", 2)
+        motors = d.get("motors", -0.0025)
+        if isinstance(motors, (int, float, Mapping)):
+            motors = [motors] * n if isinstance(n, int) else [motors]
+        return cls(body=BodyParams.from_dict(d.get("body")),
+                   flagellum=FlagellumParams.from_dict(d.get("flagellum")),
+                   n_flagella=n,
+                   attachment=AttachmentParams.from_dict(d.get("attachment")),
+                   repulsion=RepulsionConfig.from_dict(d.get("repulsion")),
+                   motors=tuple(m if isinstance(m, TorqueSchedule) else TorqueSchedule.from_dict(m)
+                                for m in motors))
+
+
+@dataclass(frozen=True)
+class FluidParams(_FromDict):
+    """solver: registry name of the fluid backend; mu [g um^-1 s^-1]; options: the backend's own
+    settings (passed to make_solver)."""
+
+    solver: str = "stokeslet"
+    mu: float = 1.0e-6
+    options: Mapping[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        _positive(self, "mu")
+        if not isinstance(self.solver, str):
+            raise ValueError(f"FluidParams.solver: must be a name, got {self.solver!r}")
+
+
+@dataclass(frozen=True)
+class IntegratorParams(_FromDict):
+    """method: "euler" (forward Euler, the reference) or "rkc" (damped first-order
+    Runge-Kutta-Chebyshev); dt [s]; stages s and damping eta of RKC (stability interval
+    ~ (2 - 4 eta / 3) s^2 times forward Euler's)."""
+
+    method: str = "rkc"
+    dt: float = 1.0e-6
+    stages: int = 10
+    damping: float = 0.05
+
+    def __post_init__(self) -> None:
+        if self.method not in ("euler", "rkc"):
+            raise ValueError(f"IntegratorParams.method: 'euler' or 'rkc', got {self.method!r}")
+        _positive(self, "dt")
+        if not (isinstance(self.stages, int) and self.stages >= 1):
+            raise ValueError(f"IntegratorParams.stages: must be an integer >= 1, got {self.stages!r}")
+        if not (isinstance(self.damping, (int, float)) and 0 <= self.damping < 1):
+            raise ValueError(f"IntegratorParams.damping: must lie in [0, 1), got {self.damping!r}")
+
+
+@dataclass(frozen=True)
+class SimulationParams:
+    """A whole case: swimmer, fluid and integrator."""
+
+    swimmer: SwimmerParams = field(default_factory=SwimmerParams)
+    fluid: FluidParams = field(default_factory=FluidParams)
+    integrator: IntegratorParams = field(default_factory=IntegratorParams)
+
+    @classmethod
+    def from_dict(cls, d: Mapping[str, Any] | None = None) -> "SimulationParams":
+        d = {} if d is None else d
+        _check_keys(cls, d)
+        return cls(swimmer=SwimmerParams.from_dict(d.get("swimmer")),
+                   fluid=FluidParams.from_dict(d.get("fluid")),
+                   integrator=IntegratorParams.from_dict(d.get("integrator")))

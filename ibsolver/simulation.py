@@ -1,0 +1,230 @@
+"""The time loop: a Simulation holds the state and takes steps; run() and summary() wrap it.
+
+One step (see :meth:`Simulation.step` and :meth:`Simulation.velocities`):
+  1. structure forces into the marker arrays (rods, repulsion)       swimmer.forces_on_fluid
+  2. body force and torque balance, solved for (C, R); attachment    (same call)
+     and motor terms at the solved pose
+  3. fluid velocities U, W at all markers                            solver.velocities
+  4. move markers and rotate frames (forward Euler or RKC stages)    integrators
+  5. advance time
+
+Units g, um, s. State arrays as in :mod:`ibsolver.structures.swimmer`.
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Any, Callable
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ibsolver import integrators
+from ibsolver.fluids import make_solver
+from ibsolver.params import SimulationParams
+from ibsolver.rotations import rotation_vector
+from ibsolver.structures.swimmer import (ForceReport, build_model, forces_on_fluid, initial_state,
+                                         net_force_torque)
+
+Array = NDArray[np.float64]
+
+__all__ = ["Simulation", "History", "run", "summary"]
+
+
+class Simulation:
+    """State (X, D, C, R, t) of one swimmer and the means to advance it.
+
+    Parameters
+    ----------
+    params : SimulationParams
+    solver : a FluidSolver; default ``make_solver(params.fluid.solver, mu=..., eps=<per marker>,
+        **params.fluid.options)``.
+    """
+
+    def __init__(self, params: SimulationParams, solver: Any = None) -> None:
+        self.params = params
+        self.model = build_model(params.swimmer)
+        if solver is None:
+            fp = params.fluid
+            solver = make_solver(fp.solver, mu=fp.mu, eps=self.model.eps, **dict(fp.options))
+        self.solver = solver
+        self.X, self.D, self.C, self.R = initial_state(self.model)
+        self.t = 0.0
+        self.n_steps = 0
+        self.n_evals = 0
+        self.timers = {"forces": 0.0, "fluid": 0.0, "update": 0.0}
+        ip = params.integrator
+        rows = self.model.layout.flagella
+        if ip.method == "euler":
+            self._step = lambda rhs, X, D, t, dt: integrators.euler_step(rhs, X, D, t, dt, frame_rows=rows)
+        else:
+            self._step = lambda rhs, X, D, t, dt: integrators.rkc_step(
+                rhs, X, D, t, dt, frame_rows=rows, stages=ip.stages, damping=ip.damping)
+
+    def velocities(self, X: Array, D: Array, t: float) -> tuple[Array, Array, tuple]:
+        """Right-hand side: (U, W) (N, 3) at all markers and aux = (G, T, ForceReport)."""
+        t0 = time.perf_counter()
+        G, T, rep = forces_on_fluid(self.model, X, D, t, self.C, self.R)
+        self.C, self.R = rep.C, rep.R
+        t1 = time.perf_counter()
+        U, W = self.solver.velocities(X, G, T)
+        self.timers["forces"] += t1 - t0
+        self.timers["fluid"] += time.perf_counter() - t1
+        self.n_evals += 1
+        return U, W, (G, T, rep)
+
+    def step(self, dt: float | None = None) -> tuple[Array, Array, ForceReport]:
+        """Advance by dt (default params.integrator.dt). Returns (G, T, report) of the state at
+        the start of the step (forces on the fluid, solved body pose at that time)."""
+        dt = self.params.integrator.dt if dt is None else dt
+        t0 = time.perf_counter()
+        ev = dict(self.timers)
+        X, D, first = self._step(self.velocities, self.X, self.D, self.t, dt)
+        if not (np.all(np.isfinite(X)) and np.all(np.isfinite(D))):
+            raise FloatingPointError(f"step {self.n_steps} at t = {self.t:.6e} s: non-finite state "
+                                     f"(dt = {dt:.3e} s is probably above the stability limit)")
+        self.X, self.D = X, D
+        self.t += dt
+        self.n_steps += 1
+        spent = sum(self.timers[k] - ev[k] for k in ("forces", "fluid"))
+        self.timers["update"] += time.perf_counter() - t0 - spent
+        return first
+
+
+@dataclass
+class History:
+    """Samples of a run at the recording cadence (the state at the start of a step).
+
+    t (K,) [s]; C (K, 3) [um]; R (K, 3, 3); base_frames (K, n_F, 3, 3) triads of each
+    flagellum's first point; tau (K, n_F); net_force (K,), net_torque (K,): max-norm of the total
+    force/torque on the fluid; E_ref (n_F, 3) body-frame attachment normals; snapshots: list of
+    (t, X, D) at the snapshot cadence; wall (float) seconds; params the SimulationParams."""
+
+    E_ref: Array
+    params: SimulationParams
+    t: list = field(default_factory=list)
+    C: list = field(default_factory=list)
+    R: list = field(default_factory=list)
+    base_frames: list = field(default_factory=list)
+    tau: list = field(default_factory=list)
+    net_force: list = field(default_factory=list)
+    net_torque: list = field(default_factory=list)
+    snapshots: list = field(default_factory=list)
+    wall: float = 0.0
+    n_steps: int = 0
+    n_evals: int = 0
+    timers: dict = field(default_factory=dict)
+
+    def record(self, t: float, X: Array, D: Array, G: Array, T: Array, rep: ForceReport) -> None:
+        f, q = net_force_torque(X, G, T)
+        self.t.append(t)
+        self.C.append(rep.C.copy())
+        self.R.append(rep.R.copy())
+        self.base_frames.append(D[:, 0].copy())
+        self.tau.append(rep.tau.copy())
+        self.net_force.append(float(np.abs(f).max()))
+        self.net_torque.append(float(np.abs(q).max()))
+
+    def arrays(self) -> dict[str, Array]:
+        return {k: np.asarray(getattr(self, k)) for k in
+                ("t", "C", "R", "base_frames", "tau", "net_force", "net_torque")}
+
+
+def run(params: SimulationParams, t_end: float, *, record_every: float = 1e-4,
+        snapshot_every: float | None = None, solver: Any = None,
+        callback: Callable[[Simulation], None] | None = None) -> History:
+    """Run a case from t = 0 to t_end [s] and return its History.
+
+    record_every [s]: cadence of the samples used by :func:`summary` (keep it well below a motor
+    period); snapshot_every [s]: cadence of full (X, D) snapshots (None: first and last only);
+    callback(sim): called after every step (progress, custom observers).
+    """
+    sim = Simulation(params, solver)
+    hist = History(E_ref=sim.model.E_ref.copy(), params=params)
+    dt = params.integrator.dt
+    n_total = int(np.ceil(t_end / dt - 1e-9))
+    next_rec, next_snap = 0.0, 0.0
+    w0 = time.perf_counter()
+    hist.snapshots.append((0.0, sim.X.copy(), sim.D.copy()))
+    for _ in range(n_total):
+        t, X, D = sim.t, sim.X, sim.D
+        G, T, rep = sim.step(dt)
+        if t >= next_rec - 0.5 * dt:
+            hist.record(t, X, D, G, T, rep)
+            next_rec += record_every
+        if snapshot_every is not None and t >= next_snap - 0.5 * dt:
+            hist.snapshots.append((t, X.copy(), D.copy()))
+            next_snap += snapshot_every
+        if callback is not None:
+            callback(sim)
+    # one more evaluation for the final pose (no move)
+    U, W, (G, T, rep) = sim.velocities(sim.X, sim.D, sim.t)
+    hist.record(sim.t, sim.X, sim.D, G, T, rep)
+    hist.snapshots.append((sim.t, sim.X.copy(), sim.D.copy()))
+    hist.wall = time.perf_counter() - w0
+    hist.n_steps, hist.n_evals, hist.timers = sim.n_steps, sim.n_evals, dict(sim.timers)
+    return hist
+
+
+def _base_angles(R: Array, frames: Array, E_ref: Array) -> Array:
+    """Angle (K, n_F) [rad] of each base's director D^1, in the body frame, about E_ref (unwrapped)."""
+    v = np.einsum("kba,knb->kna", R, frames[:, :, 0, :])  # R^T d1
+    out = np.empty(v.shape[:2])
+    for n, E in enumerate(E_ref):
+        e1 = np.cross(E, [0.0, 0.0, 1.0]) if abs(E[2]) < 0.9 else np.cross(E, [1.0, 0.0, 0.0])
+        e1 /= np.linalg.norm(e1)
+        e2 = np.cross(E, e1)
+        out[:, n] = np.unwrap(np.arctan2(v[:, n] @ e2, v[:, n] @ e1))
+    return out
+
+
+def summary(hist: History, turns: float = 5.0) -> dict[str, Any]:
+    """Kinematics averaged over the last ``turns`` motor turns (at most the last half of the run).
+
+    Returns a dict with
+      t               final time [s]
+      speed_um_per_s  body-centroid velocity along the body axis R e_z, + = body-first [um/s]
+      motor_rate_hz   per flagellum, rotation of the base triad relative to the body about the
+                      attachment normal E, signed like tau: > 0 clockwise seen from the distal end
+                      (rotation about -E), < 0 counter-clockwise [Hz]
+      body_rate_hz    body rotation rate about its axis R e_z (+ = right-handed about the
+                      body-first direction) [Hz]
+      window_s        the averaging window [s]
+      max_net_force, max_net_torque   over all samples (round-off check)
+      n_steps, n_evals, wall_s
+    """
+    a = hist.arrays()
+    t, C, R = a["t"], a["C"], a["R"]
+    if len(t) < 3:
+        raise ValueError("summary: need at least 3 samples")
+    ang = _base_angles(R, a["base_frames"], hist.E_ref)
+
+    def window_start(width: float) -> int:
+        return int(np.searchsorted(t, t[-1] - width, side="left"))
+
+    i0 = window_start(0.5 * t[-1])
+    dt_w = t[-1] - t[i0]
+    rates = -(ang[-1] - ang[i0]) / (2 * np.pi * dt_w)
+    mean_rate = float(np.mean(np.abs(rates))) if len(rates) else 0.0
+    if mean_rate > 0 and turns / mean_rate < 0.5 * t[-1]:
+        i0 = window_start(turns / mean_rate)
+        dt_w = t[-1] - t[i0]
+        rates = -(ang[-1] - ang[i0]) / (2 * np.pi * dt_w)
+    axis = R[i0:, :, 2].mean(axis=0)
+    axis /= np.linalg.norm(axis)
+    speed = float((C[-1] - C[i0]) @ axis / dt_w)
+    rel = np.einsum("kij,kmj->kim", R[i0 + 1:], R[i0:-1])  # R_{k+1} R_k^T
+    dth = rotation_vector(rel)
+    body_rate = float(np.einsum("ki,ki->", dth, R[i0 + 1:, :, 2]) / (2 * np.pi * dt_w))
+    return {
+        "t": float(t[-1]),
+        "speed_um_per_s": speed,
+        "motor_rate_hz": [float(r) for r in rates],
+        "body_rate_hz": body_rate,
+        "window_s": float(dt_w),
+        "max_net_force": float(np.max(a["net_force"])),
+        "max_net_torque": float(np.max(a["net_torque"])),
+        "n_steps": hist.n_steps,
+        "n_evals": hist.n_evals,
+        "wall_s": hist.wall,
+    }
