@@ -1,0 +1,1 @@
+"""Runnable case types, selected by ``[case] type`` in case.toml."""

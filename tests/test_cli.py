@@ -1,0 +1,75 @@
+"""Command line: info, run, refusal to overwrite, invalid cases (exit 2, nothing written)."""
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from ibsolver.cli import main
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def test_info_reports_every_component(capsys):
+    assert main(["info", "--json"]) == 0
+    rep = json.loads(capsys.readouterr().out)
+    comps = rep["components"]
+    for key in ("ibsolver", "python", "numpy", "numba", "PETSc", "MPI", "HDF5", "VTK", "meshio"):
+        assert key in comps and comps[key] != "MISSING", (key, comps.get(key))
+    assert "hypre yes" in comps["PETSc"]
+    assert rep["problems"] == []
+
+
+def test_info_fails_clearly_when_a_dependency_is_missing():
+    code = ("import sys; sys.modules['h5py'] = None; from ibsolver.cli import main; "
+            "sys.exit(main(['info']))")
+    p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert p.returncode == 1
+    assert "HDF5" in p.stderr and "missing" in p.stderr
+
+
+def test_run_helix_case_and_refuse_overwrite(tmp_path, capsys):
+    out = tmp_path / "run"
+    assert main(["run", str(ROOT / "cases" / "helix"), "--out", str(out)]) == 0
+    s = json.loads((out / "summary.json").read_text())
+    assert s["direction"] == "-z"            # left-handed, CCW seen from behind: forward
+    assert abs(s["speed_vs_rft"]) < 0.03
+    assert s["net_force_on_fluid"] < 1e-15
+    assert (out / "helix.vtu").is_file() and (out / "run.log").is_file()
+    before = (out / "summary.json").read_bytes()
+    assert main(["run", str(ROOT / "cases" / "helix"), "--out", str(out)]) == 2
+    assert "--overwrite" in capsys.readouterr().err
+    assert (out / "summary.json").read_bytes() == before
+    assert main(["run", str(ROOT / "cases" / "helix"), "--out", str(out), "--overwrite"]) == 0
+
+
+BAD = {
+    "unknown key": ("[case]\ntype='rigid-helix'\n[helix]\nradus=0.2\n", "radus: unknown key (did you mean 'radius'?)"),
+    "negative eps": ("[case]\ntype='rigid-helix'\n[fluid]\neps=-0.1\n", "eps = -0.1: must be positive"),
+    "wrong type": ("[case]\ntype='rigid-helix'\n[helix]\nturns='five'\n", "turns: expected float"),
+    "unknown type": ("[case]\ntype='sphere'\n", "unknown case type"),
+    "missing type": ("[case]\nname='x'\n", "[case] type: missing"),
+    "bad toml": ("[case\n", "not valid TOML"),
+    "unknown table": ("[case]\ntype='rigid-helix'\n[fluids]\nmu=1\n", "unknown table(s)"),
+    "bad solver": ("[case]\ntype='rigid-helix'\n[fluid]\nsolver='mac'\n", "supports only 'stokeslet'"),
+    "too coarse": ("[case]\ntype='rigid-helix'\n[helix]\nds=5.0\n", "markers"),
+    "boolean": ("[case]\ntype='rigid-helix'\n[helix]\npitch=true\n", "got a boolean"),
+}
+
+
+@pytest.mark.parametrize("name", sorted(BAD))
+def test_invalid_case_exits_2_and_writes_nothing(tmp_path, capsys, name):
+    text, msg = BAD[name]
+    case = tmp_path / "case"
+    case.mkdir()
+    (case / "case.toml").write_text(text)
+    assert main(["run", str(case)]) == 2
+    err = capsys.readouterr().err
+    assert msg in err, err
+    assert not (case / "output").exists()
+
+
+def test_missing_case_dir(tmp_path, capsys):
+    assert main(["run", str(tmp_path / "nope")]) == 2
+    assert "no such case directory" in capsys.readouterr().err
