@@ -16,7 +16,8 @@ Per dimension the grid is periodic, or bounded by walls (``fold``): nodes that f
 [0, n) are reflected back into the domain with the sign of the boundary condition (GRID.md §5).
 For a wall at the node plane i = 0 (a w-face, value fixed at 0) use fold = ("node", −1): node −i
 maps to +i with weight sign −1, and node 0 itself receives nothing (it is the Dirichlet value).
-For a wall half-way between nodes (u, v, p at cell centres, wall at i = −½) use fold = ("cell", s):
+For edges lying on the wall planes (kept as unknowns) use fold = ("edge", s): the same mirror
+without dropping planes 0 and n. For a wall half-way between nodes (u, v, p at cell centres, wall at i = −½) use fold = ("cell", s):
 node −1−i maps to i with sign s (−1 for the no-slip tangential velocity, +1 for pressure).
 
 Blob (Fourier side, GRID.md §1)
@@ -61,22 +62,33 @@ def have_finufft() -> bool:
 # real-space IB kernels
 # --------------------------------------------------------------------------------------------
 
-def _node_map(n: int, W: int, fold: tuple[str, float] | None, i0: NDArray[np.int64]
-              ) -> tuple[NDArray[np.int64], Array]:
-    """Map unwrapped node indices i0 + (0..W-1) to (index in [0, n), sign); index −1 = dropped."""
+def _node_map(n: int, W: int, fold: tuple[str, float] | None, i0: NDArray[np.int64],
+              window: tuple[int, int] | None = None) -> tuple[NDArray[np.int64], Array]:
+    """Map unwrapped node indices i0 + (0..W-1) to (local index, sign); index −1 = dropped.
+
+    ``window = (start, m)`` keeps only nodes start … start + m − 1 (wrapped periodically when
+    fold is None) and returns indices relative to start: the slab a rank owns.
+    """
     idx = i0[:, None] + np.arange(W)[None, :]
     sign = np.ones(idx.shape)
     if fold is None:
-        return np.mod(idx, n), sign
+        idx = np.mod(idx, n)
+        if window is not None:
+            idx = np.mod(idx - window[0], n)
+            idx = np.where(idx < window[1], idx, -1)
+            sign = np.where(idx >= 0, sign, 0.0)
+        return idx, sign
     kind, s = fold
-    if kind == "node":          # wall on node plane 0 (Dirichlet, value 0) and on plane n
+    if kind in ("node", "edge"):   # walls on node planes 0 and n (mirror about them)
         lo = idx < 0
         idx = np.where(lo, -idx, idx)
         sign = np.where(lo, s, sign)
         hi = idx > n
         idx = np.where(hi, 2 * n - idx, idx)
         sign = np.where(hi, s, sign)
-        drop = (idx == 0) | (idx == n) | (idx < 0) | (idx > n)
+        drop = (idx < 0) | (idx > n)
+        if kind == "node":         # Dirichlet values on the wall planes: not unknowns
+            drop |= (idx == 0) | (idx == n)
     elif kind == "cell":        # walls half-way: at −½ and at n − ½
         lo = idx < 0
         idx = np.where(lo, -1 - idx, idx)
@@ -86,17 +98,21 @@ def _node_map(n: int, W: int, fold: tuple[str, float] | None, i0: NDArray[np.int
         sign = np.where(hi, s, sign)
         drop = (idx < 0) | (idx >= n)
     else:
-        raise ValueError(f"fold: unknown kind {kind!r} (use 'node' or 'cell')")
+        raise ValueError(f"fold: unknown kind {kind!r} (use 'node', 'edge' or 'cell')")
+    if window is not None:
+        idx = idx - window[0]
+        drop |= (idx < 0) | (idx >= window[1])
     idx = np.where(drop, -1, idx)
     return idx, np.where(drop, 0.0, sign)
 
 
 def _weights(X: Array, h: Sequence[float], n: Sequence[int], shift: Sequence[float],
-             kernel: str, sigma: float, folds: Sequence[tuple[str, float] | None]):
+             kernel: str, sigma: float, folds: Sequence[tuple[str, float] | None],
+             window: tuple[int, int] | None = None):
     out = []
     for d in range(3):
         i0, w = _k.stencil(kernel, X[:, d] / h[d] - shift[d], sigma)
-        idx, sgn = _node_map(int(n[d]), w.shape[1], folds[d], i0)
+        idx, sgn = _node_map(int(n[d]), w.shape[1], folds[d], i0, window if d == 2 else None)
         out.append((np.ascontiguousarray(idx), np.ascontiguousarray(w * sgn)))
     return out
 
@@ -150,7 +166,7 @@ def _interp_kernel(ix, wx, iy, wy, iz, wz, f, out):
 def spread(X: Array, F: Array, *, h: Sequence[float], n: Sequence[int],
            kernel: str = "peskin4", shift: Sequence[float] = (0.0, 0.0, 0.0), sigma: float = 1.0,
            folds: Sequence[tuple[str, float] | None] = (None, None, None),
-           out: Array | None = None) -> Array:
+           window: tuple[int, int] | None = None, out: Array | None = None) -> Array:
     """Spread per-marker values onto grid nodes with an IB kernel.
 
     Parameters
@@ -170,7 +186,10 @@ def spread(X: Array, F: Array, *, h: Sequence[float], n: Sequence[int],
         Gaussian width in grid units.
     folds : 3 entries, None (periodic) or (kind, sign)
         Wall treatment per dimension, see the module docstring.
-    out : (C, n1, n2, n3) array, optional
+    window : (start, m), optional
+        Keep only the z-planes start … start + m − 1 (a rank's slab); the output then has m
+        planes in z. Markers are replicated, so each rank spreads onto its own planes exactly.
+    out : (C, n1, n2, n3 or m) array, optional
         Accumulated into in place when given.
 
     Returns
@@ -179,9 +198,12 @@ def spread(X: Array, F: Array, *, h: Sequence[float], n: Sequence[int],
     """
     X = np.ascontiguousarray(X, dtype=np.float64)
     F = np.ascontiguousarray(F, dtype=np.float64).reshape(X.shape[0], -1)
+    shape = [int(v) for v in n]
+    if window is not None:
+        shape[2] = int(window[1])
     if out is None:
-        out = np.zeros((F.shape[1],) + tuple(int(v) for v in n))
-    (ix, wx), (iy, wy), (iz, wz) = _weights(X, h, n, shift, kernel, sigma, folds)
+        out = np.zeros((F.shape[1],) + tuple(shape))
+    (ix, wx), (iy, wy), (iz, wz) = _weights(X, h, n, shift, kernel, sigma, folds, window)
     vol = float(h[0]) * float(h[1]) * float(h[2])
     _spread_kernel(ix, wx / vol, iy, wy, iz, wz, F, out)
     return out
@@ -189,7 +211,8 @@ def spread(X: Array, F: Array, *, h: Sequence[float], n: Sequence[int],
 
 def interpolate(f: Array, X: Array, *, h: Sequence[float], kernel: str = "peskin4",
                 shift: Sequence[float] = (0.0, 0.0, 0.0), sigma: float = 1.0,
-                folds: Sequence[tuple[str, float] | None] = (None, None, None)) -> Array:
+                folds: Sequence[tuple[str, float] | None] = (None, None, None),
+                window: tuple[int, int] | None = None, n: Sequence[int] | None = None) -> Array:
     """Interpolate grid fields to markers: the adjoint of :func:`spread` (times h³).
 
     Parameters
@@ -198,8 +221,9 @@ def interpolate(f: Array, X: Array, *, h: Sequence[float], kernel: str = "peskin
         Grid field(s) on nodes (i + shift) ∘ h.
     X : (P, 3) array
         Marker positions [µm].
-    h, kernel, shift, sigma, folds
-        As in :func:`spread`.
+    h, kernel, shift, sigma, folds, window
+        As in :func:`spread`; with a window, f holds only the window's planes and the global
+        node counts ``n`` must be given. The result is then the window's partial sum.
 
     Returns
     -------
@@ -207,8 +231,11 @@ def interpolate(f: Array, X: Array, *, h: Sequence[float], kernel: str = "peskin
     """
     X = np.ascontiguousarray(X, dtype=np.float64)
     f = np.ascontiguousarray(f, dtype=np.float64)
-    n = f.shape[1:]
-    (ix, wx), (iy, wy), (iz, wz) = _weights(X, h, n, shift, kernel, sigma, folds)
+    if n is None:
+        if window is not None:
+            raise ValueError("interpolate: a window needs the global node counts n")
+        n = f.shape[1:]
+    (ix, wx), (iy, wy), (iz, wz) = _weights(X, h, n, shift, kernel, sigma, folds, window)
     out = np.zeros((X.shape[0], f.shape[0]))
     _interp_kernel(ix, wx, iy, wy, iz, wz, f, out)
     return out

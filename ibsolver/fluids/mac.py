@@ -1,0 +1,586 @@
+"""Staggered-grid (MAC) Stokes solver with PETSc Krylov methods, registered as ``"mac"``.
+
+Discretisation (GRID.md §4)
+---------------------------
+Cells (i, j, k), i in [0, n₁) …, spacing h = L/n per dimension. Unknowns: u on x-faces at
+(i h₁, (j+½) h₂, (k+½) h₃), v on y-faces, w on z-faces, p at cell centres. Torque density τ and
+angular velocity ω live on edges: x-edges at ((i+½)h₁, j h₂, k h₃), y-edges, z-edges. The system
+
+    [ A   G ] [u]   [g]        A = −μ L_h (7-point Laplacian per component)
+    [ Gᵀ  0 ] [p] = [0],       G p = ∇_h p (backward differences), Gᵀ = −D (D = ∇_h·)
+
+is symmetric. g = S G_markers + ½ Cᵀ S_e m_markers, where S spreads with an IB kernel at each
+component's own staggered location, S_e spreads onto edges and C is the discrete curl faces →
+edges (Cᵀ = curl edges → faces, so the torque forcing is discretely divergence-free). Velocities
+are interpolated with J = h³ Sᵀ and ω = ½ J_e C u. Every map is paired with its adjoint, so the
+grid mobility is symmetric (tested).
+
+Domains: periodic box (``walls=None``), or no-slip walls at z = 0 and z = L₃ (``walls="z"``).
+At the walls w = 0 on the boundary faces, tangential ghosts u_g = −u₀ (second order; GRID.md §5);
+IB kernels are folded back through the walls (odd for u, v, w, even for the edge torques/ω).
+
+Periodic null space: constant p and constant u, v, w (4 vectors); MatSetNullSpace and removal
+from the right-hand side (removing the mean force = a uniform pressure gradient balances the net
+force, as in the FFT solver) and from the solution (zero mean velocity and pressure). With walls
+only the constant pressure remains.
+
+Linear solver: built from the options database under the prefix (default ``mac_``). Defaults:
+FGMRES (rtol 1e−10) + fieldsplit Schur (full factorisation) with hypre BoomerAMG (one V-cycle) on
+the velocity block and the user Schur preconditioner Sp = −I/μ with Jacobi. The ``petsc`` setting
+(a dict, e.g. the case file's [fluid.mac.petsc]) is copied into the database under the prefix;
+options already in the database (the command line) win. ``linear_solver="fft"`` instead solves
+the periodic MAC system exactly by FFT diagonalisation (serial; the reference for the Krylov solve).
+
+Parallel: the grid is split into slabs of z-planes over the communicator's ranks (PETSc's row
+ownership equals the natural ordering then). Markers are replicated: each rank spreads onto its
+own planes (plus the one extra edge plane the torque curl needs), interpolates partial sums from
+its planes, and one Allreduce adds them; ω needs one ghost plane of u, v from the rank below.
+"""
+from __future__ import annotations
+
+import sys
+import time
+from dataclasses import dataclass, field
+from typing import Any, Mapping
+
+import numpy as np
+import scipy.sparse as sp
+
+from ibsolver.fluids import kernels as _k
+from ibsolver.fluids import spreading as _s
+from ibsolver.fluids.base import Array, FluidSolver, as_points, register
+from ibsolver.fluids.fft import as_triple, scalar_eps
+
+try:
+    import petsc4py
+    if "petsc4py.PETSc" not in sys.modules:
+        petsc4py.init(sys.argv)
+    from petsc4py import PETSc
+except ImportError as exc:  # registry's available() treats this backend as missing
+    raise ImportError(f"ibsolver.fluids.mac needs petsc4py: {exc}") from None
+
+__all__ = ["MACStokes", "MACOptions", "mac_fft_solve", "edge_curl", "face_curl_T",
+           "DEFAULT_PETSC_OPTIONS"]
+
+#: the default linear solver (GRID.md §4); every key can be overridden
+DEFAULT_PETSC_OPTIONS: dict[str, str] = {
+    "ksp_type": "fgmres",
+    "ksp_rtol": "1e-10",
+    "ksp_max_it": "500",
+    "pc_type": "fieldsplit",
+    "pc_fieldsplit_type": "schur",
+    "pc_fieldsplit_schur_fact_type": "full",
+    "pc_fieldsplit_schur_precondition": "user",
+    "fieldsplit_u_ksp_type": "preonly",
+    "fieldsplit_u_pc_type": "hypre",
+    "fieldsplit_p_ksp_type": "preonly",
+    "fieldsplit_p_pc_type": "jacobi",
+}
+
+# staggered locations (node offsets in cell units) of faces u, v, w and edges x, y, z
+FACE_SHIFT = ((0.0, 0.5, 0.5), (0.5, 0.0, 0.5), (0.5, 0.5, 0.0))
+EDGE_SHIFT = ((0.5, 0.0, 0.0), (0.0, 0.5, 0.0), (0.0, 0.0, 0.5))
+
+
+# --------------------------------------------------------------------------------------------
+# discrete operators on arrays (slabs): faces <-> edges
+# --------------------------------------------------------------------------------------------
+
+def edge_curl(u: Array, v: Array, w: Array, h, top_ghost: bool = False
+              ) -> tuple[Array, Array, Array]:
+    """Discrete curl C: faces → edges, on a slab padded with ghost z-planes.
+
+    Parameters
+    ----------
+    u, v, w : (n1, n2, m + 1 + t) arrays
+        Face values; z-plane 0 is the ghost plane below the slab, t = 1 (``top_ghost``) adds a
+        ghost plane above (walls: the top wall's edge plane needs it).
+    h : 3 floats
+        Grid spacing [µm].
+
+    Returns
+    -------
+    wx, wy : (n1, n2, m + t) arrays on x-/y-edges of the slab's planes (and the extra plane);
+    wz : (n1, n2, m) array on z-edges. Units of u / µm. Periodic in x and y.
+    """
+    hx, hy, hz = h
+    ox = (w[:, :, 1:] - np.roll(w, 1, axis=1)[:, :, 1:]) / hy - (v[:, :, 1:] - v[:, :, :-1]) / hz
+    oy = (u[:, :, 1:] - u[:, :, :-1]) / hz - (w[:, :, 1:] - np.roll(w, 1, axis=0)[:, :, 1:]) / hx
+    oz = (v[:, :, 1:] - np.roll(v, 1, axis=0)[:, :, 1:]) / hx \
+        - (u[:, :, 1:] - np.roll(u, 1, axis=1)[:, :, 1:]) / hy
+    return ox, oy, (oz[:, :, :-1] if top_ghost else oz)
+
+
+def face_curl_T(tx: Array, ty: Array, tz: Array, h, m: int,
+                wall_lo: bool = False, wall_hi: bool = False) -> tuple[Array, Array, Array]:
+    """Cᵀ: edges → faces, the exact transpose of :func:`edge_curl` (with the wall ghost rules).
+
+    Parameters
+    ----------
+    tx, ty : (n1, n2, m + 1) arrays
+        x-/y-edge values on the slab's planes and the plane above it.
+    tz : (n1, n2, m) array
+        z-edge values on the slab's planes.
+    m : int
+        Number of z-planes of the slab.
+    wall_lo, wall_hi : bool
+        The slab touches the bottom / top wall (ghost u₋₁ = −u₀, u_n = −u_{n−1}).
+
+    Returns
+    -------
+    gx, gy, gz : (n1, n2, m) face arrays (∇_h × τ; units of τ / µm). gz on a wall face is 0.
+    """
+    hx, hy, hz = h
+    gx = (np.roll(tz, -1, axis=1) - tz) / hy - (ty[:, :, 1:] - ty[:, :, :-1]) / hz
+    gy = (tx[:, :, 1:] - tx[:, :, :-1]) / hz - (np.roll(tz, -1, axis=0) - tz) / hx
+    gz = (np.roll(ty, -1, axis=0) - ty)[:, :, :m] / hx - (np.roll(tx, -1, axis=1) - tx)[:, :, :m] / hy
+    if wall_lo:
+        gx[:, :, 0] += ty[:, :, 0] / hz
+        gy[:, :, 0] -= tx[:, :, 0] / hz
+        gz[:, :, 0] = 0.0
+    if wall_hi:
+        gx[:, :, -1] -= ty[:, :, -1] / hz
+        gy[:, :, -1] += tx[:, :, -1] / hz
+    return gx, gy, gz
+
+
+def mac_fft_solve(g: Array, h, mu: float) -> tuple[Array, Array]:
+    """Exact solution of the periodic MAC system by FFT diagonalisation (GRID.md §4).
+
+    Parameters
+    ----------
+    g : (3, n1, n2, n3) array
+        Force density on u-, v-, w-faces [g µm⁻² s⁻²]; its mean is removed.
+    h : 3 floats
+        Grid spacing [µm].
+    mu : float
+        Viscosity [g µm⁻¹ s⁻¹].
+
+    Returns
+    -------
+    u : (3, n1, n2, n3) face velocities [µm/s], zero mean; p : (n1, n2, n3) pressure, zero mean.
+    """
+    n = g.shape[1:]
+    k = [2 * np.pi * np.fft.fftfreq(n[d]) for d in range(3)]           # k_d h_d
+    ks = np.meshgrid(*k, indexing="ij", sparse=True)
+    F = [(np.exp(1j * ks[d]) - 1.0) / h[d] for d in range(3)]          # forward difference
+    B = [(1.0 - np.exp(-1j * ks[d])) / h[d] for d in range(3)]         # backward difference
+    d2 = sum((2.0 / h[d] * np.sin(ks[d] / 2)) ** 2 for d in range(3))
+    gh = np.fft.fftn(g, axes=(1, 2, 3))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ph = np.where(d2 > 0, -(F[0] * gh[0] + F[1] * gh[1] + F[2] * gh[2]) / d2, 0.0)
+        uh = np.stack([np.where(d2 > 0, (gh[c] - B[c] * ph) / (mu * d2), 0.0) for c in range(3)])
+    return np.fft.ifftn(uh, axes=(1, 2, 3)).real, np.fft.ifftn(ph).real
+
+
+# --------------------------------------------------------------------------------------------
+# matrix assembly
+# --------------------------------------------------------------------------------------------
+
+def _assemble_rows(n, h, mu, z0, z1, walls):
+    """Local CSR rows (cells k in [z0, z1), 4 interleaved dofs u, v, w, p, natural ordering)."""
+    nx, ny, nz = n
+    hx, hy, hz = h
+    I, J, K = np.meshgrid(np.arange(nx), np.arange(ny), np.arange(z0, z1), indexing="ij")
+    I, J, K = (a.transpose(2, 1, 0).ravel() for a in (I, J, K))   # natural order: k, j, i
+    ncell = I.size
+
+    def gidx(c, i, j, k):
+        return (((np.mod(k, nz) * ny + np.mod(j, ny)) * nx + np.mod(i, nx)) * 4 + c)
+
+    rows, cols, vals = [], [], []
+
+    def add(r, cidx, v, mask=None):
+        v = np.broadcast_to(np.asarray(v, dtype=np.float64), r.shape)
+        if mask is not None:
+            r, cidx, v = r[mask], cidx[mask], v[mask]
+        rows.append(r)
+        cols.append(cidx)
+        vals.append(v)
+
+    local = np.arange(ncell)
+    hh = (hx, hy, hz)
+    diag0 = 2.0 * mu * (1 / hx**2 + 1 / hy**2 + 1 / hz**2)
+    for c in range(3):
+        r = local * 4 + c
+        e = [np.zeros(ncell, int) for _ in range(3)]
+        diag = np.full(ncell, diag0)
+        if walls and c == 2:
+            wall_row = K == 0
+        else:
+            wall_row = np.zeros(ncell, bool)
+        for d in range(3):
+            for s in (-1, 1):
+                off = [0, 0, 0]
+                off[d] = s
+                ni, nj, nk = I + off[0], J + off[1], K + off[2]
+                keep = ~wall_row
+                if walls and d == 2:
+                    if c < 2:   # cell-centred in z: ghost −u₀ beyond the wall
+                        out = (nk < 0) | (nk >= nz)
+                        diag = diag + np.where(out & keep, mu / hz**2, 0.0)
+                        keep = keep & ~out
+                    else:       # w: neighbours on the wall planes are Dirichlet zeros
+                        keep = keep & (nk > 0) & (nk < nz)
+                add(r, gidx(c, ni, nj, nk), -mu / hh[d] ** 2, keep)
+        add(r, r + z0 * nx * ny * 4, diag)
+        # gradient: (p[i] − p[i − e_c]) / h_c
+        off = [0, 0, 0]
+        off[c] = -1
+        keep = ~wall_row
+        add(r, gidx(3, I, J, K), 1.0 / hh[c], keep)
+        add(r, gidx(3, I + off[0], J + off[1], K + off[2]), -1.0 / hh[c], keep)
+    # pressure rows: −D u = −Σ_c (u_c[i + e_c] − u_c[i]) / h_c, and an explicit zero diagonal
+    r = local * 4 + 3
+    for c in range(3):
+        off = [0, 0, 0]
+        off[c] = 1
+        hi_k = K + off[2]
+        keep_hi = np.ones(ncell, bool)
+        keep_lo = np.ones(ncell, bool)
+        if walls and c == 2:
+            keep_hi = hi_k < nz
+            keep_lo = K > 0
+        add(r, gidx(c, I + off[0], J + off[1], hi_k), -1.0 / hh[c], keep_hi)
+        add(r, gidx(c, I, J, K), 1.0 / hh[c], keep_lo)
+    add(r, r + z0 * nx * ny * 4, 0.0)
+    R = np.concatenate(rows)
+    C = np.concatenate(cols)
+    V = np.concatenate(vals)
+    N = nx * ny * nz * 4
+    M = sp.coo_matrix((V, (R, C)), shape=(ncell * 4, N)).tocsr()
+    M.sum_duplicates()
+    M.sort_indices()
+    return M
+
+
+def _slabs(nz: int, size: int) -> list[tuple[int, int]]:
+    if size > nz:
+        raise ValueError(f"n: {size} ranks need at least {size} z-planes, got n3 = {nz}")
+    cuts = [nz * r // size for r in range(size + 1)]
+    return [(cuts[r], cuts[r + 1]) for r in range(size)]
+
+
+@dataclass(frozen=True)
+class MACOptions:
+    """Settings of the MAC solver (see :class:`MACStokes`)."""
+
+    box: tuple[float, float, float]
+    n: tuple[int, int, int]
+    kernel: str = "peskin4"
+    eps: float | None = None
+    sigma: float | None = None
+    walls: str | None = None
+    linear_solver: str = "krylov"
+    petsc: Mapping[str, Any] = field(default_factory=dict)
+    prefix: str = "mac_"
+
+    def __post_init__(self) -> None:
+        if self.kernel not in _k.IB_KERNELS:
+            raise ValueError(f"kernel: the MAC solver takes an IB kernel {_k.IB_KERNELS}, got "
+                             f"{self.kernel!r} (the blob cannot be sampled on a grid without "
+                             "aliasing; use the 'fft' solver for blob spreading)")
+        if self.walls not in (None, "z"):
+            raise ValueError(f"walls: expected None or 'z', got {self.walls!r}")
+        if self.linear_solver not in ("krylov", "fft"):
+            raise ValueError(f"linear_solver: expected 'krylov' or 'fft', got {self.linear_solver!r}")
+        if self.linear_solver == "fft" and self.walls is not None:
+            raise ValueError("linear_solver: 'fft' handles the periodic box only (walls=None)")
+        if not isinstance(self.petsc, Mapping):
+            raise ValueError(f"petsc: expected a mapping of PETSc options, got {self.petsc!r}")
+        if not self.prefix or not self.prefix.endswith("_"):
+            raise ValueError(f"prefix: expected a PETSc option prefix ending in '_', got "
+                             f"{self.prefix!r}")
+        w = _k.stencil_width(self.kernel, 1.0 if self.sigma is None else
+                             self.sigma / min(self.h))
+        if min(self.n) < w + 1:
+            raise ValueError(f"n: the {self.kernel} kernel needs at least {w + 1} cells per "
+                             f"dimension, got {self.n}")
+
+    @property
+    def h(self) -> tuple[float, float, float]:
+        """Grid spacing per dimension [µm]."""
+        return tuple(L / m for L, m in zip(self.box, self.n))
+
+
+def _to_comm(comm: Any):
+    if comm is None:
+        return PETSc.COMM_SELF
+    if isinstance(comm, PETSc.Comm):
+        return comm
+    return PETSc.Comm(comm)   # an mpi4py communicator
+
+
+@register("mac")
+class MACStokes(FluidSolver):
+    """Staggered-grid Stokes solver (PETSc), periodic or with no-slip walls in z.
+
+    Parameters
+    ----------
+    mu : float
+        Viscosity [g µm⁻¹ s⁻¹].
+    box : float or 3 floats
+        Box edges [µm]; with walls="z" the walls are the planes z = 0 and z = box[2].
+    n : int or 3 ints
+        Cells per dimension.
+    eps : float, optional
+        Blob width of the Stokeslet model [µm]; recorded only (IB kernels set the width).
+    kernel : {"peskin4", "bkp6", "gaussian"}
+    sigma : float, optional
+        Gaussian width [µm] (default one grid spacing).
+    walls : None or "z"
+    linear_solver : {"krylov", "fft"}
+        PETSc Krylov solve (default) or exact FFT diagonalisation (periodic, serial).
+    petsc : dict
+        PETSc options (without the prefix) copied into the options database.
+    prefix : str
+        Option prefix, default "mac_".
+    pc_shift : float
+        Periodic box only: the velocity block of the *preconditioning* matrix is shifted by
+        pc_shift · μ (2π/L_max)² so AMG sees a non-singular matrix (default 1e−3; measured:
+        0 stagnates at 1e−8 for anisotropic cells, 1e−3 gives 8 iterations to rtol 1e−12, 0.1
+        gives 10, 1 gives 20); the operator
+        itself is not changed.
+    comm : mpi4py or PETSc communicator, optional
+        Default: a single process (PETSc.COMM_SELF).
+    """
+
+    domain = "periodic"
+
+    def __init__(self, mu: float, box: Any, n: Any, eps: Any = None, kernel: str = "peskin4",
+                 sigma: float | None = None, walls: str | None = None,
+                 linear_solver: str = "krylov", petsc: Mapping[str, Any] | None = None,
+                 prefix: str = "mac_", pc_shift: float = 1e-3, comm: Any = None) -> None:
+        super().__init__(mu)
+        self.opts = MACOptions(box=as_triple("box", box, float), n=as_triple("n", n, int),
+                               kernel=str(kernel), eps=None if eps is None else scalar_eps(eps),
+                               sigma=None if sigma is None else float(sigma), walls=walls,
+                               linear_solver=str(linear_solver), petsc=dict(petsc or {}),
+                               prefix=str(prefix))
+        o = self.opts
+        self.domain = "periodic" if o.walls is None else "walls_z"
+        self._pc_shift = float(pc_shift)
+        if not (np.isfinite(self._pc_shift) and self._pc_shift >= 0):
+            raise ValueError(f"pc_shift: expected a non-negative number, got {pc_shift!r}")
+        self.comm = _to_comm(comm)
+        self._mpi = self.comm.tompi4py()
+        self.rank, self.size = self._mpi.Get_rank(), self._mpi.Get_size()
+        if o.linear_solver == "fft" and self.size > 1:
+            raise ValueError("linear_solver: 'fft' runs on one process only")
+        self._sig = 1.0 if o.sigma is None else o.sigma / min(o.h)
+        self.slabs = _slabs(o.n[2], self.size)
+        self.z0, self.z1 = self.slabs[self.rank]
+        self.m = self.z1 - self.z0
+        self.last_iterations = 0
+        self.last_residual = 0.0
+        self.timings: dict[str, float] = {}
+        self.ksp = None
+        if o.linear_solver == "krylov":
+            self._setup_petsc()
+
+    # ---------------------------------------------------------------- PETSc objects
+    def _setup_petsc(self) -> None:
+        o = self.opts
+        nx, ny, nz = o.n
+        t0 = time.perf_counter()
+        Mloc = _assemble_rows(o.n, o.h, self.mu, self.z0, self.z1, o.walls is not None)
+        nloc, N = Mloc.shape[0], nx * ny * nz * 4
+        self.A = PETSc.Mat().createAIJ(
+            size=((nloc, N), (nloc, N)),
+            csr=(Mloc.indptr.astype(PETSc.IntType), Mloc.indices.astype(PETSc.IntType),
+                 Mloc.data), comm=self.comm)
+        self.A.assemble()
+        rstart, rend = self.A.getOwnershipRange()
+        loc = np.arange(rstart, rend, dtype=PETSc.IntType)
+        self.is_u = PETSc.IS().createGeneral(loc[(loc % 4) < 3], comm=self.comm)
+        self.is_p = PETSc.IS().createGeneral(loc[(loc % 4) == 3], comm=self.comm)
+        # null space
+        vecs = []
+        comps = range(4) if o.walls is None else (3,)
+        for c in comps:
+            v = self.A.createVecLeft()
+            a = np.zeros(nloc)
+            a[c::4] = 1.0 / np.sqrt(nx * ny * nz)
+            v.setArray(a)
+            vecs.append(v)
+        self.nullspace = PETSc.NullSpace().create(constant=False, vectors=vecs, comm=self.comm)
+        self.A.setNullSpace(self.nullspace)
+        # Schur preconditioner −I/μ on the pressure block
+        npl = int((loc % 4 == 3).sum())
+        ps = self._mpi.exscan(npl) if self.size > 1 else 0
+        ps = 0 if ps is None else ps
+        self.Sp = PETSc.Mat().createAIJ(
+            size=((npl, None), (npl, None)),
+            csr=(np.arange(npl + 1, dtype=PETSc.IntType),
+                 np.arange(ps, ps + npl, dtype=PETSc.IntType), np.full(npl, -1.0 / self.mu)),
+            comm=self.comm)
+        self.Sp.assemble()
+        # options database: case-file dict, then defaults, never overriding what is there
+        db = PETSc.Options()
+        inserted = []
+        for src in (o.petsc, DEFAULT_PETSC_OPTIONS):
+            for key, val in src.items():
+                name = o.prefix + str(key).lstrip("-")
+                if db.hasName(name):
+                    continue
+                if isinstance(val, bool):
+                    val = "true" if val else "false"
+                db.setValue(name, "" if val is None else str(val))
+                inserted.append(name)
+        self.resolved_options = {k[len(o.prefix):]: db.getString(k, "") for k in inserted}
+        ksp = PETSc.KSP().create(comm=self.comm)
+        ksp.setOptionsPrefix(o.prefix)
+        # preconditioning matrix: A with a small shift σ on the velocity diagonal, so that
+        # AMG never sees the singular periodic Laplacian (its coarse solve of a singular
+        # system stagnates FGMRES at ~1e−8 for anisotropic cells); FGMRES still solves A.
+        self.P = self.A.duplicate(copy=True)
+        if o.walls is None:
+            shift = self._pc_shift * self.mu * min((2 * np.pi / L) ** 2 for L in o.box)
+            d = self.P.getDiagonal()
+            a = d.getArray()
+            a[(loc % 4) < 3] += shift
+            d.setArray(a)
+            self.P.setDiagonal(d)
+            d.destroy()
+        ksp.setOperators(self.A, self.P)
+        pc = ksp.getPC()
+        pc.setType("fieldsplit")
+        pc.setFieldSplitIS(("u", self.is_u), ("p", self.is_p))
+        ksp.setFromOptions()
+        if pc.getType() == "fieldsplit" and \
+                db.getString(o.prefix + "pc_fieldsplit_schur_precondition", "") == "user":
+            pc.setFieldSplitSchurPreType(PETSc.PC.SchurPreType.USER, self.Sp)
+        ksp.setUp()
+        for name in inserted:
+            db.delValue(name)
+        self.ksp = ksp
+        self.x, self.b = self.A.createVecs()
+        self.timings["setup"] = time.perf_counter() - t0
+
+    def _options(self) -> Mapping[str, Any]:
+        o = self.opts
+        d = {"box": o.box, "n": o.n, "kernel": o.kernel, "eps": o.eps, "sigma": o.sigma,
+             "walls": o.walls, "linear_solver": o.linear_solver, "ranks": self.size}
+        if self.ksp is not None:
+            d["petsc"] = dict(self.resolved_options)
+            d["ksp_type"] = self.ksp.getType()
+            d["pc_type"] = self.ksp.getPC().getType()
+        return d
+
+    def close(self) -> None:
+        if not self._closed and self.ksp is not None:
+            for obj in (self.ksp, self.A, self.P, self.Sp, self.nullspace, self.is_u, self.is_p, self.x,
+                        self.b):
+                obj.destroy()
+            self.ksp = None
+        super().close()
+
+    # ---------------------------------------------------------------- folds / windows
+    def _face_folds(self, c: int):
+        if self.opts.walls is None:
+            return (None, None, None)
+        return (None, None, ("node", -1.0) if c == 2 else ("cell", -1.0))
+
+    def _edge_folds(self, c: int):
+        if self.opts.walls is None:
+            return (None, None, None)
+        return (None, None, ("cell", 1.0) if c == 2 else ("edge", 1.0))
+
+    # ---------------------------------------------------------------- grid-level solve
+    def solve_grid(self, g: Array) -> Array:
+        """Solve the Stokes system for face forcing g (3, n1, n2, m) on this rank's slab and
+        return the face velocities (3, n1, n2, m) [µm/s]. The mean force is removed (periodic)."""
+        o = self.opts
+        if o.linear_solver == "fft":
+            u, _ = mac_fft_solve(g, o.h, self.mu)
+            self.last_iterations = 0
+            return u
+        nx, ny = o.n[0], o.n[1]
+        arr = np.zeros((self.m, ny, nx, 4))
+        for c in range(3):
+            arr[..., c] = g[c].transpose(2, 1, 0)
+        self.b.setArray(arr.ravel())
+        self.nullspace.remove(self.b)
+        self.x.set(0.0)
+        self.ksp.solve(self.b, self.x)
+        reason = self.ksp.getConvergedReason()
+        self.last_iterations = self.ksp.getIterationNumber()
+        self.last_residual = self.ksp.getResidualNorm()
+        if reason < 0:
+            raise RuntimeError(f"mac: KSP diverged (reason {reason}) after "
+                               f"{self.last_iterations} iterations")
+        self.nullspace.remove(self.x)
+        sol = self.x.getArray(readonly=True).reshape(self.m, ny, nx, 4)
+        return np.stack([sol[..., c].transpose(2, 1, 0) for c in range(3)])
+
+    def _ghost_below(self, u: Array) -> Array:
+        """The face plane just below this slab (3, n1, n2, 1): periodic neighbour or wall ghost."""
+        o = self.opts
+        top = np.ascontiguousarray(u[:, :, :, -1:])
+        if self.size == 1:
+            below = top.copy()
+        else:
+            below = np.empty_like(top)
+            self._mpi.Sendrecv(top, dest=(self.rank + 1) % self.size,
+                               recvbuf=below, source=(self.rank - 1) % self.size)
+        if o.walls is not None and self.z0 == 0:
+            below = np.stack([-u[0, :, :, :1], -u[1, :, :, :1], np.zeros_like(u[2, :, :, :1])])
+        return below
+
+    # ---------------------------------------------------------------- markers
+    def velocities_at(self, targets: Array, X: Array, G: Array, M: Array | None = None,
+                      *, _self_targets: bool = False) -> tuple[Array, Array]:
+        """Return (U, W), each (K, 3) [µm s⁻¹, s⁻¹], at targets (K, 3) from markers X (N, 3)
+        with forces G (N, 3) [g µm s⁻²] and torques M (N, 3) or None [g µm² s⁻²] on the fluid.
+        Markers and targets are the same on every rank; so are the results."""
+        X = as_points("X", X)
+        G = as_points("G", G, X.shape[0])
+        M = as_points("M", M, X.shape[0], allow_none=True)
+        T = as_points("targets", targets)
+        o = self.opts
+        h, n, ker, sig = o.h, o.n, o.kernel, self._sig
+        wall_lo = o.walls is not None and self.z0 == 0
+        wall_hi = o.walls is not None and self.z1 == n[2]
+        t0 = time.perf_counter()
+        g = np.zeros((3, n[0], n[1], self.m))
+        for c in range(3):
+            _s.spread(X, G[:, c:c + 1], h=h, n=n, kernel=ker, shift=FACE_SHIFT[c], sigma=sig,
+                      folds=self._face_folds(c), window=(self.z0, self.m), out=g[c:c + 1])
+        if M is not None:
+            tau = []
+            for c in range(3):
+                # x-/y-edges: the slab's planes and the plane z1 above it (periodic: wraps)
+                wins = [(self.z0, self.m)] + ([(self.z1, 1)] if c < 2 else [])
+                tau.append(np.concatenate([
+                    _s.spread(X, M[:, c:c + 1], h=h, n=n, kernel=ker, shift=EDGE_SHIFT[c],
+                              sigma=sig, folds=self._edge_folds(c), window=win)[0]
+                    for win in wins], axis=2))
+            gx, gy, gz = face_curl_T(*tau, h, self.m, wall_lo, wall_hi)
+            g[0] += 0.5 * gx
+            g[1] += 0.5 * gy
+            g[2] += 0.5 * gz
+        if o.walls is not None and self.z0 == 0:
+            g[2, :, :, 0] = 0.0
+        t1 = time.perf_counter()
+        u = self.solve_grid(g)
+        t2 = time.perf_counter()
+        # ω = ½ C u on the slab's edges (plus the top wall's edge plane)
+        below = self._ghost_below(u)
+        pad = [np.concatenate([below[c], u[c]], axis=2) for c in range(3)]
+        if wall_hi:
+            above = [-u[0, :, :, -1:], -u[1, :, :, -1:], np.zeros_like(u[2, :, :, -1:])]
+            pad = [np.concatenate([pad[c], above[c]], axis=2) for c in range(3)]
+        om = edge_curl(*pad, h, top_ghost=wall_hi)
+        out = np.zeros((T.shape[0], 6))
+        for c in range(3):
+            out[:, c] += _s.interpolate(u[c:c + 1], T, h=h, kernel=ker, shift=FACE_SHIFT[c],
+                                        sigma=sig, folds=self._face_folds(c),
+                                        window=(self.z0, self.m), n=n)[:, 0]
+            out[:, 3 + c] += 0.5 * _s.interpolate(
+                om[c][None], T, h=h, kernel=ker, shift=EDGE_SHIFT[c], sigma=sig,
+                folds=self._edge_folds(c), window=(self.z0, om[c].shape[2]), n=n)[:, 0]
+        if self.size > 1:
+            self._mpi.Allreduce(np.ascontiguousarray(out).copy(), out)
+        t3 = time.perf_counter()
+        self.timings.update(spread=t1 - t0, solve=t2 - t1, interpolate=t3 - t2)
+        return np.ascontiguousarray(out[:, :3]), np.ascontiguousarray(out[:, 3:])
