@@ -6,6 +6,7 @@ arguments; nothing is written).
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import importlib
 import json
 import platform
@@ -19,7 +20,7 @@ import ibsolver
 from ibsolver.casefile import CaseError, Field, check_table, read_case
 
 # case type -> module implementing load(data) -> cfg and run(cfg, out, log) -> summary
-CASE_TYPES = {"rigid-helix": "ibsolver.cases.rigid_helix"}
+CASE_TYPES = {"rigid-helix": "ibsolver.cases.rigid_helix", "swimmer": "ibsolver.cases.swimmer"}
 
 
 # ----------------------------------------------------------------------------------------- info
@@ -105,6 +106,17 @@ def cmd_info(args: argparse.Namespace) -> int:
 
 
 # ------------------------------------------------------------------------------------------ run
+def _jsonable(obj: Any) -> Any:
+    """json.dumps default: dataclasses as dicts, arrays and tuples as lists."""
+    if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
+        return {f.name: getattr(obj, f.name) for f in dataclasses.fields(obj)}
+    if hasattr(obj, "tolist"):
+        return obj.tolist()
+    if isinstance(obj, (set, frozenset)):
+        return sorted(obj)
+    return str(obj)
+
+
 CASE_FIELDS = {
     "type": Field(None, (str,), lambda v: None if v in CASE_TYPES else
                   f"unknown case type; known: {', '.join(CASE_TYPES)}"),
@@ -132,6 +144,15 @@ def cmd_run(args: argparse.Namespace) -> int:
     except CaseError as exc:
         print(f"ibsolver run: invalid case: {exc}", file=sys.stderr)
         return 2
+    if args.t_end is not None:
+        if "run" not in cfg or "t_end" not in cfg["run"]:
+            print(f"ibsolver run: --t-end: case type {cfg['case']['type']!r} has no duration",
+                  file=sys.stderr)
+            return 2
+        if not (args.t_end > 0 and args.t_end < float("inf")):
+            print(f"ibsolver run: --t-end {args.t_end}: must be positive and finite", file=sys.stderr)
+            return 2
+        cfg["run"]["t_end"] = args.t_end
     out = Path(args.out) if args.out else case_dir / "output"
     if out.exists() and any(out.iterdir()):
         if not args.overwrite:
@@ -150,7 +171,8 @@ def cmd_run(args: argparse.Namespace) -> int:
 
     (out / "case.toml").write_text(text, encoding="utf-8")
     (out / "resolved.json").write_text(json.dumps(
-        {"config": cfg, "ibsolver": ibsolver.__version__, "argv": sys.argv}, indent=2) + "\n")
+        {"config": cfg, "ibsolver": ibsolver.__version__, "argv": sys.argv}, indent=2,
+        default=_jsonable) + "\n")
     log(f"case {case_dir} (type {cfg['case']['type']}) -> {out}")
     t0 = time.perf_counter()
     try:
@@ -177,6 +199,7 @@ def build_parser() -> argparse.ArgumentParser:
     pr = sub.add_parser("run", help="run a case directory")
     pr.add_argument("case_dir", help="directory holding case.toml")
     pr.add_argument("--out", help="output directory (default CASE_DIR/output)")
+    pr.add_argument("--t-end", type=float, help="simulated time [s] (overrides [run] t_end)")
     pr.add_argument("--overwrite", action="store_true", help="replace an existing run in the output directory")
     pr.set_defaults(func=cmd_run)
     return p
