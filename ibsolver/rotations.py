@@ -18,8 +18,32 @@ Array = NDArray[np.float64]
 
 __all__ = [
     "skew", "rodrigues", "rotate_frames", "quat_from_matrix", "matrix_from_quat",
-    "sqrt_rotation", "rotation_vector", "orthonormalize",
+    "sqrt_rotation", "rotation_vector", "orthonormalize", "cross", "rodrigues1",
 ]
+
+
+def cross(a: Array, b: Array) -> Array:
+    """a x b for (..., 3) arrays; cheaper than np.cross on the small arrays used per step."""
+    return np.stack([a[..., 1] * b[..., 2] - a[..., 2] * b[..., 1],
+                     a[..., 2] * b[..., 0] - a[..., 0] * b[..., 2],
+                     a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]], axis=-1)
+
+
+def rodrigues1(theta: Array) -> Array:
+    """rodrigues() for one rotation vector (3,) -> (3, 3), with scalar arithmetic (fast path)."""
+    x, y, z = float(theta[0]), float(theta[1]), float(theta[2])
+    a2 = x * x + y * y + z * z
+    if a2 < 1e-8:
+        c1 = 1.0 - a2 / 6.0 + a2 * a2 / 120.0
+        c2 = 0.5 - a2 / 24.0 + a2 * a2 / 720.0
+    else:
+        a = a2 ** 0.5
+        c1 = np.sin(a) / a
+        c2 = (1.0 - np.cos(a)) / a2
+    return np.array([
+        [1.0 - c2 * (y * y + z * z), -c1 * z + c2 * x * y, c1 * y + c2 * x * z],
+        [c1 * z + c2 * x * y, 1.0 - c2 * (x * x + z * z), -c1 * x + c2 * y * z],
+        [-c1 * y + c2 * x * z, c1 * x + c2 * y * z, 1.0 - c2 * (x * x + y * y)]])
 
 
 def skew(v: Array) -> Array:

@@ -20,7 +20,7 @@ from typing import Callable
 import numpy as np
 from numpy.typing import NDArray
 
-from ibsolver.rotations import rodrigues
+from ibsolver.rotations import rodrigues1
 
 Array = NDArray[np.float64]
 Load = Callable[[Array, Array], tuple[Array, Array]]
@@ -51,7 +51,10 @@ def balance_residual(C: Array, R: Array, sumX: Array, S: Array, n_b: int, alpha:
     Uses sum_i Z_i = 0, so sum F^B = alpha (sum X - n_B C) and
     sum (R Z_i) x F^B_i = alpha sum (R Z_i) x X_i (the C and R Z parts drop out exactly).
     """
-    return np.concatenate([f_ext + alpha * (sumX - n_b * C), n_ext + alpha * _levi(R, S)])
+    r = np.empty(6)
+    r[:3] = f_ext + alpha * (sumX - n_b * C)
+    r[3:] = n_ext + alpha * _levi(R, S)
+    return r
 
 
 @dataclass(frozen=True)
@@ -94,7 +97,7 @@ def solve_rigid(XB: Array, Z: Array, alpha: float, load: Load, C0: Array, R0: Ar
         P = R @ S
         J = alpha * (P - np.trace(P) * np.eye(3))
         dth = -np.linalg.solve(J, r[3:])
-        R = rodrigues(dth) @ R
+        R = rodrigues1(dth) @ R
     else:
         raise RuntimeError(f"solve_rigid: no convergence in {max_iter} iterations "
                            f"(residual {res:.3e}, scale {scale:.3e})")

@@ -23,6 +23,8 @@ import numpy as np
 from numba import njit
 from numpy.typing import NDArray
 
+from ibsolver.rotations import cross
+
 Array = NDArray[np.float64]
 
 __all__ = ["attachment", "RepulsionParams", "repulsion_forces"]
@@ -32,7 +34,7 @@ def attachment(X0: Array, D3_0: Array, YF: Array, E: Array, beta: float,
                gamma: float) -> tuple[Array, Array]:
     """(f_hat, n_hat), each (3,) or (n_F, 3): the attachment force [g um s^-2] and torque
     [g um^2 s^-2] applied to the rod's first point; the body gets minus both."""
-    return beta * (YF - X0), gamma * np.cross(D3_0, E)
+    return beta * (YF - X0), gamma * cross(D3_0, E)
 
 
 @dataclass(frozen=True)
@@ -55,60 +57,52 @@ class RepulsionParams:
             raise ValueError(f"n_exclude/body_skip: must be >= 0, got {self.n_exclude}, {self.body_skip}")
 
 
-@njit(cache=True)
-def _pair(xa, xb, C, D, fa, fb):
-    dx = xa[0] - xb[0]
-    dy = xa[1] - xb[1]
-    dz = xa[2] - xb[2]
+@njit(cache=True, inline="always")
+def _pair(P, a, Q, b, C, D, FP, FQ):
+    dx = P[a, 0] - Q[b, 0]
+    dy = P[a, 1] - Q[b, 1]
+    dz = P[a, 2] - Q[b, 2]
     d2 = dx * dx + dy * dy + dz * dz
     if d2 >= D * D or d2 == 0.0:
         return
     d = np.sqrt(d2)
     s = C * (1.0 - d / D) / d
-    fa[0] += s * dx
-    fa[1] += s * dy
-    fa[2] += s * dz
-    fb[0] -= s * dx
-    fb[1] -= s * dy
-    fb[2] -= s * dz
+    FP[a, 0] += s * dx
+    FP[a, 1] += s * dy
+    FP[a, 2] += s * dz
+    FQ[b, 0] -= s * dx
+    FQ[b, 1] -= s * dy
+    FQ[b, 2] -= s * dz
 
 
 @njit(cache=True)
 def _repulsion_kernel(XF, n_points, XB, C, D, n_exclude, body_skip, body_center, body_axis,
                       body_half, body_radius, GF, GB):
-    nF = XF.shape[0] // n_points
     nf = XF.shape[0]
-    # flagellum-flagellum
+    # flagellum-flagellum (pairs within one flagellum closer than n_exclude along it skipped)
     for a in range(nf):
         fa = a // n_points
-        ia = a - fa * n_points
         for b in range(a + 1, nf):
-            fb_ = b // n_points
-            if fa == fb_ and b - a <= n_exclude:
+            if b // n_points == fa and b - a <= n_exclude:
                 continue
-            _pair(XF[a], XF[b], C, D, GF[a], GF[b])
+            _pair(XF, a, XF, b, C, D, GF, GF)
     # flagellum-body, with a cheap capsule-distance cut
     nb = XB.shape[0]
     for a in range(nf):
-        ia = a % n_points
-        if ia <= body_skip:
+        if a % n_points <= body_skip:
             continue
         px = XF[a, 0] - body_center[0]
         py = XF[a, 1] - body_center[1]
         pz = XF[a, 2] - body_center[2]
         t = px * body_axis[0] + py * body_axis[1] + pz * body_axis[2]
-        if t > body_half:
-            t = body_half
-        elif t < -body_half:
-            t = -body_half
+        t = min(max(t, -body_half), body_half)
         qx = px - t * body_axis[0]
         qy = py - t * body_axis[1]
         qz = pz - t * body_axis[2]
-        if np.sqrt(qx * qx + qy * qy + qz * qz) > body_radius + 2.0 * D:
+        if qx * qx + qy * qy + qz * qz > (body_radius + 2.0 * D) ** 2:
             continue
         for i in range(nb):
-            _pair(XF[a], XB[i], C, D, GF[a], GB[i])
-    return nF
+            _pair(XF, a, XB, i, C, D, GF, GB)
 
 
 def repulsion_forces(XF: Array, n_points: int, XB: Array, params: RepulsionParams, *,

@@ -104,9 +104,9 @@ class TorqueSchedule:
             raise ValueError(f"motor schedule {kind!r}: {exc}") from None
 
 
-def motor_torque_on_rod(tau: float, E: Array) -> Array:
+def motor_torque_on_rod(tau: float | Array, E: Array) -> Array:
     """Torque (3,) [g um^2 s^-2] the motor applies to the rod's first point: -tau E.
 
-    The body receives the opposite torque, +tau E.
+    Broadcasts (tau (n_F, 1), E (n_F, 3) -> (n_F, 3)). The body receives the opposite, +tau E.
     """
-    return -float(tau) * np.asarray(E, dtype=np.float64)
+    return -np.asarray(tau, dtype=np.float64) * np.asarray(E, dtype=np.float64)

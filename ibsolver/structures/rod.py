@@ -20,6 +20,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 from numpy.typing import NDArray
 
 from ibsolver.rotations import rotate_frames, sqrt_rotation
@@ -145,7 +146,9 @@ def forces_and_torques(X: Array, D: Array, params: RodParams, *,
     """Return (g, m), each (M, 3), the force and torque the rod exerts on the fluid at each point.
 
     g_j = F_{j+1/2} - F_{j-1/2};  m_j = N_{j+1/2} - N_{j-1/2} + (1/2)[(X_{j+1}-X_j) x F_{j+1/2}
-    + (X_j - X_{j-1}) x F_{j-1/2}], with F and N zero beyond the distal end and F_{-1/2} = 0.
+    + (X_j - X_{j-1}) x F_{j-1/2}], with F and N zero beyond the distal end and F_{-1/2} = 0
+    (MODEL.md section 2). Computed by one numba kernel; :func:`internal_stresses` is the numpy
+    form of the same formulas (the tests compare them).
 
     Parameters
     ----------
@@ -153,20 +156,118 @@ def forces_and_torques(X: Array, D: Array, params: RodParams, *,
         N_{-1/2}, the internal moment at the ghost half point below point 0 [g um^2 s^-2]; point 0
         then exerts -N_{-1/2} on the fluid. None means a free proximal end.
     """
-    F, N = internal_stresses(X, D, params)
+    X = np.ascontiguousarray(X, dtype=np.float64)
+    D = np.ascontiguousarray(D, dtype=np.float64)
     M = X.shape[0]
     g = np.zeros((M, 3))
     m = np.zeros((M, 3))
-    g[:-1] += F
-    g[1:] -= F
-    m[:-1] += N
-    m[1:] -= N
-    tq = 0.5 * np.cross(X[1:] - X[:-1], F)
-    m[:-1] += tq
-    m[1:] += tq
+    _forces_kernel(X=X, D=D, a=params.bend_twist, b=params.shear_stretch, kappa=params.intrinsic,
+                   ds=float(params.ds), g=g, m=m)
     if base_moment is not None:
         m[0] -= np.asarray(base_moment, dtype=np.float64)
     return g, m
+
+
+@njit(cache=True)
+def _forces_kernel(X, D, a, b, kappa, ds, g, m):
+    """Fill g, m (M, 3) in place (zeroed by the caller). Private: only forces_and_torques calls it."""
+    M = X.shape[0]
+    A = np.empty((3, 3))
+    Rh = np.empty((3, 3))
+    Dh = np.empty((3, 3))
+    F = np.empty(3)
+    N = np.empty(3)
+    for j in range(M - 1):
+        # A = D_{j+1}^T D_j : rotation taking triad j to triad j+1
+        for i in range(3):
+            for l in range(3):
+                acc = 0.0
+                for k in range(3):
+                    acc += D[j + 1, k, i] * D[j, k, l]
+                A[i, l] = acc
+        # quaternion of A (Shepperd), then half-angle (1 + q)/|1 + q|
+        tr = A[0, 0] + A[1, 1] + A[2, 2]
+        if tr >= A[0, 0] and tr >= A[1, 1] and tr >= A[2, 2]:
+            sq = 2.0 * np.sqrt(1.0 + tr)
+            qw = 0.25 * sq
+            qx = (A[2, 1] - A[1, 2]) / sq
+            qy = (A[0, 2] - A[2, 0]) / sq
+            qz = (A[1, 0] - A[0, 1]) / sq
+        elif A[0, 0] >= A[1, 1] and A[0, 0] >= A[2, 2]:
+            sq = 2.0 * np.sqrt(1.0 + A[0, 0] - A[1, 1] - A[2, 2])
+            qw = (A[2, 1] - A[1, 2]) / sq
+            qx = 0.25 * sq
+            qy = (A[0, 1] + A[1, 0]) / sq
+            qz = (A[0, 2] + A[2, 0]) / sq
+        elif A[1, 1] >= A[2, 2]:
+            sq = 2.0 * np.sqrt(1.0 + A[1, 1] - A[0, 0] - A[2, 2])
+            qw = (A[0, 2] - A[2, 0]) / sq
+            qx = (A[0, 1] + A[1, 0]) / sq
+            qy = 0.25 * sq
+            qz = (A[1, 2] + A[2, 1]) / sq
+        else:
+            sq = 2.0 * np.sqrt(1.0 + A[2, 2] - A[0, 0] - A[1, 1])
+            qw = (A[1, 0] - A[0, 1]) / sq
+            qx = (A[0, 2] + A[2, 0]) / sq
+            qy = (A[1, 2] + A[2, 1]) / sq
+            qz = 0.25 * sq
+        if qw < 0.0:
+            qw, qx, qy, qz = -qw, -qx, -qy, -qz
+        qw += 1.0
+        nq = np.sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
+        qw /= nq
+        qx /= nq
+        qy /= nq
+        qz /= nq
+        Rh[0, 0] = 1 - 2 * (qy * qy + qz * qz)
+        Rh[0, 1] = 2 * (qx * qy - qz * qw)
+        Rh[0, 2] = 2 * (qx * qz + qy * qw)
+        Rh[1, 0] = 2 * (qx * qy + qz * qw)
+        Rh[1, 1] = 1 - 2 * (qx * qx + qz * qz)
+        Rh[1, 2] = 2 * (qy * qz - qx * qw)
+        Rh[2, 0] = 2 * (qx * qz - qy * qw)
+        Rh[2, 1] = 2 * (qy * qz + qx * qw)
+        Rh[2, 2] = 1 - 2 * (qx * qx + qy * qy)
+        for i in range(3):
+            for k in range(3):
+                Dh[i, k] = Rh[k, 0] * D[j, i, 0] + Rh[k, 1] * D[j, i, 1] + Rh[k, 2] * D[j, i, 2]
+        dx0 = (X[j + 1, 0] - X[j, 0]) / ds
+        dx1 = (X[j + 1, 1] - X[j, 1]) / ds
+        dx2 = (X[j + 1, 2] - X[j, 2]) / ds
+        # strains
+        o0 = 0.0
+        o1 = 0.0
+        o2 = 0.0
+        for k in range(3):
+            o0 += (D[j + 1, 1, k] - D[j, 1, k]) * Dh[2, k]
+            o1 += (D[j + 1, 2, k] - D[j, 2, k]) * Dh[0, k]
+            o2 += (D[j + 1, 0, k] - D[j, 0, k]) * Dh[1, k]
+        cN0 = a[j, 0] * (o0 / ds - kappa[j, 0])
+        cN1 = a[j, 1] * (o1 / ds - kappa[j, 1])
+        cN2 = a[j, 2] * (o2 / ds - kappa[j, 2])
+        cF0 = b[j, 0] * (Dh[0, 0] * dx0 + Dh[0, 1] * dx1 + Dh[0, 2] * dx2)
+        cF1 = b[j, 1] * (Dh[1, 0] * dx0 + Dh[1, 1] * dx1 + Dh[1, 2] * dx2)
+        cF2 = b[j, 2] * (Dh[2, 0] * dx0 + Dh[2, 1] * dx1 + Dh[2, 2] * dx2 - 1.0)
+        for k in range(3):
+            F[k] = cF0 * Dh[0, k] + cF1 * Dh[1, k] + cF2 * Dh[2, k]
+            N[k] = cN0 * Dh[0, k] + cN1 * Dh[1, k] + cN2 * Dh[2, k]
+        ex = X[j + 1, 0] - X[j, 0]
+        ey = X[j + 1, 1] - X[j, 1]
+        ez = X[j + 1, 2] - X[j, 2]
+        t0 = 0.5 * (ey * F[2] - ez * F[1])
+        t1 = 0.5 * (ez * F[0] - ex * F[2])
+        t2 = 0.5 * (ex * F[1] - ey * F[0])
+        for k in range(3):
+            g[j, k] += F[k]
+            g[j + 1, k] -= F[k]
+            m[j, k] += N[k]
+            m[j + 1, k] -= N[k]
+        m[j, 0] += t0
+        m[j, 1] += t1
+        m[j, 2] += t2
+        m[j + 1, 0] += t0
+        m[j + 1, 1] += t1
+        m[j + 1, 2] += t2
 
 
 def elastic_energy(X: Array, D: Array, params: RodParams) -> RodEnergy:

@@ -25,6 +25,7 @@ from numpy.typing import NDArray
 
 from ibsolver import geometry
 from ibsolver.params import SwimmerParams
+from ibsolver.rotations import cross
 from ibsolver.structures import body, contact, motor, rod
 
 Array = NDArray[np.float64]
@@ -169,14 +170,13 @@ def forces_on_fluid(model: SwimmerModel, X: Array, D: Array, t: float, C_guess: 
         YF = C + model.ZF @ R.T
         E = model.E_ref @ R.T
         f_hat, n_hat = contact.attachment(X0, D3, YF, E, beta, gamma)
-        t_motor = np.array([motor.motor_torque_on_rod(tau[n], E[n]) for n in range(len(tau))])
-        t_motor = t_motor.reshape(-1, 3)
+        t_motor = motor.motor_torque_on_rod(tau[:, None], E)
         return YF, f_hat, n_hat, t_motor
 
     def load(C: Array, R: Array):
         YF, f_hat, n_hat, t_motor = rod_side(C, R)
         f_b = -f_hat.sum(axis=0)
-        n_b = (np.cross(YF - C, -f_hat) - n_hat - t_motor).sum(axis=0)
+        n_b = (cross(YF - C, -f_hat) - n_hat - t_motor).sum(axis=0)
         return f_b, n_b
 
     C, R, info = body.solve_rigid(XB, model.Z, p.body.alpha, load, C_guess, R_guess)
