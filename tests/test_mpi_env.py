@@ -51,3 +51,34 @@ def test_mpirun_two_ranks_petsc_hypre_solve():
     assert "size=2" in line and "sum=499500.0" in line and "owned=[500, 500]" in line, line
     err = float(line.split("err=")[1].split()[0])
     assert err < 1e-9, line
+
+
+STOKESLET = r"""
+import numpy as np
+from mpi4py import MPI
+from ibsolver.fluids import make_solver
+rng = np.random.default_rng(5)
+X = rng.uniform(-2, 2, (301, 3)); G = rng.normal(size=(301, 3)); M = rng.normal(size=(301, 3))
+eps = rng.uniform(0.05, 0.2, 301); T = rng.uniform(-3, 3, (57, 3))
+par = make_solver("stokeslet", mu=1e-6, eps=eps, comm=MPI.COMM_WORLD)
+ser = make_solver("stokeslet", mu=1e-6, eps=eps)
+U, W = par.velocities(X, G, M); U0, W0 = ser.velocities(X, G, M)
+Ut, Wt = par.velocities_at(T, X, G, M); Ut0, Wt0 = ser.velocities_at(T, X, G, M)
+err = max(np.abs(U - U0).max() / np.abs(U0).max(), np.abs(W - W0).max() / np.abs(W0).max(),
+          np.abs(Ut - Ut0).max() / np.abs(Ut0).max(), np.abs(Wt - Wt0).max() / np.abs(Wt0).max())
+err = MPI.COMM_WORLD.allreduce(err, op=MPI.MAX)
+if MPI.COMM_WORLD.rank == 0:
+    print(f"size={MPI.COMM_WORLD.size} err={err:.3e}")
+"""
+
+
+@pytest.mark.skipif(shutil.which("mpirun") is None, reason="mpirun not found")
+def test_stokeslet_sum_split_over_two_ranks_matches_serial():
+    env = dict(os.environ, OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1",
+               OMPI_MCA_rmaps_base_oversubscribe="1", OMP_NUM_THREADS="1", NUMBA_NUM_THREADS="1")
+    p = subprocess.run(["mpirun", "-n", "2", sys.executable, "-c", STOKESLET], capture_output=True,
+                       text=True, env=env, timeout=300)
+    assert p.returncode == 0, p.stderr[-2000:]
+    line = [l for l in p.stdout.splitlines() if l.startswith("size=")][0]
+    assert "size=2" in line, line
+    assert float(line.split("err=")[1]) < 1e-13, line

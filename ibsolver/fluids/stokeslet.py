@@ -224,16 +224,26 @@ def mobility_matrix(X: Array, eps: Any, mu: float, *, rotlets: bool = True) -> A
     return blocks
 
 
+def _split(n: int, size: int, rank: int) -> tuple[int, int]:
+    """Contiguous block [a, b) of n items owned by ``rank`` of ``size``."""
+    q, r = divmod(n, size)
+    a = rank * q + min(rank, r)
+    return a, a + q + (1 if rank < r else 0)
+
+
 @register("stokeslet")
 class StokesletSolver(FluidSolver):
     """Free-space regularized Stokeslet/rotlet sums (the reference backend).
 
-    Settings: ``mu`` [g µm⁻¹ s⁻¹], ``eps`` (float or per-marker (N,) array [µm]).
+    Settings: ``mu`` [g µm⁻¹ s⁻¹], ``eps`` (float or per-marker (N,) array [µm]), ``comm``
+    (an mpi4py communicator, default none: one process). With a communicator of several ranks
+    every rank holds all markers, evaluates a contiguous block of the targets and the blocks
+    are all-gathered, so every rank returns the full (U, W).
     """
 
     domain = "free"
 
-    def __init__(self, *, mu: float, eps: Any) -> None:
+    def __init__(self, *, mu: float, eps: Any, comm: Any = None) -> None:
         super().__init__(mu)
         e = np.asarray(eps, dtype=np.float64)
         if e.ndim > 1:
@@ -241,14 +251,43 @@ class StokesletSolver(FluidSolver):
         if not np.all(np.isfinite(e)) or np.any(e <= 0.0):
             raise ValueError("eps: blob widths must be positive and finite")
         self.eps = e if e.ndim == 1 else float(e)
+        self.comm = comm if (comm is not None and comm.Get_size() > 1) else None
 
     def velocities_at(self, targets: Array, X: Array, G: Array, M: Array | None = None,
                       *, _self_targets: bool = False) -> tuple[Array, Array]:
-        if _self_targets:
-            return velocities(X, G, M, self.eps, self.mu)
-        return velocities_at(targets, X, G, M, self.eps, self.mu)
+        if self.comm is None:
+            if _self_targets:
+                return velocities(X, G, M, self.eps, self.mu)
+            return velocities_at(targets, X, G, M, self.eps, self.mu)
+        return self._distributed(targets, X, G, M, _self_targets)
+
+    def _distributed(self, targets: Array, X: Array, G: Array, M: Array | None,
+                     self_targets: bool) -> tuple[Array, Array]:
+        X = as_points("X", X)
+        n = X.shape[0]
+        G = as_points("G", G, n)
+        M = as_points("M", M, n, allow_none=True)
+        targets = X if self_targets else as_points("targets", targets)
+        K = targets.shape[0]
+        size, rank = self.comm.Get_size(), self.comm.Get_rank()
+        a, b = _split(K, size, rank)
+        if self_targets:
+            e2h = 0.5 * _eps_array(self.eps, n) ** 2
+            ta, sb = e2h[a:b], e2h
+        else:
+            ta, sb = np.zeros(b - a), _eps_array(self.eps, n) ** 2
+        Ul, Wl = _evaluate(targets[a:b], ta, X, sb, G, M, self.mu)
+        counts = [3 * (_split(K, size, r)[1] - _split(K, size, r)[0]) for r in range(size)]
+        U = np.empty((K, 3))
+        W = np.empty((K, 3))
+        from mpi4py import MPI
+        self.comm.Allgatherv(Ul, [U, (counts, None), MPI.DOUBLE])
+        self.comm.Allgatherv(Wl, [W, (counts, None), MPI.DOUBLE])
+        return U, W
 
     def _options(self) -> Mapping[str, Any]:
         e = self.eps
-        return {"eps": e if isinstance(e, float) else
-                {"per_marker": True, "min": float(np.min(e)), "max": float(np.max(e))}}
+        opts: dict[str, Any] = {"eps": e if isinstance(e, float) else
+                                {"per_marker": True, "min": float(np.min(e)), "max": float(np.max(e))}}
+        opts["ranks"] = 1 if self.comm is None else self.comm.Get_size()
+        return opts
