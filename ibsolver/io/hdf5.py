@@ -1,0 +1,521 @@
+"""Trajectory and flow-field output: one self-describing HDF5 file per run.
+
+File layout (format ``ibsolver-run`` version 1; see docs/output-format.md)::
+
+    /                      attrs: format, format_version, layout (n_body, n_flagella, n_points,
+                           n_tracers), units, provenance (config, case_text, versions, ...)
+    /scales/time           (T,)  float64 [s]    simulated time      } dimension scales
+    /scales/step           (T,)  int64          step number         } attached to axis 0 of
+    /scales/wall_time      (T,)  float64 [s]    wall clock of run   } every series
+    /static/Z, faces, ZF, E_ref, eps            fixed arrays (body reference markers, ...)
+    /frames/<key>          (T, ...)             per-frame arrays (schema.FRAME_SERIES)
+    /diagnostics/<name>    (T,)  float64        per-frame scalars
+    /fields/<name>/values  (T_f, nz, ny, nx[, c])  grid field, XDMF (z, y, x) order
+    /fields/<name>/time, step, wall_time        its own dimension scales
+
+Crash safety: datasets grow along axis 0 in chunks; float datasets are filled with NaN and
+``step`` with -1, so a frame cut by a kill shows up as NaN/-1 and :class:`RunReader` drops it;
+the file is flushed after every frame (``fsync=True`` also forces it to disk). Non-finite
+values are refused on input, so NaN in the file always means "not written".
+"""
+from __future__ import annotations
+
+import datetime as _dt
+import json
+import os
+import time as _time
+from pathlib import Path
+from typing import Any, Mapping
+
+import h5py
+import numpy as np
+
+from ibsolver.io.mesh import surface_triangles
+from ibsolver.io.schema import (FORMAT_NAME, FORMAT_VERSION, FRAME_SERIES, STATIC_ARRAYS,
+                                SeriesSpec, check_name, encode_attrs, normalize_layout,
+                                resolve_shape)
+
+__all__ = ["TrajectoryWriter", "frame_from_state", "valid_length"]
+
+_SCALES = {"time": (np.float64, np.nan, "s", "simulated time"),
+           "step": (np.int64, -1, "1", "time-step number"),
+           "wall_time": (np.float64, np.nan, "s", "wall-clock seconds since the run started")}
+
+
+def frame_from_state(X: np.ndarray, D: np.ndarray, C: np.ndarray, R: np.ndarray,
+                     layout: Any, **extra: np.ndarray) -> dict[str, np.ndarray]:
+    """Split the simulation state into a frame dict for :meth:`TrajectoryWriter.append`.
+
+    X (N, 3) [um] all markers in layout order; D (n_F, M, 3, 3) triads (rows = directors);
+    C (3,) [um]; R (3, 3). ``extra``: further frame keys (motor_angle, tracers, ...).
+    """
+    lay = normalize_layout(layout)
+    nb, nf, m = lay["n_body"], lay["n_flagella"], lay["n_points"]
+    X = np.asarray(X, dtype=np.float64)
+    if X.shape != (nb + nf * m, 3):
+        raise ValueError(f"X: expected shape ({nb + nf * m}, 3) for layout {lay}, got {X.shape}")
+    frame = {"C": C, "R": R, "X_body": X[:nb], "X_flagella": X[nb:].reshape(nf, m, 3),
+             "D_flagella": D}
+    frame.update(extra)
+    return frame
+
+
+def valid_length(f: h5py.File) -> int:
+    """Number of complete frames in an open run file: the common length of all per-frame
+    datasets, less trailing frames with a NaN (float) or -1 (step): those were cut by a kill."""
+    dsets = [f["scales"][k] for k in _SCALES if k in f.get("scales", {})]
+    for g in ("frames", "diagnostics"):
+        if g in f:
+            dsets += list(f[g].values())
+    if not dsets:
+        return 0
+    n = min(d.shape[0] for d in dsets)
+    while n > 0:
+        row_ok = all(np.all(d[n - 1] >= 0) if d.dtype.kind == "i" else np.all(np.isfinite(d[n - 1]))
+                     for d in dsets)
+        if row_ok:
+            break
+        n -= 1
+    return n
+
+
+def _finite(kind: str, name: str, a: np.ndarray) -> None:
+    bad = ~np.isfinite(a)
+    if bad.any():
+        idx = tuple(int(i) for i in np.argwhere(bad)[0]) if a.ndim else ()
+        raise ValueError(f"{kind} {name!r}: non-finite value {a[idx] if idx else a} at index "
+                         f"{idx} ({int(bad.sum())} of {a.size} entries)")
+
+
+def _as_array(kind: str, name: str, value: Any, shape: tuple) -> np.ndarray:
+    try:
+        a = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"{kind} {name!r}: not a real array ({exc})") from None
+    if a.shape != shape:
+        raise ValueError(f"{kind} {name!r}: expected shape {shape}, got {a.shape}")
+    _finite(kind, name, a)
+    return a
+
+
+class TrajectoryWriter:
+    """Append frames of a run to an HDF5 file (layout in the module docstring).
+
+    Parameters
+    ----------
+    path : str or Path
+        The .h5 file.
+    layout : mapping or object
+        n_body, n_flagella, n_points and optionally n_tracers (e.g. ``swimmer.Layout``).
+    attrs : mapping, optional
+        Provenance stored as root attributes (see :func:`ibsolver.io.provenance`); values that
+        are not str/number become JSON (``config`` -> ``config.json``).
+    static : mapping, optional
+        Fixed arrays: ``Z`` (n_B, 3) [um] body reference markers (``faces`` is computed from it
+        unless given), ``ZF``, ``E_ref`` (n_F, 3), ``eps`` (N,).
+    mode : {'w-', 'w', 'a'}
+        'w-' create, refuse an existing file (default); 'w' overwrite; 'a' append to an
+        existing run (trailing incomplete frames are dropped; use :meth:`open_for_resume` to
+        cut back to a checkpoint).
+    extra_series : mapping name -> (shape, units), optional
+        More per-frame arrays beyond schema.FRAME_SERIES; shape may use layout symbols.
+    diagnostic_units : mapping name -> units, optional
+        Units of the scalar diagnostics (default "1").
+    chunk_bytes : int
+        Target chunk size along time (default 64 KiB).
+    fsync : bool
+        os.fsync after every frame (survives power loss, not only a killed process).
+    locking : bool
+        HDF5 file locking. Off by default so ParaView or a :class:`RunReader` can read the file
+        while the run writes it (reads only frames already flushed).
+    """
+
+    def __init__(self, path: str | os.PathLike, layout: Any, attrs: Mapping[str, Any] | None = None,
+                 *, static: Mapping[str, Any] | None = None, mode: str = "w-",
+                 extra_series: Mapping[str, tuple] | None = None,
+                 diagnostic_units: Mapping[str, str] | None = None,
+                 chunk_bytes: int = 65536, fsync: bool = False, locking: bool = False) -> None:
+        if mode not in ("w-", "w", "a"):
+            raise ValueError(f"mode {mode!r}: use 'w-' (new file), 'w' (overwrite) or 'a' (append)")
+        self.path = Path(path)
+        self.layout = normalize_layout(layout)
+        self._chunk_bytes = int(chunk_bytes)
+        self._fsync = fsync
+        self._diag_units = dict(diagnostic_units or {})
+        self._specs: dict[str, SeriesSpec] = dict(FRAME_SERIES)
+        for name, (shape, units) in (extra_series or {}).items():
+            check_name("series", name)
+            if name in self._specs:
+                raise ValueError(f"extra_series {name!r}: already a standard frame key")
+            self._specs[name] = SeriesSpec(tuple(shape), str(units), "user series")
+        if mode == "w-" and self.path.exists():
+            raise FileExistsError(f"{self.path} exists; pass mode='w' to overwrite it or resume "
+                                  f"with TrajectoryWriter.open_for_resume")
+        if mode == "a" and not self.path.exists():
+            raise FileNotFoundError(f"{self.path}: no run file to append to")
+        self._f = h5py.File(self.path, mode, locking=locking)
+        try:
+            if mode == "a":
+                self._open_existing()
+            else:
+                self._create(attrs or {}, static or {})
+        except BaseException:
+            self._f.close()
+            raise
+
+    # ------------------------------------------------------------------ creation / reopening
+    def _create(self, attrs: Mapping[str, Any], static: Mapping[str, Any]) -> None:
+        f = self._f
+        reserved = {"format", "format_version", "layout.json", "n_body", "n_flagella",
+                    "n_points", "n_tracers", "resume_log.json"}
+        enc = encode_attrs(attrs)
+        clash = reserved & set(enc)
+        if clash:
+            raise ValueError(f"attrs: reserved name(s) {sorted(clash)}")
+        f.attrs["format"] = FORMAT_NAME
+        f.attrs["format_version"] = FORMAT_VERSION
+        f.attrs["layout.json"] = json.dumps(self.layout)
+        for k, v in self.layout.items():
+            f.attrs[k] = v
+        for k, v in enc.items():
+            f.attrs[k] = v
+        st = f.create_group("static")
+        static = dict(static)
+        unknown = set(static) - set(STATIC_ARRAYS)
+        if unknown:
+            raise ValueError(f"static: unknown key(s) {sorted(unknown)}; "
+                             f"expected some of {sorted(STATIC_ARRAYS)}")
+        if "Z" in static and "faces" not in static:
+            static["faces"] = surface_triangles(np.asarray(static["Z"], dtype=np.float64))
+        for name, value in static.items():
+            spec = STATIC_ARRAYS[name]
+            if name == "faces":
+                a = np.asarray(value)
+                if a.ndim != 2 or a.shape[1] != 3 or a.dtype.kind not in "iu" or \
+                        (a.size and (a.min() < 0 or a.max() >= self.layout["n_body"])):
+                    raise ValueError(f"static 'faces': expected (n_T, 3) integer indices in "
+                                     f"[0, {self.layout['n_body']}), got {a.shape} {a.dtype}")
+                a = a.astype(np.int32)
+            else:
+                a = _as_array("static", name, value, resolve_shape(spec.shape, self.layout))
+            d = st.create_dataset(name, data=a)
+            d.attrs["units"] = spec.units
+            d.attrs["description"] = spec.description
+        sc = f.create_group("scales")
+        for k, (dt, fill, units, desc) in _SCALES.items():
+            d = sc.create_dataset(k, shape=(0,), maxshape=(None,), dtype=dt, chunks=(1024,),
+                                  fillvalue=fill)
+            d.attrs["units"], d.attrs["description"] = units, desc
+            d.make_scale(k)
+        f.create_group("frames")
+        f.create_group("diagnostics")
+        f.create_group("fields")
+        self._n = 0
+        self._wall0 = _time.perf_counter()
+        self._wall_offset = 0.0
+        f.flush()
+
+    def _open_existing(self) -> None:
+        f = self._f
+        if f.attrs.get("format") != FORMAT_NAME:
+            raise ValueError(f"{self.path}: not an {FORMAT_NAME} file")
+        if int(f.attrs["format_version"]) != FORMAT_VERSION:
+            raise ValueError(f"{self.path}: format_version {int(f.attrs['format_version'])}, "
+                             f"this ibsolver writes {FORMAT_VERSION}")
+        stored = json.loads(f.attrs["layout.json"])
+        if stored != self.layout:
+            raise ValueError(f"{self.path}: layout {stored} differs from the given {self.layout}")
+        for name in f["frames"]:
+            if name not in self._specs:
+                raise ValueError(f"{self.path}: frame series {name!r} is not known; pass it in "
+                                 f"extra_series to append")
+        self._n = valid_length(f)
+        self._truncate(self._n)
+        w = f["scales/wall_time"]
+        self._wall_offset = float(w[self._n - 1]) if self._n else 0.0
+        self._wall0 = _time.perf_counter()
+
+    def _truncate(self, n: int) -> None:
+        f = self._f
+        for k in _SCALES:
+            f["scales"][k].resize((n,))
+        for g in ("frames", "diagnostics"):
+            for d in f[g].values():
+                d.resize((n,) + d.shape[1:])
+        self._n = n
+        f.flush()
+
+    @classmethod
+    def open_for_resume(cls, path: str | os.PathLike, n_frames: int,
+                        field_frames: Mapping[str, int] | None = None, *,
+                        layout: Any = None, extra_series: Mapping[str, tuple] | None = None,
+                        diagnostic_units: Mapping[str, str] | None = None,
+                        **kwargs: Any) -> "TrajectoryWriter":
+        """Reopen a run for appending after a restart, keeping its first ``n_frames`` frames.
+
+        ``n_frames`` (and ``field_frames``, {field name: count}) come from
+        :meth:`counts` stored in the checkpoint the run resumes from. Without ``field_frames``
+        each field keeps the frames with time <= the time of the last kept trajectory frame.
+        ``layout`` defaults to the stored one. A record {utc, n_frames, field_frames} is added
+        to the ``resume_log`` attribute. Raises ValueError if the file holds fewer complete
+        frames than ``n_frames``.
+        """
+        if isinstance(n_frames, (bool, np.bool_)) or not isinstance(n_frames, (int, np.integer)) \
+                or n_frames < 0:
+            raise ValueError(f"n_frames = {n_frames!r} must be a non-negative integer")
+        if layout is None:
+            with h5py.File(path, "r", locking=False) as f:
+                layout = json.loads(f.attrs["layout.json"])
+        w = cls(path, layout, mode="a", extra_series=extra_series,
+                diagnostic_units=diagnostic_units, **kwargs)
+        try:
+            if n_frames > w._n:
+                raise ValueError(f"{path}: resume needs {n_frames} frames, the file has only "
+                                 f"{w._n} complete frames")
+            w._truncate(int(n_frames))
+            t_last = float(w._f["scales/time"][n_frames - 1]) if n_frames else -np.inf
+            kept = {}
+            for name, g in w._f["fields"].items():
+                nv = _field_valid(g)
+                if field_frames is not None and name in field_frames:
+                    k = int(field_frames[name])
+                    if k > nv:
+                        raise ValueError(f"{path}: field {name!r} has {nv} complete frames, "
+                                         f"resume needs {k}")
+                else:
+                    k = int(np.searchsorted(g["time"][:nv], t_last, side="right"))
+                _field_truncate(g, k)
+                kept[name] = k
+            w._wall_offset = float(w._f["scales/wall_time"][n_frames - 1]) if n_frames else 0.0
+            log = json.loads(w._f.attrs.get("resume_log.json", "[]"))
+            log.append({"utc": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
+                        "n_frames": int(n_frames), "field_frames": kept})
+            w._f.attrs["resume_log.json"] = json.dumps(log)
+            w._f.flush()
+        except BaseException:
+            w.close()
+            raise
+        return w
+
+    # ------------------------------------------------------------------ appending
+    @property
+    def n_frames(self) -> int:
+        """Number of frames written so far."""
+        return self._n
+
+    def counts(self) -> dict[str, Any]:
+        """{'n_frames': int, 'field_frames': {name: int}}: store it in a checkpoint's meta and
+        pass it back as ``open_for_resume(path, **counts)``."""
+        return {"n_frames": self._n,
+                "field_frames": {k: int(g["time"].shape[0]) for k, g in self._f["fields"].items()}}
+
+    def _last(self, name: str) -> float | int | None:
+        d = self._f["scales"][name]
+        return d[self._n - 1].item() if self._n else None
+
+    def append(self, t: float, step: int, frame: Mapping[str, Any],
+               diagnostics: Mapping[str, float] | None = None, *,
+               wall_time: float | None = None) -> int:
+        """Append one frame; returns its index.
+
+        Parameters
+        ----------
+        t : float
+            Simulated time [s], strictly after the previous frame's.
+        step : int
+            Step number (>= 0), strictly after the previous frame's.
+        frame : mapping
+            Arrays keyed as in schema.FRAME_SERIES (plus extra_series): C (3,) [um],
+            R (3, 3), X_body (n_B, 3) [um], X_flagella (n_F, M, 3) [um],
+            D_flagella (n_F, M, 3, 3), motor_angle / motor_rate / motor_torque (n_F,)
+            [rad, Hz, g um^2 s^-2], tracers (K, 3) [um]. The first frame fixes the set of
+            keys; later frames must give the same keys.
+        diagnostics : mapping name -> float, optional
+            Scalar diagnostics; same names in every frame.
+        wall_time : float, optional
+            Override the wall-clock stamp [s] (default: seconds since the run started,
+            continued across resumes).
+
+        Raises ValueError (file untouched) on unknown/missing keys, wrong shapes, non-finite
+        values, or t/step not after the previous frame.
+        """
+        if isinstance(step, (bool, np.bool_)) or not isinstance(step, (int, np.integer)) or step < 0:
+            raise ValueError(f"step = {step!r} must be a non-negative integer")
+        t = float(t)
+        if not np.isfinite(t):
+            raise ValueError(f"time t = {t}: not finite")
+        t_prev, s_prev = self._last("time"), self._last("step")
+        if t_prev is not None and not t > t_prev:
+            raise ValueError(f"time t = {t!r} s is not after the previous frame's t = {t_prev!r} s "
+                             f"(frame {self._n - 1})")
+        if s_prev is not None and not step > s_prev:
+            raise ValueError(f"step = {step} is not after the previous frame's step = {s_prev}")
+        unknown = set(frame) - set(self._specs)
+        if unknown:
+            raise ValueError(f"frame: unknown key(s) {sorted(unknown)}; known keys are "
+                             f"{sorted(self._specs)} (add more with extra_series)")
+        fr, dg = self._f["frames"], self._f["diagnostics"]
+        if self._n or len(fr):
+            missing = set(fr) - set(frame)
+            new = set(frame) - set(fr)
+            if missing or new:
+                raise ValueError(f"frame keys differ from the first frame's: missing "
+                                 f"{sorted(missing)}, new {sorted(new)}")
+        data = {k: _as_array("frame", k, v, resolve_shape(self._specs[k].shape, self.layout))
+                for k, v in frame.items()}
+        diagnostics = dict(diagnostics or {})
+        if self._n or len(dg):
+            missing, new = set(dg) - set(diagnostics), set(diagnostics) - set(dg)
+            if missing or new:
+                raise ValueError(f"diagnostics differ from the first frame's: missing "
+                                 f"{sorted(missing)}, new {sorted(new)}")
+        diag = {check_name("diagnostic", k): _as_array("diagnostic", k, v, ()) for k, v
+                in diagnostics.items()}
+        if wall_time is None:
+            wall_time = self._wall_offset + _time.perf_counter() - self._wall0
+        # all checks passed: write (values first, scales last)
+        n = self._n
+        for k, a in data.items():
+            d = fr[k] if k in fr else self._new_series(fr, k, a.shape, self._specs[k])
+            d.resize((n + 1,) + a.shape)
+            d[n] = a
+        for k, v in diag.items():
+            d = dg[k] if k in dg else self._new_series(
+                dg, k, (), SeriesSpec((), self._diag_units.get(k, "1"), "diagnostic"))
+            d.resize((n + 1,))
+            d[n] = v
+        for k, v in (("wall_time", wall_time), ("step", step), ("time", t)):
+            d = self._f["scales"][k]
+            d.resize((n + 1,))
+            d[n] = v
+        self._n = n + 1
+        self._flush()
+        return n
+
+    def _new_series(self, g: h5py.Group, name: str, shape: tuple, spec: SeriesSpec) -> h5py.Dataset:
+        row = max(8 * int(np.prod(shape, dtype=np.int64)), 8)
+        rows = int(min(max(self._chunk_bytes // row, 1), 4096))
+        d = g.create_dataset(name, shape=(0,) + shape, maxshape=(None,) + shape,
+                             dtype=np.float64, chunks=(rows,) + shape, fillvalue=np.nan)
+        d.attrs["units"] = spec.units
+        d.attrs["description"] = spec.description
+        for i, k in enumerate(("time", "step", "wall_time")):
+            d.dims[0].attach_scale(self._f["scales"][k])
+        d.dims[0].label = "time"
+        return d
+
+    def append_field(self, t: float, name: str, grid_origin: Any, spacing: Any, shape: Any,
+                     values: Any, *, step: int = -1, units: str = "um s^-1",
+                     wall_time: float | None = None) -> int:
+        """Append one snapshot of a grid field (a box or a plane: some shape entry 1).
+
+        Parameters
+        ----------
+        t : float
+            Simulated time [s], strictly after this field's previous snapshot.
+        name : str
+            Field name (e.g. "velocity"); each name has its own time axis.
+        grid_origin : (3,) [um]
+            Position of grid point (0, 0, 0).
+        spacing : (3,) [um]
+            Grid spacings (dx, dy, dz), positive.
+        shape : (3,) int
+            (nx, ny, nz), each >= 1. Point (i, j, k) is at origin + (i dx, j dy, k dz).
+        values : (nx, ny, nz, c) or (nx, ny, nz)
+            Field values, c components (3 for a velocity [um s^-1]).
+        step : int
+            Step number (-1: not given).
+        units : str
+            Units of the values (fixed by the first snapshot).
+
+        Returns the snapshot index. The grid and component count are fixed by the first
+        snapshot of ``name``; a different one raises ValueError.
+        """
+        check_name("field", name)
+        t = float(t)
+        if not np.isfinite(t):
+            raise ValueError(f"field {name!r}: time t = {t} not finite")
+        origin = _as_array("field grid_origin", name, grid_origin, (3,))
+        h = _as_array("field spacing", name, spacing, (3,))
+        if np.any(h <= 0):
+            raise ValueError(f"field {name!r}: spacing {h.tolist()} must be positive")
+        shp = tuple(int(s) for s in np.asarray(shape).ravel())
+        if len(shp) != 3 or min(shp) < 1 or not np.array_equal(np.asarray(shape).ravel(), shp):
+            raise ValueError(f"field {name!r}: shape {shape!r} must be 3 positive integers")
+        v = np.asarray(values, dtype=np.float64)
+        if v.shape[:3] != shp or v.ndim not in (3, 4):
+            raise ValueError(f"field {name!r}: values shape {v.shape}, expected {shp} or "
+                             f"{shp + (3,)}")
+        _finite("field", name, v)
+        vx = np.ascontiguousarray(np.moveaxis(v, (0, 1, 2), (2, 1, 0)))   # (nz, ny, nx[, c])
+        fg = self._f["fields"]
+        if name not in fg:
+            g = fg.create_group(name)
+            g.attrs["origin"], g.attrs["spacing"] = origin, h
+            g.attrs["shape"] = np.asarray(shp, dtype=np.int64)
+            g.attrs["n_components"] = 1 if v.ndim == 3 else v.shape[3]
+            g.attrs["units"] = units
+            g.attrs["axes"] = "time z y x" + ("" if v.ndim == 3 else " component")
+            for k, (dt, fill, u, desc) in _SCALES.items():
+                d = g.create_dataset(k, shape=(0,), maxshape=(None,), dtype=dt, chunks=(256,),
+                                     fillvalue=fill)
+                d.attrs["units"], d.attrs["description"] = u, desc
+                d.make_scale(k)
+            d = g.create_dataset("values", shape=(0,) + vx.shape, maxshape=(None,) + vx.shape,
+                                 dtype=np.float64, chunks=(1,) + vx.shape, fillvalue=np.nan)
+            d.attrs["units"] = units
+            for k in _SCALES:
+                d.dims[0].attach_scale(g[k])
+        g = fg[name]
+        if not (np.array_equal(g.attrs["origin"], origin) and np.array_equal(g.attrs["spacing"], h)
+                and tuple(g.attrs["shape"]) == shp and g["values"].shape[1:] == vx.shape):
+            raise ValueError(f"field {name!r}: grid (origin, spacing, shape, components) differs "
+                             f"from its first snapshot's ({g.attrs['origin'].tolist()}, "
+                             f"{g.attrs['spacing'].tolist()}, {tuple(g.attrs['shape'])})")
+        n = _field_valid(g)
+        if n and not t > float(g["time"][n - 1]):
+            raise ValueError(f"field {name!r}: time t = {t!r} s is not after its previous "
+                             f"snapshot's t = {float(g['time'][n - 1])!r} s")
+        if wall_time is None:
+            wall_time = self._wall_offset + _time.perf_counter() - self._wall0
+        d = g["values"]
+        d.resize((n + 1,) + d.shape[1:])
+        d[n] = vx
+        for k, val in (("wall_time", wall_time), ("step", int(step)), ("time", t)):
+            g[k].resize((n + 1,))
+            g[k][n] = val
+        self._flush()
+        return n
+
+    # ------------------------------------------------------------------ housekeeping
+    def _flush(self) -> None:
+        self._f.flush()
+        if self._fsync:
+            os.fsync(self._f.id.get_vfd_handle())
+
+    def close(self) -> None:
+        """Flush and close the file (idempotent)."""
+        if self._f.id.valid:
+            self._f.close()
+
+    def __enter__(self) -> "TrajectoryWriter":
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        self.close()
+
+
+def _field_valid(g: h5py.Group) -> int:
+    """Complete snapshots of one field group (common length, no trailing NaN/-1 rows)."""
+    d = g["values"]
+    n = min(d.shape[0], g["time"].shape[0], g["wall_time"].shape[0], g["step"].shape[0])
+    while n > 0 and not (np.isfinite(g["time"][n - 1]) and np.isfinite(g["wall_time"][n - 1])
+                         and np.all(np.isfinite(d[n - 1]))):
+        n -= 1
+    return n
+
+
+def _field_truncate(g: h5py.Group, n: int) -> None:
+    for k in ("time", "step", "wall_time"):
+        g[k].resize((n,))
+    g["values"].resize((n,) + g["values"].shape[1:])

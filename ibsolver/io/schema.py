@@ -1,0 +1,142 @@
+"""What an ibsolver run file holds: layout, per-frame series, static arrays, units.
+
+Shapes are written with layout symbols that :func:`resolve_shape` replaces by numbers:
+``n_body`` (n_B), ``n_flagella`` (n_F), ``n_points`` (M), ``n_tracers`` (K). Frames (rows of
+the triads) follow :mod:`ibsolver.structures.swimmer`: ``D[n, j, i]`` is director D^(i+1) of
+point j of flagellum n. Units g, um, s.
+"""
+from __future__ import annotations
+
+import json
+import re
+from dataclasses import dataclass
+from typing import Any, Mapping
+
+import numpy as np
+
+__all__ = ["FORMAT_NAME", "FORMAT_VERSION", "SeriesSpec", "FRAME_SERIES", "STATIC_ARRAYS",
+           "normalize_layout", "resolve_shape", "check_name", "encode_attrs", "decode_attrs"]
+
+FORMAT_NAME = "ibsolver-run"
+FORMAT_VERSION = 1
+
+
+@dataclass(frozen=True)
+class SeriesSpec:
+    """One per-frame (or static) array: shape with layout symbols, units, description."""
+
+    shape: tuple
+    units: str
+    description: str
+
+
+FRAME_SERIES: dict[str, SeriesSpec] = {
+    "C": SeriesSpec((3,), "um", "body centroid (rigid copy), lab frame"),
+    "R": SeriesSpec((3, 3), "1", "body rotation matrix, body -> lab (acts on column vectors)"),
+    "X_body": SeriesSpec(("n_body", 3), "um", "body markers (fluid copy X^B), lab frame"),
+    "X_flagella": SeriesSpec(("n_flagella", "n_points", 3), "um",
+                             "flagellar points, base (motor) first, lab frame"),
+    "D_flagella": SeriesSpec(("n_flagella", "n_points", 3, 3), "1",
+                             "flagellar triads; [n, j, i, :] is director D^(i+1) (rows)"),
+    "motor_angle": SeriesSpec(("n_flagella",), "rad",
+                              "rotation angle of each base triad relative to the body"),
+    "motor_rate": SeriesSpec(("n_flagella",), "Hz", "motor rotation rate"),
+    "motor_torque": SeriesSpec(("n_flagella",), "g um^2 s^-2", "motor torque tau"),
+    "tracers": SeriesSpec(("n_tracers", 3), "um", "passive tracer positions, lab frame"),
+}
+
+STATIC_ARRAYS: dict[str, SeriesSpec] = {
+    "Z": SeriesSpec(("n_body", 3), "um", "body reference markers, body frame (sum 0)"),
+    "faces": SeriesSpec((None, 3), "1", "body surface triangles (indices into the body "
+                                          "markers), outward oriented"),
+    "ZF": SeriesSpec(("n_flagella", 3), "um", "attachment points, body frame"),
+    "E_ref": SeriesSpec(("n_flagella", 3), "1", "outward attachment normals, body frame"),
+    "eps": SeriesSpec(("n_markers",), "um", "blob width per marker (layout order)"),
+}
+
+_LAYOUT_KEYS = ("n_body", "n_flagella", "n_points", "n_tracers")
+_NAME = re.compile(r"^[A-Za-z_][A-Za-z0-9_.\-]*$")
+
+
+def normalize_layout(layout: Any) -> dict[str, int]:
+    """Layout as a dict {n_body, n_flagella, n_points, n_tracers} of non-negative ints.
+
+    Accepts a mapping or any object with those attributes (e.g. swimmer.Layout);
+    ``n_tracers`` defaults to 0. Unknown mapping keys or bad values raise ValueError.
+    """
+    if isinstance(layout, Mapping):
+        unknown = set(layout) - set(_LAYOUT_KEYS)
+        if unknown:
+            raise ValueError(f"layout: unknown key(s) {sorted(unknown)}; "
+                             f"expected {list(_LAYOUT_KEYS)}")
+        get = layout.get
+    else:
+        def get(k, default=None):
+            return getattr(layout, k, default)
+    out = {}
+    for k in _LAYOUT_KEYS:
+        v = get(k, 0 if k == "n_tracers" else None)
+        if v is None:
+            raise ValueError(f"layout: missing {k}")
+        if isinstance(v, (bool, np.bool_)) or not isinstance(v, (int, np.integer)) or v < 0:
+            raise ValueError(f"layout: {k} = {v!r} must be a non-negative integer")
+        out[k] = int(v)
+    if out["n_flagella"] > 0 and out["n_points"] < 2:
+        raise ValueError(f"layout: n_points = {out['n_points']} must be >= 2 with flagella")
+    return out
+
+
+def resolve_shape(shape: tuple, layout: Mapping[str, int]) -> tuple:
+    """Replace layout symbols in ``shape`` by numbers (None stays None: any length)."""
+    n_markers = layout["n_body"] + layout["n_flagella"] * layout["n_points"]
+    sym = dict(layout, n_markers=n_markers)
+    return tuple(sym[s] if isinstance(s, str) else s for s in shape)
+
+
+def check_name(kind: str, name: str) -> str:
+    """Return ``name`` if it is a usable dataset name, else raise ValueError."""
+    if not isinstance(name, str) or not _NAME.match(name):
+        raise ValueError(f"{kind} name {name!r}: use letters, digits, '_', '.', '-' "
+                         f"(starting with a letter or '_')")
+    return name
+
+
+def encode_attrs(attrs: Mapping[str, Any]) -> dict[str, Any]:
+    """HDF5-storable attribute values: str, int, float, bool stay; everything else
+    (dict, list, None, tuples) becomes a JSON string under the key ``<name>.json``."""
+    out: dict[str, Any] = {}
+    for k, v in attrs.items():
+        check_name("attribute", k)
+        if isinstance(v, (str, bool, int, float, np.integer, np.floating, np.bool_)):
+            out[k] = v
+        elif isinstance(v, np.ndarray) and v.dtype.kind in "biuf":
+            out[k] = v
+        else:
+            try:
+                out[k + ".json"] = json.dumps(v, sort_keys=True, default=_json_default)
+            except TypeError as exc:
+                raise ValueError(f"attribute {k!r}: not JSON-serialisable ({exc})") from None
+    return out
+
+
+def _json_default(o: Any) -> Any:
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    if isinstance(o, (np.integer, np.floating, np.bool_)):
+        return o.item()
+    raise TypeError(f"{type(o).__name__} is not JSON-serialisable")
+
+
+def decode_attrs(raw: Mapping[str, Any]) -> dict[str, Any]:
+    """Inverse of :func:`encode_attrs` (bytes -> str, ``<name>.json`` -> decoded value)."""
+    out: dict[str, Any] = {}
+    for k, v in raw.items():
+        if isinstance(v, bytes):
+            v = v.decode("utf-8")
+        if isinstance(v, np.generic):
+            v = v.item()
+        if k.endswith(".json") and isinstance(v, str):
+            out[k[:-5]] = json.loads(v)
+        else:
+            out[k] = v
+    return out
