@@ -48,8 +48,15 @@ def _write(g: h5py.Group, state: Mapping[str, Any], where: str) -> None:
         if v is None:
             d = g.create_dataset(key, data=np.zeros(0, dtype=np.int8))
             kind = "none"
-        elif isinstance(v, (bool, np.bool_)) and not isinstance(v, np.ndarray):
-            d, kind = g.create_dataset(key, data=np.bool_(v)), "bool" if isinstance(v, bool) else "npscalar"
+        elif isinstance(v, bool):
+            d, kind = g.create_dataset(key, data=np.bool_(v)), "bool"
+        elif isinstance(v, (np.ndarray, np.generic)) and not isinstance(v, np.str_):
+            a = np.asarray(v)
+            if a.dtype.kind not in "biufc":
+                raise ValueError(f"checkpoint entry {path!r}: dtype {a.dtype} not supported "
+                                 f"(numeric arrays only)")
+            d = g.create_dataset(key, data=a)
+            kind = "array" if isinstance(v, np.ndarray) else "npscalar"
         elif isinstance(v, str):
             d, kind = g.create_dataset(key, data=v, dtype=h5py.string_dtype()), "str"
         elif isinstance(v, int) and not isinstance(v, bool):
@@ -58,13 +65,6 @@ def _write(g: h5py.Group, state: Mapping[str, Any], where: str) -> None:
             d, kind = g.create_dataset(key, data=np.int64(v)), "int"
         elif isinstance(v, float):
             d, kind = g.create_dataset(key, data=np.float64(v)), "float"
-        elif isinstance(v, (np.ndarray, np.generic)):
-            a = np.asarray(v)
-            if a.dtype.kind not in "biufc":
-                raise ValueError(f"checkpoint entry {path!r}: dtype {a.dtype} not supported "
-                                 f"(numeric arrays only)")
-            d = g.create_dataset(key, data=a)
-            kind = "array" if isinstance(v, np.ndarray) else "npscalar"
         else:
             raise ValueError(f"checkpoint entry {path!r}: type {type(v).__name__} not supported "
                              f"(numpy arrays/scalars, int, float, bool, str, None, dict)")

@@ -153,25 +153,52 @@ class TrajectoryWriter:
                                   f"with TrajectoryWriter.open_for_resume")
         if mode == "a" and not self.path.exists():
             raise FileNotFoundError(f"{self.path}: no run file to append to")
+        if mode != "a":
+            enc, st = self._validated(attrs or {}, static or {})
         self._f = h5py.File(self.path, mode, locking=locking)
         try:
             if mode == "a":
                 self._open_existing()
             else:
-                self._create(attrs or {}, static or {})
+                self._create(enc, st)
         except BaseException:
             self._f.close()
+            if mode != "a":
+                self.path.unlink(missing_ok=True)
             raise
 
     # ------------------------------------------------------------------ creation / reopening
-    def _create(self, attrs: Mapping[str, Any], static: Mapping[str, Any]) -> None:
-        f = self._f
+    def _validated(self, attrs: Mapping[str, Any], static: Mapping[str, Any]
+                   ) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
+        """Encoded attrs and checked static arrays, before any file is touched."""
         reserved = {"format", "format_version", "layout.json", "n_body", "n_flagella",
                     "n_points", "n_tracers", "resume_log.json"}
         enc = encode_attrs(attrs)
         clash = reserved & set(enc)
         if clash:
             raise ValueError(f"attrs: reserved name(s) {sorted(clash)}")
+        unknown = set(static) - set(STATIC_ARRAYS)
+        if unknown:
+            raise ValueError(f"static: unknown key(s) {sorted(unknown)}; "
+                             f"expected some of {sorted(STATIC_ARRAYS)}")
+        out: dict[str, np.ndarray] = {}
+        for name, value in static.items():
+            if name == "faces":
+                a = np.asarray(value)
+                if a.ndim != 2 or a.shape[1] != 3 or a.dtype.kind not in "iu" or \
+                        (a.size and (a.min() < 0 or a.max() >= self.layout["n_body"])):
+                    raise ValueError(f"static 'faces': expected (n_T, 3) integer indices in "
+                                     f"[0, {self.layout['n_body']}), got {a.shape} {a.dtype}")
+                out[name] = a.astype(np.int32)
+            else:
+                out[name] = _as_array("static", name, value,
+                                      resolve_shape(STATIC_ARRAYS[name].shape, self.layout))
+        if "Z" in out and "faces" not in out:
+            out["faces"] = surface_triangles(out["Z"])
+        return enc, out
+
+    def _create(self, enc: Mapping[str, Any], static: Mapping[str, np.ndarray]) -> None:
+        f = self._f
         f.attrs["format"] = FORMAT_NAME
         f.attrs["format_version"] = FORMAT_VERSION
         f.attrs["layout.json"] = json.dumps(self.layout)
@@ -180,24 +207,8 @@ class TrajectoryWriter:
         for k, v in enc.items():
             f.attrs[k] = v
         st = f.create_group("static")
-        static = dict(static)
-        unknown = set(static) - set(STATIC_ARRAYS)
-        if unknown:
-            raise ValueError(f"static: unknown key(s) {sorted(unknown)}; "
-                             f"expected some of {sorted(STATIC_ARRAYS)}")
-        if "Z" in static and "faces" not in static:
-            static["faces"] = surface_triangles(np.asarray(static["Z"], dtype=np.float64))
-        for name, value in static.items():
+        for name, a in static.items():
             spec = STATIC_ARRAYS[name]
-            if name == "faces":
-                a = np.asarray(value)
-                if a.ndim != 2 or a.shape[1] != 3 or a.dtype.kind not in "iu" or \
-                        (a.size and (a.min() < 0 or a.max() >= self.layout["n_body"])):
-                    raise ValueError(f"static 'faces': expected (n_T, 3) integer indices in "
-                                     f"[0, {self.layout['n_body']}), got {a.shape} {a.dtype}")
-                a = a.astype(np.int32)
-            else:
-                a = _as_array("static", name, value, resolve_shape(spec.shape, self.layout))
             d = st.create_dataset(name, data=a)
             d.attrs["units"] = spec.units
             d.attrs["description"] = spec.description

@@ -32,6 +32,8 @@ def _sphere_images(P: NDArray[np.float64]) -> NDArray[np.float64]:
     r = float(rho.max())
     h = max(float(np.abs(z).max()) - r, 0.0)          # half length of the cylinder part
     L = np.pi * r + 2.0 * h                           # profile length pole to pole
+    if not r > 0:
+        raise ValueError("body markers Z: degenerate (all on the long axis)")
     s = np.where(z < -h, r * np.arctan2(rho, -(z + h)),            # lower cap
                  np.where(z > h, L - r * np.arctan2(rho, z - h),    # upper cap
                           0.5 * np.pi * r + (z + h)))               # cylinder
