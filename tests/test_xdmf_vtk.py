@@ -1,0 +1,145 @@
+"""XDMF sidecars read back by VTK's own reader (vtkXdmfReader through pyvista), and the meshio
+VTK frames. Comparisons are exact: VTK reads the float64 bytes of the .h5 unchanged."""
+from __future__ import annotations
+
+import shutil
+
+import numpy as np
+import pytest
+
+pv = pytest.importorskip("pyvista")
+
+from ibsolver import geometry  # noqa: E402
+from ibsolver.io import (RunReader, TrajectoryWriter, write_pvd, write_vtk_frame,  # noqa: E402
+                         write_xdmf)
+
+LAY = {"n_flagella": 2, "n_points": 7, "n_tracers": 5}
+
+
+def frame(k: int, nb: int) -> dict:
+    rng = np.random.default_rng(50 + k)
+    return {"C": rng.normal(size=3), "R": np.eye(3), "X_body": rng.normal(size=(nb, 3)),
+            "X_flagella": rng.normal(size=(2, 7, 3)), "D_flagella": rng.normal(size=(2, 7, 3, 3)),
+            "tracers": rng.normal(size=(5, 3))}
+
+
+def field(k: int) -> np.ndarray:
+    return np.random.default_rng(90 + k).normal(size=(4, 3, 2, 3))
+
+
+ORIGIN, SPACING, SHAPE = [1.0, -2.0, 0.5], [0.5, 0.25, 1.0], (4, 3, 2)
+
+
+@pytest.fixture()
+def run_dir(tmp_path):
+    """A run with 4 frames and 3 velocity snapshots; the writer is still open (live run)."""
+    Z = geometry.capsule_markers(2.0, 0.5, 0.3)
+    lay = dict(LAY, n_body=len(Z))
+    w = TrajectoryWriter(tmp_path / "run.h5", lay, {"config": {}}, static={"Z": Z})
+    for k in range(4):
+        w.append(0.25 * (k + 1), k + 1, frame(k, len(Z)))
+        if k < 3:
+            w.append_field(0.25 * (k + 1), "velocity", ORIGIN, SPACING, SHAPE, field(k), step=k + 1)
+    yield tmp_path, w, len(Z)
+    w.close()
+
+
+def read_at(reader, t):
+    reader.set_active_time_value(t)
+    return reader.read()
+
+
+def test_vtk_reads_trajectory_xdmf_exactly(run_dir):
+    d, w, nb = run_dir
+    paths = write_xdmf(d / "run.h5")            # while the writer still holds the file open
+    assert [p.name for p in paths] == ["run.xdmf", "run_fields.xdmf"]
+    reader = pv.get_reader(str(d / "run.xdmf"))
+    assert type(reader).__name__ == "XdmfReader"          # vtkXdmfReader (XDMF 2)
+    assert reader.time_values == [0.25, 0.5, 0.75, 1.0]
+    faces = RunReader(d / "run.h5").static("faces")
+    for k in (2, 0, 3, 1):                                # out of order: no stale VTK cache
+        m = read_at(reader, 0.25 * (k + 1))
+        assert list(m.keys()) == ["body", "flagella", "tracers"]
+        fr = frame(k, nb)
+        body, fl, tr = m["body"], m["flagella"], m["tracers"]
+        assert np.array_equal(body.points, fr["X_body"]), f"body points, frame {k}"
+        assert body.n_cells == len(faces) and np.all(body.celltypes == pv.CellType.TRIANGLE)
+        assert np.array_equal(body.cells.reshape(-1, 4)[:, 1:], faces)
+        assert np.array_equal(fl.points, fr["X_flagella"].reshape(-1, 3)), f"flagella, frame {k}"
+        assert np.all(fl.celltypes == pv.CellType.POLY_LINE) and fl.n_cells == 2
+        assert np.array_equal(fl.cells, np.r_[7, 0:7, 7, 7:14])
+        for i in range(3):
+            assert np.array_equal(fl.point_data[f"D{i + 1}"],
+                                  fr["D_flagella"][:, :, i, :].reshape(-1, 3)), (k, i)
+        assert np.array_equal(fl.point_data["flagellum"], np.repeat([0, 1], 7))
+        assert np.array_equal(tr.points, fr["tracers"]) and tr.n_cells == 5   # one per tracer
+        assert np.all(tr.celltypes == pv.CellType.POLY_VERTEX)
+
+
+def test_vtk_reads_field_xdmf_exactly(run_dir):
+    d, w, nb = run_dir
+    write_xdmf(d / "run.h5")
+    reader = pv.get_reader(str(d / "run_fields.xdmf"))
+    assert reader.time_values == [0.25, 0.5, 0.75]
+    for k in (1, 2, 0):
+        g = read_at(reader, 0.25 * (k + 1))
+        g = g[0] if isinstance(g, pv.MultiBlock) else g
+        assert isinstance(g, pv.ImageData)
+        assert g.dimensions == SHAPE and g.origin == tuple(ORIGIN) and g.spacing == tuple(SPACING)
+        V = field(k)
+        # VTK orders points x fastest: point (i, j, l) is index i + nx (j + ny l)
+        assert np.array_equal(g.point_data["velocity"], V.transpose(2, 1, 0, 3).reshape(-1, 3))
+        i, j, l = 3, 1, 1
+        pid = i + SHAPE[0] * (j + SHAPE[1] * l)
+        assert np.array_equal(g.points[pid], np.add(ORIGIN, np.multiply(SPACING, (i, j, l))))
+        assert np.array_equal(g.point_data["velocity"][pid], V[i, j, l])
+
+
+def test_xdmf_rewritten_during_the_run_and_after_moving_the_directory(run_dir, tmp_path_factory):
+    d, w, nb = run_dir
+    write_xdmf(d / "run.h5")
+    w.append(2.0, 10, frame(9, nb))
+    write_xdmf(d / "run.h5")
+    assert pv.get_reader(str(d / "run.xdmf")).time_values[-1] == 2.0
+    w.close()
+    moved = tmp_path_factory.mktemp("moved")
+    for name in ("run.h5", "run.xdmf"):
+        shutil.copy(d / name, moved / name)
+    m = read_at(pv.get_reader(str(moved / "run.xdmf")), 2.0)
+    assert np.array_equal(m["flagella"].points, frame(9, nb)["X_flagella"].reshape(-1, 3))
+
+
+def test_xdmf_of_a_killed_run_lists_only_complete_frames(run_dir):
+    d, w, nb = run_dir
+    w.close()
+    import h5py
+    with h5py.File(d / "run.h5", "a") as f:        # a frame cut by a kill: X_body resized only
+        f["frames/X_body"].resize((5, nb, 3))
+    write_xdmf(d / "run.h5")
+    assert pv.get_reader(str(d / "run.xdmf")).time_values == [0.25, 0.5, 0.75, 1.0]
+
+
+def test_vtk_frames_and_pvd(run_dir):
+    d, w, nb = run_dir
+    run = RunReader(d / "run.h5")
+    entries = []
+    for k in range(2):
+        fr = run.frame(k)
+        paths = write_vtk_frame(d / "vtk", fr, step=fr["step"], faces=run.static("faces"))
+        assert [p.name for p in paths] == [f"body_{k + 1:06d}.vtu", f"flagella_{k + 1:06d}.vtu",
+                                           f"tracers_{k + 1:06d}.vtu"]
+        entries.append((fr["t"], paths[1]))
+        body, fl = pv.read(paths[0]), pv.read(paths[1])
+        assert np.array_equal(body.points, fr["X_body"]) and body.n_cells == len(run.static("faces"))
+        assert np.array_equal(fl.points, fr["X_flagella"].reshape(-1, 3))
+        assert fl.n_cells == 2 * 6 and np.all(fl.celltypes == pv.CellType.LINE)
+        assert np.array_equal(fl.point_data["D3"], fr["D_flagella"][:, :, 2].reshape(-1, 3))
+        assert np.array_equal(pv.read(paths[2]).points, fr["tracers"])
+    pvd = write_pvd(d / "vtk" / "flagella.pvd", entries)
+    r = pv.get_reader(str(pvd))
+    assert r.time_values == [0.25, 0.5]
+    r.set_active_time_value(0.5)
+    assert np.array_equal(r.read()[0].points, run.frame(1)["X_flagella"].reshape(-1, 3))
+    with pytest.raises(ValueError, match="expected \\(n_T, 3\\) indices"):
+        write_vtk_frame(d / "vtk", run.frame(0), step=0, faces=np.array([[0, 1, nb]]))
+    run.close()
