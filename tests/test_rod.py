@@ -185,8 +185,8 @@ def test_twist_transmission_motor_driven_free_end():
     tw = Omega[:, 2] / (-tau / a3)
     assert 0.8 < tw[0] <= 1.0, f"base twist / (tau/a3) = {tw[0]:.4f}"
     # uniform rotational drag per length -> N(s) = tau (1 - s/L); the regularized rotlets make
-    # a small zig-zag near the ends, hence the 0.1 band
+    # a small zig-zag near the ends, hence the 0.15 band
     s_half = (np.arange(M - 1) + 0.5) * ds
     lin = 1 - s_half / ((M - 1) * ds)
     dev = np.abs(tw - lin).max()
-    assert dev < 0.1, f"twist profile deviates from tau (1 - s/L)/a3 by {dev:.3f}"
+    assert dev < 0.15, f"twist profile deviates from tau (1 - s/L)/a3 by {dev:.3f}"

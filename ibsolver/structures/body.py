@@ -18,9 +18,10 @@ from dataclasses import dataclass
 from typing import Callable
 
 import numpy as np
+from numba import njit
 from numpy.typing import NDArray
 
-from ibsolver.rotations import rodrigues1
+from ibsolver.rotations import cross, rodrigues1
 
 Array = NDArray[np.float64]
 Load = Callable[[Array, Array], tuple[Array, Array]]
@@ -63,8 +64,40 @@ class RigidSolveInfo:
     residual: float
 
 
+@njit(cache=True)
+def _gauss_inverse(A):
+    """Inverse of a small dense matrix by Gauss-Jordan with partial pivoting (no LAPACK call:
+    on a busy machine a threaded BLAS makes a 6x6 inverse cost milliseconds)."""
+    n = A.shape[0]
+    M = np.hstack((A.copy(), np.eye(n)))
+    for c in range(n):
+        p = c + np.argmax(np.abs(M[c:, c]))
+        if M[p, c] == 0.0:
+            raise ValueError("singular matrix")
+        if p != c:
+            tmp = M[c].copy()
+            M[c] = M[p]
+            M[p] = tmp
+        M[c] /= M[c, c]
+        for r in range(n):
+            if r != c:
+                M[r] -= M[r, c] * M[c]
+    return M[:, n:].copy()
+
+
+def _residual(XB: Array, Z: Array, alpha: float, load: Load, C: Array, R: Array
+              ) -> tuple[Array, Array, Array, Array]:
+    f_ext, n_ext = load(C, R)
+    RZ = Z @ R.T
+    dev = XB - C - RZ
+    r = np.empty(6)
+    r[:3] = f_ext + alpha * dev.sum(axis=0)
+    r[3:] = n_ext + alpha * cross(RZ, dev).sum(axis=0)
+    return r, f_ext, n_ext, dev
+
+
 def solve_rigid(XB: Array, Z: Array, alpha: float, load: Load, C0: Array, R0: Array, *,
-                rtol: float = 1e-14, max_iter: int = 50) -> tuple[Array, Array, RigidSolveInfo]:
+                rtol: float = 1e-15, max_iter: int = 60) -> tuple[Array, Array, RigidSolveInfo]:
     """Solve the body balance for (C, R), starting from (C0, R0).
 
     Parameters
@@ -72,32 +105,52 @@ def solve_rigid(XB: Array, Z: Array, alpha: float, load: Load, C0: Array, R0: Ar
     XB : (n_B, 3) fluid-side markers [um]; Z : (n_B, 3) reference shape, sum Z = 0.
     load : callable (C, R) -> (f^B (3,), n^B (3,) about C), everything on the body except the
         springs (attachment reactions, motor counter-torque). It may depend on (C, R).
-    rtol : stop when |residual| <= rtol * (alpha * sum|X^B - C| scale), i.e. round-off.
+    rtol : stop when the residual is below rtol * (|f^B| + |n^B|/l + alpha sum|X^B - Y^B|), l the
+        body's RMS marker radius (plus a round-off floor), or when it stops decreasing.
 
-    Newton on (C, rotation increment theta), R = exp([theta]_x) R_prev, with the exact Jacobian
-    of the spring terms (-alpha n_B I for C; alpha (R S - tr(R S) I) for theta) and the load's
-    dependence on (C, R) left out: that converges linearly at the rate ~ (load stiffness) /
-    (alpha n_B), i.e. a few iterations to round-off.
+    Chord-Newton on (C, rotation increment theta), R = exp([theta]_x) R_prev. The Jacobian is
+    built once per call: the spring part exactly (-alpha n_B I for C; alpha (R S - tr(R S) I)
+    for theta, S = Z^T X^B) plus the load's part by one-sided differences (6 load calls), so the
+    iteration converges in a few steps even when the load is stiff. The residual is summed from
+    the deviations X^B - Y^B, so its round-off is that of the spring forces, not the positions.
     """
     n_b = Z.shape[0]
-    sumX = XB.sum(axis=0)
     S = Z.T @ XB
+    ell = float(np.sqrt((Z * Z).sum() / n_b))
+    floor = 8 * np.finfo(float).eps * alpha * np.sqrt(n_b) * float(np.abs(XB).max())
     C = np.array(C0, dtype=np.float64)
     R = np.array(R0, dtype=np.float64)
-    scale = alpha * (np.abs(XB).sum() + n_b) * 1.0
-    res = np.inf
+    res_prev = np.inf
+    Jinv = None
     it = 0
     for it in range(1, max_iter + 1):
-        f_ext, n_ext = load(C, R)
-        r = balance_residual(C, R, sumX, S, n_b, alpha, f_ext, n_ext)
-        res = float(np.abs(r).max())
-        if res <= rtol * scale:
+        r, f_ext, n_ext, dev = _residual(XB, Z, alpha, load, C, R)
+        res = float(np.abs(r[:3]).max() + np.abs(r[3:]).max() / ell)
+        scale = (np.abs(f_ext).max() + np.abs(n_ext).max() / ell + alpha * np.abs(dev).sum())
+        if res <= rtol * scale + floor or (res >= 0.5 * res_prev and res <= 1e-10 * scale):
             break
-        C = C + r[:3] / (alpha * n_b)
-        P = R @ S
-        J = alpha * (P - np.trace(P) * np.eye(3))
-        dth = -np.linalg.solve(J, r[3:])
-        R = rodrigues1(dth) @ R
+        res_prev = res
+        if Jinv is None:
+            J = np.zeros((6, 6))
+            J[:3, :3] = -alpha * n_b * np.eye(3)
+            P = R @ S
+            J[3:, 3:] = alpha * (P - np.trace(P) * np.eye(3))
+            f0, n0 = f_ext, n_ext
+            for k in range(6):
+                h = 1e-7 * ell if k < 3 else 1e-7
+                dC = np.zeros(3)
+                dth = np.zeros(3)
+                if k < 3:
+                    dC[k] = h
+                else:
+                    dth[k - 3] = h
+                f1, n1 = load(C + dC, rodrigues1(dth) @ R)
+                J[:3, k] += (f1 - f0) / h
+                J[3:, k] += (n1 - n0) / h
+            Jinv = _gauss_inverse(J)
+        step = -Jinv @ r
+        C = C + step[:3]
+        R = rodrigues1(step[3:]) @ R
     else:
         raise RuntimeError(f"solve_rigid: no convergence in {max_iter} iterations "
                            f"(residual {res:.3e}, scale {scale:.3e})")
