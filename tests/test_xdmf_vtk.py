@@ -52,7 +52,7 @@ def read_at(reader, t):
 def test_vtk_reads_trajectory_xdmf_exactly(run_dir):
     d, w, nb = run_dir
     paths = write_xdmf(d / "run.h5")            # while the writer still holds the file open
-    assert [p.name for p in paths] == ["run.xdmf", "run_fields.xdmf"]
+    assert [p.name for p in paths] == ["run.xdmf", "run_field_velocity.xdmf"]
     reader = pv.get_reader(str(d / "run.xdmf"))
     assert type(reader).__name__ == "XdmfReader"          # vtkXdmfReader (XDMF 2)
     assert reader.time_values == [0.25, 0.5, 0.75, 1.0]
@@ -79,7 +79,7 @@ def test_vtk_reads_trajectory_xdmf_exactly(run_dir):
 def test_vtk_reads_field_xdmf_exactly(run_dir):
     d, w, nb = run_dir
     write_xdmf(d / "run.h5")
-    reader = pv.get_reader(str(d / "run_fields.xdmf"))
+    reader = pv.get_reader(str(d / "run_field_velocity.xdmf"))
     assert reader.time_values == [0.25, 0.5, 0.75]
     for k in (1, 2, 0):
         g = read_at(reader, 0.25 * (k + 1))
@@ -93,6 +93,22 @@ def test_vtk_reads_field_xdmf_exactly(run_dir):
         pid = i + SHAPE[0] * (j + SHAPE[1] * l)
         assert np.array_equal(g.points[pid], np.add(ORIGIN, np.multiply(SPACING, (i, j, l))))
         assert np.array_equal(g.point_data["velocity"][pid], V[i, j, l])
+
+
+def test_vtk_reads_a_scalar_field_on_a_plane(run_dir):
+    d, w, nb = run_dir
+    P = np.random.default_rng(4).normal(size=(5, 1, 3))          # plane y = 1
+    w.append_field(0.5, "pressure", [0.0, 1.0, 0.0], [0.5, 1.0, 0.25], (5, 1, 3), P,
+                   units="g um^-1 s^-2")
+    paths = write_xdmf(d / "run.h5")
+    assert [p.name for p in paths] == ["run.xdmf", "run_field_pressure.xdmf",
+                                       "run_field_velocity.xdmf"]
+    reader = pv.get_reader(str(paths[1]))
+    assert reader.time_values == [0.5]
+    g = read_at(reader, 0.5)
+    g = g[0] if isinstance(g, pv.MultiBlock) else g
+    assert g.dimensions == (5, 1, 3) and g.spacing == (0.5, 1.0, 0.25)
+    assert np.array_equal(g.point_data["pressure"], P.transpose(2, 1, 0).ravel())
 
 
 def test_xdmf_rewritten_during_the_run_and_after_moving_the_directory(run_dir, tmp_path_factory):

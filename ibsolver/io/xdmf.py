@@ -7,8 +7,10 @@
     - ``flagella``: one polyline per flagellum on frames/X_flagella, point vectors D1, D2, D3
       (the triad rows, hyperslabs of frames/D_flagella) and the point scalar ``flagellum``;
     - ``tracers``: points (polyvertex) on frames/tracers;
-* ``run_fields.xdmf`` (only if the run has fields): one temporal collection per field, a
-  3DCoRectMesh (ORIGIN_DXDYDZ) with the values as a node attribute.
+* ``run_field_<name>.xdmf`` for each grid field: a temporal collection of 3DCoRectMesh
+  (ORIGIN_DXDYDZ) grids with the values as a node attribute. One file per field because
+  vtkXdmfReader reports the union of several collections' times unsorted (seen with VTK 9.7:
+  (0.5, 0.25, 0.75)), which a viewer's animation does not expect.
 
 Only XML is written (atomically, so a viewer never reads half a file); all numbers stay in
 the .h5, referenced by relative path so the run directory can be moved. It can be rewritten
@@ -132,12 +134,14 @@ def _trajectory(f: h5py.File, h5name: str) -> str:
     return "".join(out)
 
 
-def _fields(f: h5py.File, h5name: str) -> str:
-    out = []
+def _fields(f: h5py.File, h5name: str) -> dict[str, str]:
+    """{field name: XML of its temporal collection} for the fields with complete snapshots."""
+    res = {}
     for name, g in f["fields"].items():
         n = _field_valid(g)
         if n == 0:
             continue
+        out = []
         nx, ny, nz = (int(s) for s in g.attrs["shape"])
         o, h = g.attrs["origin"], g.attrs["spacing"]
         full = g["values"].shape
@@ -163,7 +167,8 @@ def _fields(f: h5py.File, h5name: str) -> str:
                 + _slab(h5name, dset, full, (k,) + (0,) * (len(full) - 1), cnt, outs)
                 + "</Attribute></Grid>\n")
         out.append("  </Grid>\n")
-    return "".join(out)
+        res[name] = "".join(out)
+    return res
 
 
 def write_xdmf(h5_path: str | os.PathLike, xdmf_path: str | os.PathLike | None = None
@@ -176,8 +181,8 @@ def write_xdmf(h5_path: str | os.PathLike, xdmf_path: str | os.PathLike | None =
         The run file (may be open in a :class:`TrajectoryWriter`; only complete, flushed frames
         are referenced).
     xdmf_path : str or Path, optional
-        Trajectory sidecar; default ``h5_path`` with suffix ``.xdmf``. Fields go to
-        ``<stem>_fields.xdmf`` beside it (written only when the run has fields).
+        Trajectory sidecar; default ``h5_path`` with suffix ``.xdmf``. Each grid field goes to
+        ``<stem>_field_<name>.xdmf`` beside it.
     """
     h5_path = Path(h5_path)
     xdmf_path = h5_path.with_suffix(".xdmf") if xdmf_path is None else Path(xdmf_path)
@@ -187,8 +192,8 @@ def write_xdmf(h5_path: str | os.PathLike, xdmf_path: str | os.PathLike | None =
         fields = _fields(f, rel)
     written = [xdmf_path]
     _atomic_write(xdmf_path, _HEAD + traj + _TAIL)
-    if fields:
-        fp = xdmf_path.with_name(xdmf_path.stem + "_fields.xdmf")
-        _atomic_write(fp, _HEAD + fields + _TAIL)
+    for name, xml in fields.items():
+        fp = xdmf_path.with_name(f"{xdmf_path.stem}_field_{name}.xdmf")
+        _atomic_write(fp, _HEAD + xml + _TAIL)
         written.append(fp)
     return written
