@@ -30,17 +30,13 @@ from typing import Any, Mapping
 import h5py
 import numpy as np
 
+from ibsolver.io.fields import append_snapshot, field_truncate, field_valid
 from ibsolver.io.mesh import surface_triangles
-from ibsolver.io.schema import (FORMAT_NAME, FORMAT_VERSION, FRAME_SERIES, STATIC_ARRAYS,
-                                SeriesSpec, check_name, encode_attrs, normalize_layout,
-                                resolve_shape)
+from ibsolver.io.schema import (FORMAT_NAME, FORMAT_VERSION, FRAME_SERIES, SCALES,
+                                STATIC_ARRAYS, SeriesSpec, as_array, check_name, encode_attrs,
+                                normalize_layout, resolve_shape, valid_length)
 
 __all__ = ["TrajectoryWriter", "frame_from_state", "valid_length"]
-
-_SCALES = {"time": (np.float64, np.nan, "s", "simulated time"),
-           "step": (np.int64, -1, "1", "time-step number"),
-           "wall_time": (np.float64, np.nan, "s", "wall-clock seconds since the run started")}
-
 
 def frame_from_state(X: np.ndarray, D: np.ndarray, C: np.ndarray, R: np.ndarray,
                      layout: Any, **extra: np.ndarray) -> dict[str, np.ndarray]:
@@ -58,44 +54,6 @@ def frame_from_state(X: np.ndarray, D: np.ndarray, C: np.ndarray, R: np.ndarray,
              "D_flagella": D}
     frame.update(extra)
     return frame
-
-
-def valid_length(f: h5py.File) -> int:
-    """Number of complete frames in an open run file: the common length of all per-frame
-    datasets, less trailing frames with a NaN (float) or -1 (step): those were cut by a kill."""
-    dsets = [f["scales"][k] for k in _SCALES if k in f.get("scales", {})]
-    for g in ("frames", "diagnostics"):
-        if g in f:
-            dsets += list(f[g].values())
-    if not dsets:
-        return 0
-    n = min(d.shape[0] for d in dsets)
-    while n > 0:
-        row_ok = all(np.all(d[n - 1] >= 0) if d.dtype.kind == "i" else np.all(np.isfinite(d[n - 1]))
-                     for d in dsets)
-        if row_ok:
-            break
-        n -= 1
-    return n
-
-
-def _finite(kind: str, name: str, a: np.ndarray) -> None:
-    bad = ~np.isfinite(a)
-    if bad.any():
-        idx = tuple(int(i) for i in np.argwhere(bad)[0]) if a.ndim else ()
-        raise ValueError(f"{kind} {name!r}: non-finite value {a[idx] if idx else a} at index "
-                         f"{idx} ({int(bad.sum())} of {a.size} entries)")
-
-
-def _as_array(kind: str, name: str, value: Any, shape: tuple) -> np.ndarray:
-    try:
-        a = np.asarray(value, dtype=np.float64)
-    except (TypeError, ValueError) as exc:
-        raise ValueError(f"{kind} {name!r}: not a real array ({exc})") from None
-    if a.shape != shape:
-        raise ValueError(f"{kind} {name!r}: expected shape {shape}, got {a.shape}")
-    _finite(kind, name, a)
-    return a
 
 
 class TrajectoryWriter:
@@ -191,7 +149,7 @@ class TrajectoryWriter:
                                      f"[0, {self.layout['n_body']}), got {a.shape} {a.dtype}")
                 out[name] = a.astype(np.int32)
             else:
-                out[name] = _as_array("static", name, value,
+                out[name] = as_array("static", name, value,
                                       resolve_shape(STATIC_ARRAYS[name].shape, self.layout))
         if "Z" in out and "faces" not in out:
             out["faces"] = surface_triangles(out["Z"])
@@ -213,7 +171,7 @@ class TrajectoryWriter:
             d.attrs["units"] = spec.units
             d.attrs["description"] = spec.description
         sc = f.create_group("scales")
-        for k, (dt, fill, units, desc) in _SCALES.items():
+        for k, (dt, fill, units, desc) in SCALES.items():
             d = sc.create_dataset(k, shape=(0,), maxshape=(None,), dtype=dt, chunks=(1024,),
                                   fillvalue=fill)
             d.attrs["units"], d.attrs["description"] = units, desc
@@ -248,7 +206,7 @@ class TrajectoryWriter:
 
     def _truncate(self, n: int) -> None:
         f = self._f
-        for k in _SCALES:
+        for k in SCALES:
             f["scales"][k].resize((n,))
         for g in ("frames", "diagnostics"):
             for d in f[g].values():
@@ -287,7 +245,7 @@ class TrajectoryWriter:
             t_last = float(w._f["scales/time"][n_frames - 1]) if n_frames else -np.inf
             kept = {}
             for name, g in w._f["fields"].items():
-                nv = _field_valid(g)
+                nv = field_valid(g)
                 if field_frames is not None and name in field_frames:
                     k = int(field_frames[name])
                     if k > nv:
@@ -295,7 +253,7 @@ class TrajectoryWriter:
                                          f"resume needs {k}")
                 else:
                     k = int(np.searchsorted(g["time"][:nv], t_last, side="right"))
-                _field_truncate(g, k)
+                field_truncate(g, k)
                 kept[name] = k
             w._wall_offset = float(w._f["scales/wall_time"][n_frames - 1]) if n_frames else 0.0
             log = json.loads(w._f.attrs.get("resume_log.json", "[]"))
@@ -372,7 +330,7 @@ class TrajectoryWriter:
             if missing or new:
                 raise ValueError(f"frame keys differ from the first frame's: missing "
                                  f"{sorted(missing)}, new {sorted(new)}")
-        data = {k: _as_array("frame", k, v, resolve_shape(self._specs[k].shape, self.layout))
+        data = {k: as_array("frame", k, v, resolve_shape(self._specs[k].shape, self.layout))
                 for k, v in frame.items()}
         diagnostics = dict(diagnostics or {})
         if self._n or len(dg):
@@ -380,10 +338,10 @@ class TrajectoryWriter:
             if missing or new:
                 raise ValueError(f"diagnostics differ from the first frame's: missing "
                                  f"{sorted(missing)}, new {sorted(new)}")
-        diag = {check_name("diagnostic", k): _as_array("diagnostic", k, v, ()) for k, v
+        diag = {check_name("diagnostic", k): as_array("diagnostic", k, v, ()) for k, v
                 in diagnostics.items()}
         if wall_time is None:
-            wall_time = self._wall_offset + _time.perf_counter() - self._wall0
+            wall_time = self._wall_now()
         # all checks passed: write (values first, scales last)
         n = self._n
         for k, a in data.items():
@@ -442,61 +400,14 @@ class TrajectoryWriter:
         Returns the snapshot index. The grid and component count are fixed by the first
         snapshot of ``name``; a different one raises ValueError.
         """
-        check_name("field", name)
-        t = float(t)
-        if not np.isfinite(t):
-            raise ValueError(f"field {name!r}: time t = {t} not finite")
-        origin = _as_array("field grid_origin", name, grid_origin, (3,))
-        h = _as_array("field spacing", name, spacing, (3,))
-        if np.any(h <= 0):
-            raise ValueError(f"field {name!r}: spacing {h.tolist()} must be positive")
-        shp = tuple(int(s) for s in np.asarray(shape).ravel())
-        if len(shp) != 3 or min(shp) < 1 or not np.array_equal(np.asarray(shape).ravel(), shp):
-            raise ValueError(f"field {name!r}: shape {shape!r} must be 3 positive integers")
-        v = np.asarray(values, dtype=np.float64)
-        if v.shape[:3] != shp or v.ndim not in (3, 4):
-            raise ValueError(f"field {name!r}: values shape {v.shape}, expected {shp} or "
-                             f"{shp + (3,)}")
-        _finite("field", name, v)
-        vx = np.ascontiguousarray(np.moveaxis(v, (0, 1, 2), (2, 1, 0)))   # (nz, ny, nx[, c])
-        fg = self._f["fields"]
-        if name not in fg:
-            g = fg.create_group(name)
-            g.attrs["origin"], g.attrs["spacing"] = origin, h
-            g.attrs["shape"] = np.asarray(shp, dtype=np.int64)
-            g.attrs["n_components"] = 1 if v.ndim == 3 else v.shape[3]
-            g.attrs["units"] = units
-            g.attrs["axes"] = "time z y x" + ("" if v.ndim == 3 else " component")
-            for k, (dt, fill, u, desc) in _SCALES.items():
-                d = g.create_dataset(k, shape=(0,), maxshape=(None,), dtype=dt, chunks=(256,),
-                                     fillvalue=fill)
-                d.attrs["units"], d.attrs["description"] = u, desc
-                d.make_scale(k)
-            d = g.create_dataset("values", shape=(0,) + vx.shape, maxshape=(None,) + vx.shape,
-                                 dtype=np.float64, chunks=(1,) + vx.shape, fillvalue=np.nan)
-            d.attrs["units"] = units
-            for k in _SCALES:
-                d.dims[0].attach_scale(g[k])
-        g = fg[name]
-        if not (np.array_equal(g.attrs["origin"], origin) and np.array_equal(g.attrs["spacing"], h)
-                and tuple(g.attrs["shape"]) == shp and g["values"].shape[1:] == vx.shape):
-            raise ValueError(f"field {name!r}: grid (origin, spacing, shape, components) differs "
-                             f"from its first snapshot's ({g.attrs['origin'].tolist()}, "
-                             f"{g.attrs['spacing'].tolist()}, {tuple(g.attrs['shape'])})")
-        n = _field_valid(g)
-        if n and not t > float(g["time"][n - 1]):
-            raise ValueError(f"field {name!r}: time t = {t!r} s is not after its previous "
-                             f"snapshot's t = {float(g['time'][n - 1])!r} s")
-        if wall_time is None:
-            wall_time = self._wall_offset + _time.perf_counter() - self._wall0
-        d = g["values"]
-        d.resize((n + 1,) + d.shape[1:])
-        d[n] = vx
-        for k, val in (("wall_time", wall_time), ("step", int(step)), ("time", t)):
-            g[k].resize((n + 1,))
-            g[k][n] = val
+        n = append_snapshot(self._f, t, name, grid_origin, spacing, shape, values, step=step,
+                            units=units, wall_time=self._wall_now() if wall_time is None
+                            else wall_time)
         self._flush()
         return n
+
+    def _wall_now(self) -> float:
+        return self._wall_offset + _time.perf_counter() - self._wall0
 
     # ------------------------------------------------------------------ housekeeping
     def _flush(self) -> None:
@@ -515,18 +426,3 @@ class TrajectoryWriter:
     def __exit__(self, *exc: Any) -> None:
         self.close()
 
-
-def _field_valid(g: h5py.Group) -> int:
-    """Complete snapshots of one field group (common length, no trailing NaN/-1 rows)."""
-    d = g["values"]
-    n = min(d.shape[0], g["time"].shape[0], g["wall_time"].shape[0], g["step"].shape[0])
-    while n > 0 and not (np.isfinite(g["time"][n - 1]) and np.isfinite(g["wall_time"][n - 1])
-                         and np.all(np.isfinite(d[n - 1]))):
-        n -= 1
-    return n
-
-
-def _field_truncate(g: h5py.Group, n: int) -> None:
-    for k in ("time", "step", "wall_time"):
-        g[k].resize((n,))
-    g["values"].resize((n,) + g["values"].shape[1:])

@@ -21,8 +21,8 @@ from typing import Any
 import h5py
 import numpy as np
 
-from ibsolver.io.hdf5 import _field_valid, valid_length
-from ibsolver.io.schema import FORMAT_NAME, decode_attrs
+from ibsolver.io.fields import field_valid
+from ibsolver.io.schema import FORMAT_NAME, decode_attrs, valid_length
 
 __all__ = ["RunReader", "FieldFrame"]
 
@@ -192,12 +192,12 @@ class RunReader:
     def field_times(self, name: str) -> np.ndarray:
         """Times [s] of the complete snapshots of field ``name``."""
         g = self._field_group(name)
-        return g["time"][:_field_valid(g)]
+        return g["time"][:field_valid(g)]
 
     def field(self, name: str, k: int) -> FieldFrame:
         """Snapshot k of field ``name``, values in (nx, ny, nz[, c]) order."""
         g = self._field_group(name)
-        n = _field_valid(g)
+        n = field_valid(g)
         if not -n <= k < n:
             raise IndexError(f"field {name!r}: snapshot {k} out of range ({n} complete)")
         k %= n

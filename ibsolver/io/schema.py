@@ -12,13 +12,20 @@ import re
 from dataclasses import dataclass
 from typing import Any, Mapping
 
+import h5py
 import numpy as np
 
-__all__ = ["FORMAT_NAME", "FORMAT_VERSION", "SeriesSpec", "FRAME_SERIES", "STATIC_ARRAYS",
-           "normalize_layout", "resolve_shape", "check_name", "encode_attrs", "decode_attrs"]
+__all__ = ["FORMAT_NAME", "FORMAT_VERSION", "SeriesSpec", "FRAME_SERIES", "STATIC_ARRAYS", "SCALES",
+           "normalize_layout", "resolve_shape", "check_name", "encode_attrs", "decode_attrs",
+           "as_array", "check_finite", "valid_length"]
 
 FORMAT_NAME = "ibsolver-run"
 FORMAT_VERSION = 1
+
+# the dimension scales of every time axis: dtype, fill value (= "not written"), units, meaning
+SCALES = {"time": (np.float64, np.nan, "s", "simulated time"),
+           "step": (np.int64, -1, "1", "time-step number"),
+           "wall_time": (np.float64, np.nan, "s", "wall-clock seconds since the run started")}
 
 
 @dataclass(frozen=True)
@@ -140,3 +147,43 @@ def decode_attrs(raw: Mapping[str, Any]) -> dict[str, Any]:
         else:
             out[k] = v
     return out
+
+
+def valid_length(f: h5py.File) -> int:
+    """Number of complete frames in an open run file: the common length of all per-frame
+    datasets, less trailing frames with a NaN (float) or -1 (step): those were cut by a kill."""
+    dsets = [f["scales"][k] for k in SCALES if k in f.get("scales", {})]
+    for g in ("frames", "diagnostics"):
+        if g in f:
+            dsets += list(f[g].values())
+    if not dsets:
+        return 0
+    n = min(d.shape[0] for d in dsets)
+    while n > 0:
+        row_ok = all(np.all(d[n - 1] >= 0) if d.dtype.kind == "i" else np.all(np.isfinite(d[n - 1]))
+                     for d in dsets)
+        if row_ok:
+            break
+        n -= 1
+    return n
+
+
+def check_finite(kind: str, name: str, a: np.ndarray) -> None:
+    """Raise ValueError naming the first non-finite entry of ``a``."""
+    bad = ~np.isfinite(a)
+    if bad.any():
+        idx = tuple(int(i) for i in np.argwhere(bad)[0]) if a.ndim else ()
+        raise ValueError(f"{kind} {name!r}: non-finite value {a[idx] if idx else a} at index "
+                         f"{idx} ({int(bad.sum())} of {a.size} entries)")
+
+
+def as_array(kind: str, name: str, value: Any, shape: tuple) -> np.ndarray:
+    """``value`` as a finite float64 array of exactly ``shape``, else ValueError."""
+    try:
+        a = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"{kind} {name!r}: not a real array ({exc})") from None
+    if a.shape != shape:
+        raise ValueError(f"{kind} {name!r}: expected shape {shape}, got {a.shape}")
+    check_finite(kind, name, a)
+    return a

@@ -29,7 +29,8 @@ from xml.sax.saxutils import escape, quoteattr
 import h5py
 import numpy as np
 
-from ibsolver.io.hdf5 import _field_valid, valid_length
+from ibsolver.io.fields import field_valid
+from ibsolver.io.schema import valid_length
 
 __all__ = ["write_xdmf"]
 
@@ -138,7 +139,7 @@ def _fields(f: h5py.File, h5name: str) -> dict[str, str]:
     """{field name: XML of its temporal collection} for the fields with complete snapshots."""
     res = {}
     for name, g in f["fields"].items():
-        n = _field_valid(g)
+        n = field_valid(g)
         if n == 0:
             continue
         out = []

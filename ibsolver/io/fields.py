@@ -1,0 +1,94 @@
+"""Grid fields (flow velocity, pressure...) on a box or plane, inside a run file.
+
+Group ``/fields/<name>``: ``values`` (T_f, nz, ny, nx[, c]) float64 in XDMF (z, y, x) order,
+its own dimension scales ``time``, ``step``, ``wall_time``, and attrs ``origin``, ``spacing``
+(3,) [um], ``shape`` (nx, ny, nz), ``n_components``, ``units``, ``axes``. Users pass and get
+(nx, ny, nz[, c]) arrays; :class:`ibsolver.io.TrajectoryWriter.append_field` and
+:meth:`ibsolver.io.RunReader.field` do the transposition.
+"""
+from __future__ import annotations
+
+from typing import Any
+
+import h5py
+import numpy as np
+
+from ibsolver.io.schema import SCALES, as_array, check_finite, check_name
+
+__all__ = ["append_snapshot", "field_valid", "field_truncate"]
+
+
+def append_snapshot(f: h5py.File, t: float, name: str, grid_origin: Any, spacing: Any,
+                    shape: Any, values: Any, *, step: int, units: str, wall_time: float) -> int:
+    """Append one snapshot of field ``name`` to the open run file ``f``; returns its index.
+    Arguments as for :meth:`ibsolver.io.TrajectoryWriter.append_field`; nothing is written
+    when a check fails (ValueError)."""
+    check_name("field", name)
+    t = float(t)
+    if not np.isfinite(t):
+        raise ValueError(f"field {name!r}: time t = {t} not finite")
+    origin = as_array("field grid_origin", name, grid_origin, (3,))
+    h = as_array("field spacing", name, spacing, (3,))
+    if np.any(h <= 0):
+        raise ValueError(f"field {name!r}: spacing {h.tolist()} must be positive")
+    shp = tuple(int(s) for s in np.asarray(shape).ravel())
+    if len(shp) != 3 or min(shp) < 1 or not np.array_equal(np.asarray(shape).ravel(), shp):
+        raise ValueError(f"field {name!r}: shape {shape!r} must be 3 positive integers")
+    v = np.asarray(values, dtype=np.float64)
+    if v.shape[:3] != shp or v.ndim not in (3, 4):
+        raise ValueError(f"field {name!r}: values shape {v.shape}, expected {shp} or "
+                         f"{shp + (3,)}")
+    check_finite("field", name, v)
+    vx = np.ascontiguousarray(np.moveaxis(v, (0, 1, 2), (2, 1, 0)))   # (nz, ny, nx[, c])
+    fg = f["fields"]
+    if name not in fg:
+        g = fg.create_group(name)
+        g.attrs["origin"], g.attrs["spacing"] = origin, h
+        g.attrs["shape"] = np.asarray(shp, dtype=np.int64)
+        g.attrs["n_components"] = 1 if v.ndim == 3 else v.shape[3]
+        g.attrs["units"] = units
+        g.attrs["axes"] = "time z y x" + ("" if v.ndim == 3 else " component")
+        for k, (dt, fill, u, desc) in SCALES.items():
+            d = g.create_dataset(k, shape=(0,), maxshape=(None,), dtype=dt, chunks=(256,),
+                                 fillvalue=fill)
+            d.attrs["units"], d.attrs["description"] = u, desc
+            d.make_scale(k)
+        d = g.create_dataset("values", shape=(0,) + vx.shape, maxshape=(None,) + vx.shape,
+                             dtype=np.float64, chunks=(1,) + vx.shape, fillvalue=np.nan)
+        d.attrs["units"] = units
+        for k in SCALES:
+            d.dims[0].attach_scale(g[k])
+    g = fg[name]
+    if not (np.array_equal(g.attrs["origin"], origin) and np.array_equal(g.attrs["spacing"], h)
+            and tuple(g.attrs["shape"]) == shp and g["values"].shape[1:] == vx.shape):
+        raise ValueError(f"field {name!r}: grid (origin, spacing, shape, components) differs "
+                         f"from its first snapshot's ({g.attrs['origin'].tolist()}, "
+                         f"{g.attrs['spacing'].tolist()}, {tuple(g.attrs['shape'])})")
+    n = field_valid(g)
+    if n and not t > float(g["time"][n - 1]):
+        raise ValueError(f"field {name!r}: time t = {t!r} s is not after its previous "
+                         f"snapshot's t = {float(g['time'][n - 1])!r} s")
+    d = g["values"]
+    d.resize((n + 1,) + d.shape[1:])
+    d[n] = vx
+    for k, val in (("wall_time", wall_time), ("step", int(step)), ("time", t)):
+        g[k].resize((n + 1,))
+        g[k][n] = val
+    return n
+
+
+def field_valid(g: h5py.Group) -> int:
+    """Complete snapshots of one field group (common length, no trailing NaN/-1 rows)."""
+    d = g["values"]
+    n = min(d.shape[0], g["time"].shape[0], g["wall_time"].shape[0], g["step"].shape[0])
+    while n > 0 and not (np.isfinite(g["time"][n - 1]) and np.isfinite(g["wall_time"][n - 1])
+                         and np.all(np.isfinite(d[n - 1]))):
+        n -= 1
+    return n
+
+
+def field_truncate(g: h5py.Group, n: int) -> None:
+    """Keep the first n snapshots of one field group."""
+    for k in ("time", "step", "wall_time"):
+        g[k].resize((n,))
+    g["values"].resize((n,) + g["values"].shape[1:])
