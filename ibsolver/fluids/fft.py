@@ -35,6 +35,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any, Mapping, Sequence
 
+import time
+
 import numpy as np
 import scipy.fft as sfft
 
@@ -89,6 +91,7 @@ class FFTOptions:
     sigma : float or None, Gaussian kernel width [µm] (default one grid spacing).
     nufft : "auto" | "finufft" | "direct", Fourier-side summation for the blob.
     nufft_tol : float, FINUFFT relative accuracy.
+    nufft_opts : dict, further FINUFFT options (``upsampfac``, ``nthreads``, …).
     """
 
     box: tuple[float, float, float]
@@ -98,6 +101,7 @@ class FFTOptions:
     sigma: float | None = None
     nufft: str = "auto"
     nufft_tol: float = 1e-13
+    nufft_opts: Mapping[str, Any] | None = None
 
     def __post_init__(self) -> None:
         if self.kernel not in KERNELS:
@@ -110,6 +114,8 @@ class FFTOptions:
             raise ValueError("nufft: 'finufft' requested but the finufft package is not installed")
         if not (0.0 < self.nufft_tol < 1e-2):
             raise ValueError(f"nufft_tol: expected a value in (0, 1e-2), got {self.nufft_tol!r}")
+        if self.nufft_opts is not None and not isinstance(self.nufft_opts, Mapping):
+            raise ValueError(f"nufft_opts: expected a mapping, got {self.nufft_opts!r}")
         if self.sigma is not None and not self.sigma > 0:
             raise ValueError(f"sigma: must be positive, got {self.sigma!r}")
 
@@ -141,19 +147,23 @@ class FFTStokes(FluidSolver):
         "auto" (FINUFFT if installed, else direct sums), "finufft" or "direct".
     nufft_tol : float
         FINUFFT accuracy, default 1e−13.
+    nufft_opts : dict, optional
+        Further FINUFFT options, e.g. ``{"upsampfac": 1.25, "nthreads": 1}`` (about 3× faster
+        at 64³ on the development machine; upsampfac 1.25 limits the accuracy to ~1e−9).
     """
 
     domain = "periodic"
 
     def __init__(self, mu: float, box: Any, n: Any, eps: Any = None, kernel: str = "blob",
                  sigma: float | None = None, nufft: str = "auto",
-                 nufft_tol: float = 1e-13) -> None:
+                 nufft_tol: float = 1e-13, nufft_opts: Mapping[str, Any] | None = None) -> None:
         super().__init__(mu)
         self.opts = FFTOptions(box=as_triple("box", box, float), n=as_triple("n", n, int),
                                kernel=str(kernel),
                                eps=None if eps is None else scalar_eps(eps),
                                sigma=None if sigma is None else float(sigma), nufft=str(nufft),
-                               nufft_tol=float(nufft_tol))
+                               nufft_tol=float(nufft_tol),
+                               nufft_opts=None if nufft_opts is None else dict(nufft_opts))
         o = self.opts
         self._method = ("finufft" if _s.have_finufft() else "direct") if o.nufft == "auto" \
             else o.nufft
@@ -185,11 +195,13 @@ class FFTStokes(FluidSolver):
             kn.append(np.where(nyq, 0.0, kd))
         self._kodd = tuple(kn)
         self._sigma_grid = (o.sigma / min(o.h)) if o.sigma is not None else 1.0
+        #: wall times [s] of the phases of the last call: spread, solve, interpolate
+        self.timings: dict[str, float] = {}
 
     def _options(self) -> Mapping[str, Any]:
         o = self.opts
         return {"box": o.box, "n": o.n, "kernel": o.kernel, "eps": o.eps, "sigma": o.sigma,
-                "nufft": self._method, "nufft_tol": o.nufft_tol}
+                "nufft": self._method, "nufft_tol": o.nufft_tol, "nufft_opts": o.nufft_opts}
 
     # the Fourier-space Stokes solve shared by both spreading routes
     def _solve_hat(self, Fg: Array, Fm: Array | None) -> tuple[Array, Array]:
@@ -213,17 +225,24 @@ class FFTStokes(FluidSolver):
         M = as_points("M", M, X.shape[0], allow_none=True)
         T = as_points("targets", targets)
         o = self.opts
-        if o.kernel == "blob":
-            C = G if M is None else np.concatenate([G, M], axis=1)
-            S = _s.fourier_sums(X, C, o.box, o.n, method=self._method, tol=o.nufft_tol)
-            u, w = self._solve_hat(S[:3], None if M is None else S[3:])
-            out = _s.fourier_eval(np.concatenate([u, w]), T, o.box, method=self._method,
-                                  tol=o.nufft_tol).real
-            return np.ascontiguousarray(out[:, :3]), np.ascontiguousarray(out[:, 3:])
         C = G if M is None else np.concatenate([G, M], axis=1)
-        f = _s.spread(X, C, h=o.h, n=o.n, kernel=o.kernel, sigma=self._sigma_grid)
-        Fh = sfft.rfftn(f, axes=(1, 2, 3))
-        u, w = self._solve_hat(Fh[:3], None if M is None else Fh[3:])
-        grid = sfft.irfftn(np.concatenate([u, w]), s=o.n, axes=(1, 2, 3))
-        out = _s.interpolate(grid, T, h=o.h, kernel=o.kernel, sigma=self._sigma_grid)
+        t0 = time.perf_counter()
+        if o.kernel == "blob":
+            S = _s.fourier_sums(X, C, o.box, o.n, method=self._method, tol=o.nufft_tol,
+                                nufft_opts=o.nufft_opts)
+            t1 = time.perf_counter()
+            u, w = self._solve_hat(S[:3], None if M is None else S[3:])
+            t2 = time.perf_counter()
+            out = _s.fourier_eval(np.concatenate([u, w]), T, o.box, method=self._method,
+                                  tol=o.nufft_tol, nufft_opts=o.nufft_opts).real
+        else:
+            f = _s.spread(X, C, h=o.h, n=o.n, kernel=o.kernel, sigma=self._sigma_grid)
+            t1 = time.perf_counter()
+            Fh = sfft.rfftn(f, axes=(1, 2, 3))
+            u, w = self._solve_hat(Fh[:3], None if M is None else Fh[3:])
+            grid = sfft.irfftn(np.concatenate([u, w]), s=o.n, axes=(1, 2, 3))
+            t2 = time.perf_counter()
+            out = _s.interpolate(grid, T, h=o.h, kernel=o.kernel, sigma=self._sigma_grid)
+        self.timings = {"spread": t1 - t0, "solve": t2 - t1,
+                        "interpolate": time.perf_counter() - t2}
         return np.ascontiguousarray(out[:, :3]), np.ascontiguousarray(out[:, 3:])

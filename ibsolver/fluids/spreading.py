@@ -256,7 +256,8 @@ def _scaled(X: Array, box: Sequence[float]) -> list[Array]:
 
 
 def fourier_sums(X: Array, C: Array, box: Sequence[float], n: Sequence[int], *,
-                 method: str = "finufft", tol: float = 1e-14) -> Array:
+                 method: str = "finufft", tol: float = 1e-14,
+                 nufft_opts: dict | None = None) -> Array:
     """Return S[c, k] = Σ_j C[j, c] e^{−i k·X_j} on the mode set of an n-grid, FFT order.
 
     Parameters
@@ -272,6 +273,8 @@ def fourier_sums(X: Array, C: Array, box: Sequence[float], n: Sequence[int], *,
     method : {"finufft", "direct"}
     tol : float
         FINUFFT relative accuracy (ignored by "direct").
+    nufft_opts : dict, optional
+        Further FINUFFT options (e.g. ``upsampfac``, ``nthreads``).
 
     Returns
     -------
@@ -285,7 +288,7 @@ def fourier_sums(X: Array, C: Array, box: Sequence[float], n: Sequence[int], *,
             raise ImportError("fourier_sums: method 'finufft' needs the finufft package")
         x, y, z = _scaled(X, box)
         out = _finufft.nufft3d1(x, y, z, np.ascontiguousarray(C.T), n, isign=-1, eps=tol,
-                                modeord=1)
+                                modeord=1, **(nufft_opts or {}))
         return np.asarray(out).reshape((C.shape[1],) + n)
     if method == "direct":
         k = wavenumbers(box, n)
@@ -295,7 +298,7 @@ def fourier_sums(X: Array, C: Array, box: Sequence[float], n: Sequence[int], *,
 
 
 def fourier_eval(F: Array, X: Array, box: Sequence[float], *, method: str = "finufft",
-                 tol: float = 1e-14) -> Array:
+                 tol: float = 1e-14, nufft_opts: dict | None = None) -> Array:
     """Return u[p, c] = Σ_k F[c, k] e^{+i k·X_p} (complex), the adjoint of :func:`fourier_sums`.
 
     Parameters
@@ -304,7 +307,7 @@ def fourier_eval(F: Array, X: Array, box: Sequence[float], *, method: str = "fin
         Fourier coefficients in FFT order.
     X : (P, 3) array
         Evaluation points [µm].
-    box, method, tol
+    box, method, tol, nufft_opts
         As in :func:`fourier_sums`.
 
     Returns
@@ -318,7 +321,7 @@ def fourier_eval(F: Array, X: Array, box: Sequence[float], *, method: str = "fin
         if _finufft is None:
             raise ImportError("fourier_eval: method 'finufft' needs the finufft package")
         x, y, z = _scaled(X, box)
-        out = _finufft.nufft3d2(x, y, z, F, isign=1, eps=tol, modeord=1)
+        out = _finufft.nufft3d2(x, y, z, F, isign=1, eps=tol, modeord=1, **(nufft_opts or {}))
         return np.asarray(out).reshape(F.shape[0], X.shape[0]).T
     if method == "direct":
         k = wavenumbers(box, n)
