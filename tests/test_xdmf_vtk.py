@@ -159,3 +159,15 @@ def test_vtk_frames_and_pvd(run_dir):
     with pytest.raises(ValueError, match="expected \\(n_T, 3\\) indices"):
         write_vtk_frame(d / "vtk", run.frame(0), step=0, faces=np.array([[0, 1, nb]]))
     run.close()
+
+
+def test_no_sidecar_without_frames(tmp_path):
+    """vtkXdmfReader segfaults on an XDMF Domain without grids: write none (and drop a stale
+    one when a resume cuts the run back to 0 frames)."""
+    p = tmp_path / "run.h5"
+    with TrajectoryWriter(p, {"n_body": 0, "n_flagella": 1, "n_points": 3}) as w:
+        assert write_xdmf(p) == [] and not (tmp_path / "run.xdmf").exists()
+        w.append(0.0, 0, {"X_flagella": np.zeros((1, 3, 3))})
+        assert write_xdmf(p) == [tmp_path / "run.xdmf"]
+    TrajectoryWriter.open_for_resume(p, 0).close()
+    assert write_xdmf(p) == [] and not (tmp_path / "run.xdmf").exists()

@@ -74,6 +74,8 @@ def _atomic_write(path: Path, text: str) -> None:
 
 def _trajectory(f: h5py.File, h5name: str) -> str:
     n = valid_length(f)
+    if n == 0:
+        return ""
     lay = {k: int(f.attrs[k]) for k in ("n_body", "n_flagella", "n_points", "n_tracers")}
     times = f["scales/time"][:n]
     steps = f["scales/step"][:n]
@@ -136,13 +138,14 @@ def _trajectory(f: h5py.File, h5name: str) -> str:
 
 
 def _fields(f: h5py.File, h5name: str) -> dict[str, str]:
-    """{field name: XML of its temporal collection} for the fields with complete snapshots."""
+    """{field name: XML of its temporal collection, "" if it has no complete snapshot}."""
     res = {}
     for name, g in f["fields"].items():
         n = field_valid(g)
-        if n == 0:
-            continue
         out = []
+        if n == 0:
+            res[name] = ""
+            continue
         nx, ny, nz = (int(s) for s in g.attrs["shape"])
         o, h = g.attrs["origin"], g.attrs["spacing"]
         full = g["values"].shape
@@ -174,7 +177,8 @@ def _fields(f: h5py.File, h5name: str) -> dict[str, str]:
 
 def write_xdmf(h5_path: str | os.PathLike, xdmf_path: str | os.PathLike | None = None
                ) -> list[Path]:
-    """Write the XDMF sidecar(s) of a run file; returns the paths written.
+    """Write the XDMF sidecar(s) of a run file; returns the paths written (none while the run
+    has no complete frame: VTK's reader crashes on an XDMF file without grids).
 
     Parameters
     ----------
@@ -191,10 +195,16 @@ def write_xdmf(h5_path: str | os.PathLike, xdmf_path: str | os.PathLike | None =
     with h5py.File(h5_path, "r", locking=False) as f:
         traj = _trajectory(f, rel)
         fields = _fields(f, rel)
-    written = [xdmf_path]
-    _atomic_write(xdmf_path, _HEAD + traj + _TAIL)
-    for name, xml in fields.items():
-        fp = xdmf_path.with_name(f"{xdmf_path.stem}_field_{name}.xdmf")
-        _atomic_write(fp, _HEAD + xml + _TAIL)
-        written.append(fp)
+    # A Domain without grids crashes vtkXdmfReader (segfault seen with VTK 9.7), so a sidecar
+    # with nothing to show is not written, and a stale one (run cut back to 0 frames) removed.
+    written = []
+    targets = [(xdmf_path, traj)] + [
+        (xdmf_path.with_name(f"{xdmf_path.stem}_field_{name}.xdmf"), xml)
+        for name, xml in fields.items()]
+    for path, xml in targets:
+        if xml:
+            _atomic_write(path, _HEAD + xml + _TAIL)
+            written.append(path)
+        elif path.exists():
+            path.unlink()
     return written
