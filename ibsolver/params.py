@@ -97,7 +97,7 @@ class FlagellumParams(_FromDict):
     eps: float = 0.1
     bend_filament: float = 3.5e-3
     twist_filament: float = 3.5e-3
-    bend_hook: float = 1.0e-4
+    bend_hook: float = 1.0e-3
     twist_hook: float = 3.5e-3
     shear: float = 0.8
     stretch: float = 0.8

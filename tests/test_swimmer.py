@@ -1,0 +1,125 @@
+"""The assembled swimmer (ibsolver.structures.swimmer, ibsolver.params, ibsolver.simulation)."""
+import numpy as np
+import pytest
+
+from ibsolver.params import (BodyParams, FlagellumParams, IntegratorParams, SimulationParams,
+                             SwimmerParams)
+from ibsolver.simulation import Simulation, run, summary
+from ibsolver.structures.motor import TorqueSchedule
+from ibsolver.structures.swimmer import build_model, initial_state, net_force_torque
+
+
+def test_layout_and_initial_state():
+    p = SwimmerParams()
+    model = build_model(p)
+    lay = model.layout
+    assert lay.n_markers == lay.n_body + 2 * lay.n_points
+    assert lay.flagellum(0).start == lay.n_body and lay.flagellum(1).stop == lay.n_markers
+    X, D, C, R = initial_state(model)
+    for n in range(2):
+        base = X[lay.base_index(n)]
+        assert np.abs(base - model.ZF[n]).max() < 1e-14, "base not at its attachment point"
+        assert abs(D[n, 0, 2] @ model.E_ref[n] - 1) < 1e-12, "base tangent not along the normal"
+        ds = np.linalg.norm(np.diff(X[lay.flagellum(n)], axis=0), axis=1)
+        assert np.abs(ds / p.flagellum.ds - 1).max() < 1e-3
+    # hook half points carry the hook moduli and no intrinsic curvature
+    n_hook = int(round(p.flagellum.hook_length / p.flagellum.ds))
+    assert np.all(model.rod.bend_twist[:n_hook, 0] == p.flagellum.bend_hook)
+    assert np.all(model.rod.intrinsic[:n_hook] == 0)
+    assert np.all(model.rod.intrinsic[n_hook:, 2] < 0), "filament must be left-handed (kappa3 < 0)"
+    assert np.all(model.eps[:lay.n_body] == p.body.eps) and np.all(model.eps[lay.n_body:] == p.flagellum.eps)
+
+
+def test_swimmer_is_force_and_torque_free_every_step():
+    """Net force and torque (about the origin) on the fluid vanish to round-off at every step,
+    with a reversing motor on one flagellum and a constant one on the other."""
+    motors = (TorqueSchedule.constant(-0.0025), TorqueSchedule.reversal(0.004, 5e-7))
+    sp = SwimmerParams(motors=motors)
+    sim = Simulation(SimulationParams(swimmer=sp, integrator=IntegratorParams(method="euler", dt=1e-7)))
+    worst = 0.0
+    for _ in range(15):
+        X = sim.X
+        G, T, rep = sim.step()
+        f, q = net_force_torque(X, G, T)
+        scale = np.abs(G).sum() + np.abs(T).sum() / 1.0
+        worst = max(worst, np.abs(f).max() / scale, np.abs(q).max() / (scale * np.abs(X).max()))
+        # the body receives the motors' counter-torque: without it the torque would be ~|tau|
+        assert np.abs(q).max() < 1e-12 * 0.0025 * 1e3
+    assert worst < 1e-12, f"net force/torque relative to the load: {worst:.2e}"
+
+
+def _coarse(tau, t_end=0.012):
+    """A coarse swimmer (ds 0.1, eps 0.2, short filaments, body spacing 0.2) for a fast direction
+    check; the same model and code path as the default one."""
+    sp = SwimmerParams(
+        body=BodyParams(spacing=0.2, eps=0.2),
+        flagellum=FlagellumParams(ds=0.1, eps=0.2, filament_length=4.0, hook_length=0.2),
+        motors=(TorqueSchedule.constant(tau),) * 2)
+    p = SimulationParams(swimmer=sp, integrator=IntegratorParams(method="rkc", dt=1e-5, stages=8))
+    return summary(run(p, t_end, record_every=2e-5))
+
+
+@pytest.mark.parametrize("tau, sign", [(-0.0025, +1), (0.0025, -1)])
+def test_push_swims_body_first_pull_flagella_first(tau, sign):
+    """Left-handed filaments: tau < 0 (CCW) swims body-first, tau > 0 (CW) flagella-first; the
+    motors turn with the sign of tau relative to the body and the body counter-rotates."""
+    s = _coarse(tau)
+    assert np.sign(s["speed_um_per_s"]) == sign and abs(s["speed_um_per_s"]) > 2.0, s
+    assert all(np.sign(r) == np.sign(tau) and abs(r) > 20 for r in s["motor_rate_hz"]), s
+    # the body turns opposite to the bundle: about +axis for CCW (push), -axis for CW
+    assert np.sign(s["body_rate_hz"]) == -np.sign(tau), s
+    assert s["max_net_force"] < 1e-12 and s["max_net_torque"] < 1e-12
+
+
+def test_params_from_dict_rejects_unknown_keys_and_bad_values():
+    p = SimulationParams.from_dict({"swimmer": {"n_flagella": 3, "motors": -0.002,
+                                                "flagellum": {"ds": 0.1}},
+                                    "integrator": {"method": "euler", "dt": 1e-7}})
+    assert p.swimmer.n_flagella == 3 and len(p.swimmer.motors) == 3
+    assert p.swimmer.motors[2](0.0) == -0.002 and p.swimmer.flagellum.ds == 0.1
+    with pytest.raises(ValueError, match="bend_hok.*did you mean 'bend_hook'"):
+        SimulationParams.from_dict({"swimmer": {"flagellum": {"bend_hok": 1e-4}}})
+    with pytest.raises(ValueError, match="unknown key"):
+        SimulationParams.from_dict({"swimer": {}})
+    with pytest.raises(ValueError, match="alpha"):
+        BodyParams(alpha=-1.0)
+    with pytest.raises(ValueError, match="one schedule per flagellum"):
+        SwimmerParams(n_flagella=3)
+    with pytest.raises(ValueError, match="handedness"):
+        FlagellumParams(handedness=0)
+
+
+def test_torque_schedules():
+    s = TorqueSchedule.ramp(0.0, -0.004, 1e-3, 2e-3)
+    assert s(0.0) == 0.0 and s(1.5e-3) == pytest.approx(-0.002, abs=1e-15) and s(5e-3) == -0.004
+    r = TorqueSchedule.reversal(0.0025, 1e-3)
+    assert r(0.999e-3) == 0.0025 and r(1e-3) == -0.0025
+    pz = TorqueSchedule.pause(-0.0025, 1e-3, 2e-3, ramp=1e-4)
+    assert pz(0.5e-3) == -0.0025 and pz(1.5e-3) == 0.0 and pz(0.95e-3) == pytest.approx(-0.00125, abs=1e-15)
+    assert TorqueSchedule.from_dict({"kind": "reversal", "tau": 1e-3, "t_switch": 0.1})(0.2) == -1e-3
+    with pytest.raises(ValueError, match="non-decreasing"):
+        TorqueSchedule((1.0, 0.0), (1.0, 2.0))
+    with pytest.raises(ValueError, match="unknown"):
+        TorqueSchedule.from_dict({"kind": "sine"})
+
+
+def test_compiled_body_solve_matches_generic_solve():
+    from ibsolver.structures import body
+    from ibsolver.structures.swimmer import body_load, solve_body_attached
+    from ibsolver.rotations import rodrigues
+    rng = np.random.default_rng(5)
+    model = build_model(SwimmerParams())
+    X, D, C, R = initial_state(model)
+    lay = model.layout
+    XB = X[lay.body] + 1e-4 * rng.normal(size=(lay.n_body, 3))
+    X0 = X[[lay.base_index(n) for n in range(2)]] + 1e-3 * rng.normal(size=(2, 3))
+    D3 = D[:, 0, 2] + 0.05 * rng.normal(size=(2, 3))
+    tau = np.array([-0.0025, 0.004])
+    a = (model.ZF, model.E_ref, X0, D3, tau, 1.0, 0.05)
+    C0, R0 = np.array([0.01, 0, 0]), rodrigues(np.array([0.0, 0.02, 0.01]))
+    C1, R1, it1 = solve_body_attached(XB, model.Z, 0.1, *a, C0, R0)
+    C2, R2, info = body.solve_rigid(XB, model.Z, 0.1, lambda C, R: body_load(C, R, *a), C0, R0)
+    assert np.abs(C1 - C2).max() < 1e-13 and np.abs(R1 - R2).max() < 1e-13
+    r = body.balance_residual(C1, R1, XB.sum(0), model.Z.T @ XB, lay.n_body, 0.1, *body_load(C1, R1, *a))
+    assert np.abs(r).max() < 1e-13, f"balance residual {np.abs(r).max():.2e}"
+    assert it1 <= 12
