@@ -19,6 +19,9 @@ from pathlib import Path
 import h5py
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from hypothesis.extra import numpy as hnp
 
 from ibsolver import geometry
 from ibsolver.io import (RunReader, TrajectoryWriter, frame_from_state, load_checkpoint,
@@ -149,6 +152,7 @@ def test_bad_input_raises_and_leaves_file_untouched(tmp_path):
     bad(r"diagnostics differ .* missing \['speed'\], new \['sped'\]", diag={"sped": 1.0})
     bad(r"diagnostic 'speed': non-finite", diag={"speed": float("inf")})
     bad(r"time t = nan: not finite", t=float("nan"))
+    bad(r"diagnostics given twice", frame=dict(good, diagnostics={"speed": 1.0}))
     with pytest.raises(ValueError, match="step = -1 must be a non-negative integer"):
         w.append(1.0, -1, good, {"speed": 1.0})
     w.close()
@@ -425,3 +429,42 @@ def test_surface_triangles_tile_the_capsule(length, radius, spacing):
         # why not ConvexHull(Z) alone: it drops the middle markers of collinear generators
         from scipy.spatial import ConvexHull
         assert len(ConvexHull(Z).vertices) < len(Z)
+
+
+# ---------------------------------------------------------------------------------- property-based
+@settings(max_examples=25, deadline=None)
+@given(hnp.arrays(dtype=st.sampled_from([np.float64, np.float32, np.int64, np.uint8, np.complex128]),
+                  shape=hnp.array_shapes(min_dims=0, max_dims=4, max_side=5)))
+def test_checkpoint_any_numeric_array_roundtrips_bit_exact(a):
+    import tempfile
+    with tempfile.TemporaryDirectory() as d:
+        save_checkpoint(Path(d) / "c.h5", {"a": a}, {})
+        got = load_checkpoint(Path(d) / "c.h5")[0]["a"]
+    assert got.dtype == a.dtype and got.shape == a.shape and got.tobytes() == a.tobytes()
+
+
+@settings(max_examples=15, deadline=None)
+@given(nf=st.integers(0, 3), m=st.integers(2, 6), nt=st.integers(0, 4), n=st.integers(1, 4),
+       data=st.data())
+def test_any_layout_roundtrips(nf, m, nt, n, data):
+    import tempfile
+    lay = {"n_body": 0, "n_flagella": nf, "n_points": m, "n_tracers": nt}
+    floats = hnp.from_dtype(np.dtype(np.float64), allow_nan=False, allow_infinity=False)
+    frames = [{"X_flagella": data.draw(hnp.arrays(np.float64, (nf, m, 3), elements=floats)),
+               "tracers": data.draw(hnp.arrays(np.float64, (nt, 3), elements=floats)),
+               "diagnostics": {"e": data.draw(floats)}} for _ in range(n)]
+    for fr in frames:                       # zero-size keys are refused: leave them out
+        for key in ("X_flagella", "tracers"):
+            if fr[key].size == 0:
+                del fr[key]
+    with tempfile.TemporaryDirectory() as d:
+        with TrajectoryWriter(Path(d) / "r.h5", lay) as w:
+            for k, fr in enumerate(frames):
+                w.append(float(k), k, fr)
+        with RunReader(Path(d) / "r.h5") as run:
+            assert run.n_frames == n
+            for k, fr in enumerate(frames):
+                got = run.frame(k)
+                for key in set(fr) - {"diagnostics"}:
+                    assert got[key].tobytes() == fr[key].tobytes(), key
+                assert got["e"] == fr["diagnostics"]["e"]

@@ -300,7 +300,8 @@ class TrajectoryWriter:
             [rad, Hz, g um^2 s^-2], tracers (K, 3) [um]. The first frame fixes the set of
             keys; later frames must give the same keys.
         diagnostics : mapping name -> float, optional
-            Scalar diagnostics; same names in every frame.
+            Scalar diagnostics; same names in every frame. May instead be given as
+            ``frame["diagnostics"]``.
         wall_time : float, optional
             Override the wall-clock stamp [s] (default: seconds since the run started,
             continued across resumes).
@@ -308,6 +309,11 @@ class TrajectoryWriter:
         Raises ValueError (file untouched) on unknown/missing keys, wrong shapes, non-finite
         values, or t/step not after the previous frame.
         """
+        if "diagnostics" in frame:
+            if diagnostics is not None:
+                raise ValueError("diagnostics given twice: as an argument and as frame['diagnostics']")
+            frame = dict(frame)
+            diagnostics = frame.pop("diagnostics")
         if isinstance(step, (bool, np.bool_)) or not isinstance(step, (int, np.integer)) or step < 0:
             raise ValueError(f"step = {step!r} must be a non-negative integer")
         t = float(t)
@@ -332,6 +338,10 @@ class TrajectoryWriter:
                                  f"{sorted(missing)}, new {sorted(new)}")
         data = {k: as_array("frame", k, v, resolve_shape(self._specs[k].shape, self.layout))
                 for k, v in frame.items()}
+        empty = sorted(k for k, a in data.items() if a.size == 0)
+        if empty:
+            raise ValueError(f"frame key(s) {empty}: no entries for layout {self.layout}; "
+                             f"leave them out")
         diagnostics = dict(diagnostics or {})
         if self._n or len(dg):
             missing, new = set(dg) - set(diagnostics), set(diagnostics) - set(dg)
