@@ -6,21 +6,16 @@ arguments; nothing is written).
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import importlib
 import json
 import platform
-import shutil
 import sys
-import time
 from pathlib import Path
-from typing import Any, Callable
+from typing import Callable
 
 import ibsolver
-from ibsolver.casefile import CaseError, Field, check_table, read_case
-
-# case type -> module implementing load(data) -> cfg and run(cfg, out, log) -> summary
-CASE_TYPES = {"rigid-helix": "ibsolver.cases.rigid_helix", "swimmer": "ibsolver.cases.swimmer"}
+from ibsolver.casefile import CaseError
+from ibsolver.runner import OutputExists, execute, load_case, prepare_output, to_json
 
 
 # ----------------------------------------------------------------------------------------- info
@@ -106,86 +101,53 @@ def cmd_info(args: argparse.Namespace) -> int:
 
 
 # ------------------------------------------------------------------------------------------ run
-def _jsonable(obj: Any) -> Any:
-    """json.dumps default: dataclasses as dicts, arrays and tuples as lists."""
-    if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
-        return {f.name: getattr(obj, f.name) for f in dataclasses.fields(obj)}
-    if hasattr(obj, "tolist"):
-        return obj.tolist()
-    if isinstance(obj, (set, frozenset)):
-        return sorted(obj)
-    return str(obj)
-
-
-CASE_FIELDS = {
-    "type": Field(None, (str,), lambda v: None if v in CASE_TYPES else
-                  f"unknown case type; known: {', '.join(CASE_TYPES)}"),
-    "name": Field("", (str,)),
-    "description": Field("", (str,)),
-}
-
-
-def load_case(case_dir: Path) -> tuple[Any, dict[str, Any], str]:
-    """Read and validate a case directory; return (case module, resolved config, case text)."""
-    data, text = read_case(case_dir)
-    if "case" not in data or "type" not in data.get("case", {}):
-        raise CaseError(f"[case] type: missing; known types: {', '.join(CASE_TYPES)}")
-    head = check_table("case", data["case"], CASE_FIELDS)
-    mod = importlib.import_module(CASE_TYPES[head["type"]])
-    cfg = mod.load(data)
-    cfg["case"] = head
-    return mod, cfg, text
-
-
 def cmd_run(args: argparse.Namespace) -> int:
     case_dir = Path(args.case_dir)
     try:
         mod, cfg, text = load_case(case_dir)
+        if args.t_end is not None:
+            if "run" not in cfg or "t_end" not in cfg["run"]:
+                raise CaseError(f"--t-end: case type {cfg['case']['type']!r} has no duration")
+            if not (0 < args.t_end < float("inf")):
+                raise CaseError(f"--t-end {args.t_end}: must be positive and finite")
+            cfg["run"]["t_end"] = args.t_end
     except CaseError as exc:
         print(f"ibsolver run: invalid case: {exc}", file=sys.stderr)
         return 2
-    if args.t_end is not None:
-        if "run" not in cfg or "t_end" not in cfg["run"]:
-            print(f"ibsolver run: --t-end: case type {cfg['case']['type']!r} has no duration",
-                  file=sys.stderr)
-            return 2
-        if not (args.t_end > 0 and args.t_end < float("inf")):
-            print(f"ibsolver run: --t-end {args.t_end}: must be positive and finite", file=sys.stderr)
-            return 2
-        cfg["run"]["t_end"] = args.t_end
     out = Path(args.out) if args.out else case_dir / "output"
-    if out.exists() and any(out.iterdir()):
-        if not args.overwrite:
-            print(f"ibsolver run: {out} already holds a run; pass --overwrite to replace it "
-                  "(nothing was changed)", file=sys.stderr)
-            return 2
-        shutil.rmtree(out)
-    out.mkdir(parents=True, exist_ok=True)
-    logf = open(out / "run.log", "w", encoding="utf-8")
-
-    def log(msg: str) -> None:
-        line = f"[{time.strftime('%H:%M:%S')}] {msg}"
-        print(line, flush=True)
-        logf.write(line + "\n")
-        logf.flush()
-
-    (out / "case.toml").write_text(text, encoding="utf-8")
-    (out / "resolved.json").write_text(json.dumps(
-        {"config": cfg, "ibsolver": ibsolver.__version__, "argv": sys.argv}, indent=2,
-        default=_jsonable) + "\n")
-    log(f"case {case_dir} (type {cfg['case']['type']}) -> {out}")
-    t0 = time.perf_counter()
     try:
-        summary = mod.run(cfg, out, log)
+        prepare_output(out, args.overwrite)
+    except OutputExists as exc:
+        print(f"ibsolver run: {exc}", file=sys.stderr)
+        return 2
+    try:
+        summary = execute(mod, cfg, text, out, source=str(case_dir))
     except Exception as exc:
-        log(f"run failed: {type(exc).__name__}: {exc}")
-        logf.close()
-        print(f"ibsolver run: failed: {exc}", file=sys.stderr)
+        print(f"ibsolver run: failed: {type(exc).__name__}: {exc}", file=sys.stderr)
         return 1
-    log(f"done in {time.perf_counter() - t0:.1f} s; summary in {out / 'summary.json'}")
-    logf.close()
-    print(json.dumps(summary, indent=2))
+    print(to_json(summary), end="")
     return 0
+
+
+def cmd_sweep(args: argparse.Namespace) -> int:
+    from ibsolver.sweep import run_sweep
+    try:
+        from mpi4py import MPI
+        comm = MPI.COMM_WORLD
+    except ImportError:
+        comm = None
+    rank = 0 if comm is None else comm.Get_rank()
+    try:
+        res = run_sweep(Path(args.sweep_file), comm)
+    except CaseError as exc:
+        if rank == 0:
+            print(f"ibsolver sweep: invalid sweep: {exc}", file=sys.stderr)
+        return 2
+    if rank == 0:
+        print(f"sweep: {res['cases']} cases, {res['counts']}; table {res['out']}/summary.csv")
+        if res["failed"]:
+            print(f"ibsolver sweep: cases failed: {res['failed']} (see their run.log)", file=sys.stderr)
+    return 1 if res["failed"] else 0
 
 
 # ----------------------------------------------------------------------------------------- main
@@ -202,6 +164,9 @@ def build_parser() -> argparse.ArgumentParser:
     pr.add_argument("--t-end", type=float, help="simulated time [s] (overrides [run] t_end)")
     pr.add_argument("--overwrite", action="store_true", help="replace an existing run in the output directory")
     pr.set_defaults(func=cmd_run)
+    ps = sub.add_parser("sweep", help="run a parameter sweep (mpirun -n K ibsolver sweep FILE)")
+    ps.add_argument("sweep_file", help="sweep TOML file: [sweep] base/out, [grid] path = [values]")
+    ps.set_defaults(func=cmd_sweep)
     return p
 
 

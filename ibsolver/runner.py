@@ -1,0 +1,111 @@
+"""Running a validated case into an output directory (used by ``ibsolver run`` and sweeps).
+
+Library code: raises exceptions, never exits. The CLI maps :class:`CaseError` and
+:class:`OutputExists` to exit code 2.
+"""
+from __future__ import annotations
+
+import dataclasses
+import importlib
+import json
+import shutil
+import sys
+import time
+from pathlib import Path
+from typing import Any, Callable
+
+import ibsolver
+from ibsolver.casefile import CaseError, Field, check_table, read_case
+
+__all__ = ["CASE_TYPES", "OutputExists", "load_case", "load_case_data", "prepare_output",
+           "execute", "to_json"]
+
+# case type -> module implementing load(data) -> cfg and run(cfg, out, log) -> summary
+CASE_TYPES = {"rigid-helix": "ibsolver.cases.rigid_helix", "swimmer": "ibsolver.cases.swimmer"}
+
+CASE_FIELDS = {
+    "type": Field(None, (str,), lambda v: None if v in CASE_TYPES else
+                  f"unknown case type; known: {', '.join(CASE_TYPES)}"),
+    "name": Field("", (str,)),
+    "description": Field("", (str,)),
+}
+
+
+class OutputExists(RuntimeError):
+    """The output directory already holds a run and overwriting was not asked for."""
+
+
+def _jsonable(obj: Any) -> Any:
+    """json.dumps default: dataclasses as dicts, arrays and tuples as lists."""
+    if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
+        return {f.name: getattr(obj, f.name) for f in dataclasses.fields(obj)}
+    if hasattr(obj, "tolist"):
+        return obj.tolist()
+    if isinstance(obj, (set, frozenset)):
+        return sorted(obj)
+    return str(obj)
+
+
+def to_json(obj: Any) -> str:
+    """JSON text of a resolved configuration or summary (dataclasses and arrays included)."""
+    return json.dumps(obj, indent=2, default=_jsonable, allow_nan=False) + "\n"
+
+
+def load_case_data(data: dict[str, Any]) -> tuple[Any, dict[str, Any]]:
+    """Validate parsed case tables; return (case module, resolved config)."""
+    if "case" not in data or not isinstance(data["case"], dict) or "type" not in data["case"]:
+        raise CaseError(f"[case] type: missing; known types: {', '.join(CASE_TYPES)}")
+    head = check_table("case", data["case"], CASE_FIELDS)
+    mod = importlib.import_module(CASE_TYPES[head["type"]])
+    cfg = mod.load(data)
+    cfg["case"] = head
+    return mod, cfg
+
+
+def load_case(case_dir: Path) -> tuple[Any, dict[str, Any], str]:
+    """Read and validate a case directory; return (case module, resolved config, case text)."""
+    data, text = read_case(case_dir)
+    mod, cfg = load_case_data(data)
+    return mod, cfg, text
+
+
+def prepare_output(out: Path, overwrite: bool) -> None:
+    """Create ``out``; an existing non-empty one is an error unless ``overwrite``."""
+    if out.exists() and not out.is_dir():
+        raise OutputExists(f"{out} exists and is not a directory")
+    if out.exists() and any(out.iterdir()):
+        if not overwrite:
+            raise OutputExists(f"{out} already holds a run; pass --overwrite to replace it "
+                               "(nothing was changed)")
+        shutil.rmtree(out)
+    out.mkdir(parents=True, exist_ok=True)
+
+
+def execute(mod: Any, cfg: dict[str, Any], text: str, out: Path, *, echo: bool = True,
+            source: str = "") -> dict[str, Any]:
+    """Run a validated case into the prepared directory ``out``; return its summary.
+
+    Writes ``case.toml`` (the text as given), ``resolved.json`` (every setting with defaults
+    filled in, version, command line), ``run.log`` and whatever the case type writes
+    (``summary.json`` at least). Exceptions from the run are logged, then re-raised.
+    """
+    with open(out / "run.log", "a", encoding="utf-8") as logf:
+        def log(msg: str) -> None:
+            line = f"[{time.strftime('%H:%M:%S')}] {msg}"
+            if echo:
+                print(line, flush=True)
+            logf.write(line + "\n")
+            logf.flush()
+
+        (out / "case.toml").write_text(text, encoding="utf-8")
+        (out / "resolved.json").write_text(to_json(
+            {"config": cfg, "ibsolver": ibsolver.__version__, "argv": sys.argv}))
+        log(f"case {source or cfg['case'].get('name', '')} (type {cfg['case']['type']}) -> {out}")
+        t0 = time.perf_counter()
+        try:
+            summary = mod.run(cfg, out, log)
+        except Exception as exc:
+            log(f"run failed: {type(exc).__name__}: {exc}")
+            raise
+        log(f"done in {time.perf_counter() - t0:.1f} s; summary in {out / 'summary.json'}")
+    return summary
