@@ -153,6 +153,7 @@ def test_bad_input_raises_and_leaves_file_untouched(tmp_path):
     bad(r"diagnostic 'speed': non-finite", diag={"speed": float("inf")})
     bad(r"time t = nan: not finite", t=float("nan"))
     bad(r"diagnostics given twice", frame=dict(good, diagnostics={"speed": 1.0}))
+    bad(r"diagnostic name\(s\) \['C', 't'\] clash", diag={"speed": 1.0, "C": 1.0, "t": 0.0})
     with pytest.raises(ValueError, match="step = -1 must be a non-negative integer"):
         w.append(1.0, -1, good, {"speed": 1.0})
     w.close()

@@ -343,6 +343,9 @@ class TrajectoryWriter:
             raise ValueError(f"frame key(s) {empty}: no entries for layout {self.layout}; "
                              f"leave them out")
         diagnostics = dict(diagnostics or {})
+        clash = sorted(set(diagnostics) & (set(self._specs) | {"t", "time", "step", "wall_time"}))
+        if clash:
+            raise ValueError(f"diagnostic name(s) {clash} clash with frame keys or scales")
         if self._n or len(dg):
             missing, new = set(dg) - set(diagnostics), set(diagnostics) - set(dg)
             if missing or new:
