@@ -1,0 +1,184 @@
+"""Cross-check: periodic FFT solver with the Stokeslet blob vs free-space regularized Stokeslets.
+
+The swimmer does not exist yet, so this uses a force- and torque-free *marker configuration*
+built here: a capsule of surface markers (the body) and a ramped helix of markers (a flagellum)
+along the capsule axis. Helix markers carry random forces and torques; the body markers carry
+forces and torques that cancel the helix's net force and net torque (about the origin), so the
+whole configuration exerts no net force and no net torque on the fluid, like a swimmer.
+
+Measured (GRID.md §2, VERIFICATION.md 'Swimmer cross-check'):
+1. box size: for L = 2D … 4D at fixed ε/h, the relative difference of (U, W) between the FFT solver
+   and the free-space sum, which should fall as O((D/L)² ε/L) (slope −3 in L);
+2. a configuration WITH a net force (the helix alone): raw difference O(1/L), and after the
+   Hasimoto correction u_free − 2.837297/(6πμL) ΣG, O(1/L³);
+3. grid spacing: at fixed L, ε/h = 2 … 6 against ε/h = 7 (the converged periodic result).
+
+Writes one JSON object (stdout or --out) and optionally a plot (--plot PATH). Runtime on the
+2-core development machine: a few minutes (the largest grid is 256³).
+
+    .venv/bin/python tests/convergence/cross_check.py --out benchmarks/results/cross_check.json \
+        --plot docs/figures/cross_check.png
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import time
+
+import numpy as np
+
+from ibsolver.fluids import make_solver
+from ibsolver.fluids.stokeslet import velocities as free_velocities
+
+HASIMOTO = 2.837297
+FAST = {"nufft_tol": 1e-10, "nufft_opts": {"upsampfac": 1.25, "nthreads": 1}}
+
+
+def capsule(length: float, radius: float, spacing: float) -> np.ndarray:
+    """Markers on a capsule surface along z, centred at 0 (cylinder + two hemispheres) (P, 3)."""
+    pts = []
+    nth = max(6, int(round(2 * np.pi * radius / spacing)))
+    for z in np.arange(-length / 2, length / 2 + 1e-12, spacing):
+        th = np.arange(nth) * 2 * np.pi / nth + (z / spacing) * 0.5
+        pts += list(np.stack([radius * np.cos(th), radius * np.sin(th), np.full(nth, z)], 1))
+    nlat = max(2, int(round(np.pi / 2 * radius / spacing)))
+    for s in (-1, 1):
+        for i in range(1, nlat + 1):
+            phi = i * (np.pi / 2) / nlat
+            r = radius * np.cos(phi)
+            m = max(1, int(round(2 * np.pi * r / spacing)))
+            th = np.arange(m) * 2 * np.pi / m
+            z = s * (length / 2 + radius * np.sin(phi))
+            pts += list(np.stack([r * np.cos(th), r * np.sin(th), np.full(m, z)], 1))
+    return np.array(pts)
+
+
+def helix(z0: float, length: float, R: float, pitch: float, ds: float) -> np.ndarray:
+    """Ramped left-handed helix along −z starting at z0 (MODEL.md §2 eq. 4 shape) (P, 3)."""
+    s = np.arange(0, length + 1e-12, ds)
+    r = R * (1 - np.exp(-2 * (s / (0.2 * length)) ** 2))
+    k = 2 * np.pi / pitch
+    return np.stack([r * np.cos(-k * s), r * np.sin(-k * s), z0 - s], 1)
+
+
+def configuration(seed: int = 0):
+    """(X, G, M, n_body, D, eps): body + helix, force- and torque-free, extent D ≈ 1."""
+    eps = 1.0 / 16
+    B = capsule(0.35, 0.12, 0.06)
+    H = helix(-0.35 / 2 - 0.12, 0.6, 0.08, 0.22, 0.02)
+    X = np.vstack([B, H])
+    X -= X.mean(0)
+    rng = np.random.default_rng(seed)
+    nb = len(B)
+    G = np.zeros_like(X)
+    M = np.zeros_like(X)
+    G[nb:] = rng.standard_normal((len(H), 3))
+    M[nb:] = 0.05 * rng.standard_normal((len(H), 3))
+    G[:nb] = -G[nb:].sum(0) / nb
+    torque = np.cross(X, G).sum(0) + M.sum(0)
+    M[:nb] -= torque / nb
+    D = np.ptp(X, axis=0).max()
+    return X, G, M, nb, D, eps
+
+
+def rel(a, b):
+    return float(np.abs(a - b).max() / np.abs(b).max())
+
+
+def grid_uw(X, G, M, eps, L, n, fast=True):
+    s = make_solver("fft", mu=1.0, eps=eps, box=L, n=n, **(FAST if fast else {}))
+    t0 = time.perf_counter()
+    U, W = s.velocities(X + L / 2, G, M)
+    return U, W, time.perf_counter() - t0
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--out")
+    ap.add_argument("--plot")
+    ap.add_argument("--eps-over-h", type=float, default=4.0)
+    ap.add_argument("--boxes", type=float, nargs="+", default=[2.0, 2.5, 3.0, 4.0])
+    args = ap.parse_args()
+    X, G, M, nb, D, eps = configuration()
+    res = {"markers": len(X), "body_markers": nb, "D": D, "eps": eps, "mu": 1.0,
+           "net_force": np.abs(G.sum(0)).max(),
+           "net_torque": np.abs(np.cross(X, G).sum(0) + M.sum(0)).max()}
+    Uf, Wf = free_velocities(X, G, M, eps, 1.0)
+    # 1. box size, force- and torque-free
+    rows = []
+    for L in args.boxes:
+        n = int(round(L / eps * args.eps_over_h / 2)) * 2
+        U, W, t = grid_uw(X, G, M, eps, L, n)
+        rows.append({"L": L, "n": n, "eps_over_h": eps * n / L, "err_u": rel(U, Uf),
+                     "err_w": rel(W, Wf), "time_s": t})
+        print(rows[-1], flush=True)
+    res["box_study"] = rows
+    Ls = np.array([r["L"] for r in rows])
+    res["box_slope_u"] = float(np.polyfit(np.log(Ls), np.log([r["err_u"] for r in rows]), 1)[0])
+    res["box_slope_w"] = float(np.polyfit(np.log(Ls), np.log([r["err_w"] for r in rows]), 1)[0])
+    res["bound_1p5_D2eps_over_L3"] = [1.5 * D**2 * eps / L**3 for L in Ls]
+    # 2. with a net force: helix alone
+    Xh, Gh, Mh = X[nb:], G[nb:], M[nb:]
+    Ufh, Wfh = free_velocities(Xh, Gh, Mh, eps, 1.0)
+    rows = []
+    for L in args.boxes:
+        n = int(round(L / eps * args.eps_over_h / 2)) * 2
+        U, W, _ = grid_uw(Xh, Gh, Mh, eps, L, n)
+        corr = Ufh - HASIMOTO / (6 * np.pi * L) * Gh.sum(0)[None, :]
+        rows.append({"L": L, "n": n, "err_u_raw": rel(U, Ufh), "err_u_hasimoto": rel(U, corr),
+                     "err_w": rel(W, Wfh)})
+        print(rows[-1], flush=True)
+    res["net_force_study"] = rows
+    res["net_force_slope_raw"] = float(np.polyfit(np.log(Ls), np.log([r["err_u_raw"]
+                                                                      for r in rows]), 1)[0])
+    res["net_force_slope_corrected"] = float(np.polyfit(
+        np.log(Ls), np.log([r["err_u_hasimoto"] for r in rows]), 1)[0])
+    # 3. grid spacing at L = 2: ε/h = 2 … 6 against ε/h = 7 (truncation ~1e−9)
+    L = 2.0
+    nref = int(round(L / eps * 7))
+    Ur, Wr, _ = grid_uw(X, G, M, eps, L, nref)
+    rows = []
+    for eh in (2, 3, 4, 5, 6):
+        n = int(round(L / eps * eh))
+        U, W, t = grid_uw(X, G, M, eps, L, n)
+        rows.append({"eps_over_h": eh, "n": n, "err_u_vs_converged": rel(U, Ur),
+                     "err_w_vs_converged": rel(W, Wr), "err_u_vs_free": rel(U, Uf),
+                     "time_s": t})
+        print(rows[-1], flush=True)
+    res["grid_study"] = {"L": L, "n_ref": nref, "rows": rows,
+                         "converged_vs_free_u": rel(Ur, Uf), "converged_vs_free_w": rel(Wr, Wf)}
+    txt = json.dumps(res, indent=2, default=float)
+    if args.out:
+        open(args.out, "w").write(txt)
+    print(txt)
+    if args.plot:
+        import matplotlib
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+        fig, ax = plt.subplots(1, 2, figsize=(10, 4))
+        b = res["box_study"]
+        ax[0].loglog(Ls, [r["err_u"] for r in b], "o-", label="force/torque-free: U")
+        ax[0].loglog(Ls, [r["err_w"] for r in b], "s-", label="force/torque-free: W")
+        nf = res["net_force_study"]
+        ax[0].loglog(Ls, [r["err_u_raw"] for r in nf], "^--", label="helix alone: U raw")
+        ax[0].loglog(Ls, [r["err_u_hasimoto"] for r in nf], "v--",
+                     label="helix alone: U Hasimoto-corrected")
+        ax[0].loglog(Ls, res["bound_1p5_D2eps_over_L3"], "k:", label="1.5 D²ε/L³")
+        ax[0].set_xlabel("box L (D ≈ %.2f)" % D)
+        ax[0].set_ylabel("max |grid − free| / max |free|")
+        ax[0].legend(fontsize=7)
+        g = res["grid_study"]["rows"]
+        ax[1].semilogy([r["eps_over_h"] for r in g], [r["err_u_vs_converged"] for r in g], "o-",
+                       label="U vs ε/h = 7")
+        ax[1].semilogy([r["eps_over_h"] for r in g], [r["err_w_vs_converged"] for r in g], "s-",
+                       label="W vs ε/h = 7")
+        ax[1].semilogy([r["eps_over_h"] for r in g], [r["err_u_vs_free"] for r in g], "^--",
+                       label="U vs free space")
+        ax[1].set_xlabel("ε/h (L = 2)")
+        ax[1].legend(fontsize=7)
+        fig.tight_layout()
+        fig.savefig(args.plot, dpi=120)
+
+
+if __name__ == "__main__":
+    main()
