@@ -15,7 +15,8 @@ from typing import Callable
 
 import ibsolver
 from ibsolver.casefile import CaseError
-from ibsolver.runner import OutputExists, execute, load_case, prepare_output, to_json
+from ibsolver.runner import (OutputExists, check_resumable, execute, load_case, prepare_output,
+                             to_json)
 
 
 # ----------------------------------------------------------------------------------------- info
@@ -116,12 +117,20 @@ def cmd_run(args: argparse.Namespace) -> int:
         return 2
     out = Path(args.out) if args.out else case_dir / "output"
     try:
-        prepare_output(out, args.overwrite)
+        if args.resume:
+            if args.overwrite:
+                raise CaseError("--resume and --overwrite exclude each other")
+            check_resumable(mod, text, out)
+        else:
+            prepare_output(out, args.overwrite)
+    except CaseError as exc:
+        print(f"ibsolver run: {exc}", file=sys.stderr)
+        return 2
     except OutputExists as exc:
         print(f"ibsolver run: {exc}", file=sys.stderr)
         return 2
     try:
-        summary = execute(mod, cfg, text, out, source=str(case_dir))
+        summary = execute(mod, cfg, text, out, source=str(case_dir), resume=args.resume)
     except Exception as exc:
         print(f"ibsolver run: failed: {type(exc).__name__}: {exc}", file=sys.stderr)
         return 1
@@ -163,6 +172,7 @@ def build_parser() -> argparse.ArgumentParser:
     pr.add_argument("--out", help="output directory (default CASE_DIR/output)")
     pr.add_argument("--t-end", type=float, help="simulated time [s] (overrides [run] t_end)")
     pr.add_argument("--overwrite", action="store_true", help="replace an existing run in the output directory")
+    pr.add_argument("--resume", action="store_true", help="continue the run in the output directory from its last checkpoint")
     pr.set_defaults(func=cmd_run)
     ps = sub.add_parser("sweep", help="run a parameter sweep (mpirun -n K ibsolver sweep FILE)")
     ps.add_argument("sweep_file", help="sweep TOML file: [sweep] base/out, [grid] path = [values]")

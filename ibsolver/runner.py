@@ -18,7 +18,7 @@ import ibsolver
 from ibsolver.casefile import CaseError, Field, check_table, read_case
 
 __all__ = ["CASE_TYPES", "OutputExists", "load_case", "load_case_data", "prepare_output",
-           "execute", "to_json"]
+           "check_resumable", "execute", "to_json"]
 
 # case type -> module implementing load(data) -> cfg and run(cfg, out, log) -> summary
 CASE_TYPES = {"rigid-helix": "ibsolver.cases.rigid_helix", "swimmer": "ibsolver.cases.swimmer"}
@@ -81,14 +81,30 @@ def prepare_output(out: Path, overwrite: bool) -> None:
     out.mkdir(parents=True, exist_ok=True)
 
 
+def check_resumable(mod: Any, text: str, out: Path) -> None:
+    """Raise CaseError unless ``out`` holds a resumable run of this very case text."""
+    if not getattr(mod, "SUPPORTS_RESUME", False):
+        raise CaseError("--resume: this case type runs in one go and has no checkpoints")
+    if not (out / "checkpoint.h5").is_file():
+        raise CaseError(f"--resume: {out} holds no checkpoint.h5 to resume from")
+    stored = out / "case.toml"
+    if stored.is_file() and stored.read_text(encoding="utf-8") != text:
+        raise CaseError(f"--resume: the case file differs from the one {out} was started with "
+                        f"({stored}); resume with that file or start a new run")
+
+
 def execute(mod: Any, cfg: dict[str, Any], text: str, out: Path, *, echo: bool = True,
-            source: str = "") -> dict[str, Any]:
+            source: str = "", resume: bool = False) -> dict[str, Any]:
     """Run a validated case into the prepared directory ``out``; return its summary.
 
     Writes ``case.toml`` (the text as given), ``resolved.json`` (every setting with defaults
     filled in, version, command line), ``run.log`` and whatever the case type writes
-    (``summary.json`` at least). Exceptions from the run are logged, then re-raised.
+    (``summary.json`` at least). With ``resume`` (see :func:`check_resumable`) the stored case
+    and settings are kept and the run continues from its checkpoint. Exceptions from the run
+    are logged, then re-raised.
     """
+    from ibsolver.io import provenance
+
     with open(out / "run.log", "a", encoding="utf-8") as logf:
         def log(msg: str) -> None:
             line = f"[{time.strftime('%H:%M:%S')}] {msg}"
@@ -97,13 +113,17 @@ def execute(mod: Any, cfg: dict[str, Any], text: str, out: Path, *, echo: bool =
             logf.write(line + "\n")
             logf.flush()
 
-        (out / "case.toml").write_text(text, encoding="utf-8")
-        (out / "resolved.json").write_text(to_json(
-            {"config": cfg, "ibsolver": ibsolver.__version__, "argv": sys.argv}))
-        log(f"case {source or cfg['case'].get('name', '')} (type {cfg['case']['type']}) -> {out}")
+        resolved = json.loads(to_json({"config": cfg, "ibsolver": ibsolver.__version__,
+                                       "argv": sys.argv}))
+        if not resume:
+            (out / "case.toml").write_text(text, encoding="utf-8")
+            (out / "resolved.json").write_text(json.dumps(resolved, indent=2) + "\n")
+        log(f"case {source or cfg['case'].get('name', '')} (type {cfg['case']['type']}) -> {out}"
+            + (" [resume]" if resume else ""))
         t0 = time.perf_counter()
         try:
-            summary = mod.run(cfg, out, log)
+            summary = mod.run(cfg, out, log, resume=resume,
+                              provenance=provenance(case_text=text, config=resolved["config"]))
         except Exception as exc:
             log(f"run failed: {type(exc).__name__}: {exc}")
             raise

@@ -73,7 +73,8 @@ def lighthill_speed(radius: float, pitch: float, a: float, omega: float, mu: flo
     return abs(omega) * radius * s * c * (KN - KT) / (KT * c * c + KN * s * s)
 
 
-def run(cfg: dict[str, dict[str, Any]], out: Path, log) -> dict[str, Any]:
+def run(cfg: dict[str, dict[str, Any]], out: Path, log, *, resume: bool = False,
+        provenance: dict[str, Any] | None = None) -> dict[str, Any]:
     """Solve, write ``summary.json`` and ``helix.vtu`` (markers with their forces) into ``out``."""
     h, f = cfg["helix"], cfg["fluid"]
     hand = -1 if h["handedness"] == "left" else 1

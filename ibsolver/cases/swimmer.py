@@ -2,25 +2,38 @@
 
 Tables: ``[swimmer]`` (with sub-tables body, flagellum, attachment, repulsion; motors),
 ``[fluid]``, ``[integrator]`` — exactly the fields of :class:`ibsolver.params.SimulationParams`
-— and ``[run]`` (duration and sampling). Units g, µm, s.
+— ``[run]`` (duration) and ``[output]`` (cadences, flow field, tracers; see
+:mod:`ibsolver.driver`). Units g, µm, s.
 """
 from __future__ import annotations
 
+import dataclasses
+import difflib
 import json
 import math
 from pathlib import Path
 from typing import Any
 
 from ibsolver.casefile import CaseError, Field, check_table, positive
+from ibsolver.driver import FieldSpec, OutputParams, TracerSpec, drive
 from ibsolver.params import SimulationParams
+
+SUPPORTS_RESUME = True
 
 RUN_FIELDS = {
     "t_end": Field(0.01, (float,), positive, "simulated time [s]"),
-    "record_every": Field(1.0e-5, (float,), positive, "sampling interval of the kinematics [s]"),
     "summary_turns": Field(5.0, (float,), positive, "motor turns averaged by the summary"),
-    "progress_every": Field(0.05, (float,), positive, "fraction of the run between progress lines"),
 }
-TABLES = ("case", "swimmer", "fluid", "integrator", "run")
+OUTPUT_FIELDS = {
+    "trajectory_every": Field(1.0e-4, (float,), positive, "HDF5 frame interval [s]"),
+    "checkpoint_every": Field(2000, (int,), lambda v: None if v >= 1 else "must be >= 1",
+                              "checkpoint interval [steps]"),
+    "max_stretch": Field(0.5, (float,), lambda v: None if 0 < v < 1 else "must lie in (0, 1)",
+                         "abort when a flagellar segment is strained by more than this"),
+    "field": Field(None, (dict, type(None)), None, "flow-field box/plane (see FieldSpec)"),
+    "tracers": Field(None, (dict, type(None)), None, "tracer seeding plane (see TracerSpec)"),
+}
+TABLES = ("case", "swimmer", "fluid", "integrator", "run", "output")
 
 
 def load(data: dict[str, Any]) -> dict[str, Any]:
@@ -30,37 +43,45 @@ def load(data: dict[str, Any]) -> dict[str, Any]:
         raise CaseError(f"unknown table(s) for a swimmer case: {', '.join(extra)}; "
                         f"valid: {', '.join(TABLES)}")
     run = check_table("run", data.get("run"), RUN_FIELDS)
+    out = check_table("output", data.get("output"), OUTPUT_FIELDS)
     try:
         params = SimulationParams.from_dict({k: data[k] for k in ("swimmer", "fluid", "integrator")
                                              if k in data})
     except (ValueError, TypeError) as exc:
         raise CaseError(str(exc)) from None
-    if run["record_every"] > run["t_end"]:
-        raise CaseError(f"[run] record_every = {run['record_every']}: longer than t_end = {run['t_end']}")
-    return {"params": params, "run": run}
+    try:
+        output = OutputParams(
+            trajectory_every=out["trajectory_every"], checkpoint_every=out["checkpoint_every"],
+            max_stretch=out["max_stretch"],
+            field=None if out["field"] is None else _spec(FieldSpec, "output.field", out["field"]),
+            tracers=None if out["tracers"] is None else _spec(TracerSpec, "output.tracers", out["tracers"]))
+    except ValueError as exc:
+        raise CaseError(str(exc)) from None
+    if params.integrator.dt > run["t_end"]:
+        raise CaseError(f"[integrator] dt = {params.integrator.dt}: longer than [run] t_end = {run['t_end']}")
+    return {"params": params, "run": run, "output": output}
 
 
-def run(cfg: dict[str, Any], out: Path, log) -> dict[str, Any]:
-    """Run to t_end, write ``summary.json`` (and ``history.npz``) into ``out``."""
-    import numpy as np
+def _spec(cls: type, where: str, d: dict[str, Any]) -> Any:
+    names = [f.name for f in dataclasses.fields(cls)]
+    bad = [k for k in d if k not in names]
+    if bad:
+        near = difflib.get_close_matches(bad[0], names, n=1)
+        raise CaseError(f"[{where}] {bad[0]}: unknown key"
+                        + (f" (did you mean '{near[0]}'?)" if near else "") + f"; valid keys: {', '.join(names)}")
+    return cls(**{k: (float(v) if isinstance(v, int) and not isinstance(v, bool)
+                      and isinstance(getattr(cls, k), float) else v) for k, v in d.items()})
 
-    from ibsolver.simulation import run as run_simulation, summary
 
+def run(cfg: dict[str, Any], out: Path, log, *, resume: bool = False,
+        provenance: dict[str, Any] | None = None) -> dict[str, Any]:
+    """Run (or resume) to t_end; ``run.h5``/``run.xdmf``, ``checkpoint.h5``, ``summary.json``."""
     params, r = cfg["params"], cfg["run"]
     t_end = r["t_end"]
     n_steps = int(math.ceil(t_end / params.integrator.dt - 1e-9))
     log(f"swimmer: {params.swimmer.n_flagella} flagella, solver {params.fluid.solver}, "
         f"{params.integrator.method} dt = {params.integrator.dt:.2e} s, {n_steps} steps to {t_end} s")
-    every = max(1, int(n_steps * r["progress_every"]))
-
-    def progress(sim) -> None:
-        if sim.n_steps % every == 0 or sim.n_steps == n_steps:
-            log(f"  step {sim.n_steps}/{n_steps}  t = {sim.t:.4e} s  "
-                f"C = ({sim.C[0]:+.3f}, {sim.C[1]:+.3f}, {sim.C[2]:+.3f}) µm")
-
-    hist = run_simulation(params, t_end, record_every=r["record_every"], callback=progress)
-    s = summary(hist, turns=r["summary_turns"])
-    np.savez_compressed(out / "history.npz", **hist.arrays())
+    s = drive(params, out, t_end, cfg["output"], resume=resume, log=log, provenance=provenance)
     (out / "summary.json").write_text(json.dumps(s, indent=2) + "\n")
     log(f"speed {s['speed_um_per_s']:+.3f} µm/s, motor rates "
         f"{', '.join(f'{x:+.1f}' for x in s['motor_rate_hz'])} Hz, body {s['body_rate_hz']:+.1f} Hz")

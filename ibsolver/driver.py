@@ -1,0 +1,316 @@
+"""The run loop: a :class:`~ibsolver.simulation.Simulation` stepped to t_end, with observers.
+
+Observers run at their own cadences (STYLE.md rule 9) and are the only code that writes files:
+
+* trajectory: one HDF5 frame (:class:`ibsolver.io.TrajectoryWriter`) every ``trajectory_every``
+  seconds of simulated time, at the step whose start is closest to each target time, plus the
+  final state; XDMF sidecar for ParaView rewritten at every checkpoint and at the end;
+* tracers: passive points advected with the fluid velocity of each step's first evaluation
+  (forward Euler, for flow pictures);
+* flow field: (U, W) of the current forces on a box or plane of points (following the body or
+  fixed in the lab), every ``field.every`` seconds;
+* checkpoint: the whole state every ``checkpoint_every`` steps, replaced atomically;
+* health: a non-finite state, a flagellar segment stretched or compressed past ``max_stretch``
+  or (periodic solvers) a marker leaving the box stops the run with :class:`RunAborted` saying
+  what, where and when; the last good checkpoint is kept.
+
+Resuming (``resume=True``) reloads the checkpoint, cuts the trajectory back to the frames it had
+then, and continues: the same steps in the same order on one process, so the trajectory is
+bit-identical to an uninterrupted run (tests/test_driver.py).
+"""
+from __future__ import annotations
+
+import math
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+
+from ibsolver import io
+from ibsolver.params import SimulationParams
+from ibsolver.simulation import History, Simulation, summary
+
+__all__ = ["OutputParams", "FieldSpec", "TracerSpec", "RunAborted", "drive", "summary_from_run"]
+
+
+class RunAborted(RuntimeError):
+    """The run stopped because its state went bad; the message says what, where and when."""
+
+
+def _vec(name: str, v: Any, n: int = 3, kind: type = float) -> tuple:
+    if not isinstance(v, (list, tuple)) or len(v) != n:
+        raise ValueError(f"{name}: expected a list of {n} numbers, got {v!r}")
+    try:
+        out = tuple(kind(x) for x in v)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name}: expected numbers, got {v!r}") from None
+    if any(isinstance(x, bool) for x in v) or not all(math.isfinite(x) for x in out):
+        raise ValueError(f"{name}: expected finite numbers, got {v!r}")
+    return out
+
+
+@dataclass(frozen=True)
+class FieldSpec:
+    """Flow-field output on a box of points fixed in the lab: ``shape`` (nx, ny, nz) points
+    spanning ``size`` [µm] from ``origin`` [µm], given relative to the body's initial centroid
+    (a plane when one count is 1). Written every ``every`` seconds."""
+
+    every: float = 1.0e-3
+    origin: tuple = (-4.0, 0.0, -8.0)
+    size: tuple = (8.0, 0.0, 12.0)
+    shape: tuple = (33, 1, 49)
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "origin", _vec("output.field.origin", self.origin))
+        object.__setattr__(self, "size", _vec("output.field.size", self.size))
+        object.__setattr__(self, "shape", _vec("output.field.shape", self.shape, kind=int))
+        if not (self.every > 0 and math.isfinite(self.every)):
+            raise ValueError(f"output.field.every = {self.every!r}: must be positive")
+        if any(n < 1 for n in self.shape) or np.prod(self.shape) > 2_000_000:
+            raise ValueError(f"output.field.shape = {self.shape}: counts must be >= 1, at most 2e6 points")
+        if any(s < 0 for s in self.size):
+            raise ValueError(f"output.field.size = {self.size}: must be >= 0")
+
+    def spacing(self) -> tuple:
+        return tuple(s / (n - 1) if n > 1 else 1.0 for s, n in zip(self.size, self.shape))
+
+    def points(self, center: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(origin (3,), points (nz·ny·nx, 3)), x fastest."""
+        o = np.asarray(self.origin) + center
+        h = self.spacing()
+        ax = [o[d] + h[d] * np.arange(self.shape[d]) for d in range(3)]
+        zz, yy, xx = np.meshgrid(ax[2], ax[1], ax[0], indexing="ij")
+        return o, np.stack([xx.ravel(), yy.ravel(), zz.ravel()], axis=1)
+
+
+@dataclass(frozen=True)
+class TracerSpec:
+    """Passive tracers seeded on the plane origin + a·u + b·v, a, b ∈ [0, 1], with ``counts``
+    (n_u, n_v) points, relative to the initial body centroid [µm]."""
+
+    origin: tuple = (-3.0, 0.0, -8.0)
+    u: tuple = (6.0, 0.0, 0.0)
+    v: tuple = (0.0, 0.0, 10.0)
+    counts: tuple = (7, 11)
+
+    def __post_init__(self) -> None:
+        for k in ("origin", "u", "v"):
+            object.__setattr__(self, k, _vec(f"output.tracers.{k}", getattr(self, k)))
+        object.__setattr__(self, "counts", _vec("output.tracers.counts", self.counts, 2, int))
+        if any(n < 1 for n in self.counts) or np.prod(self.counts) > 100_000:
+            raise ValueError(f"output.tracers.counts = {self.counts}: >= 1 each, at most 1e5 tracers")
+
+    def seeds(self, center: np.ndarray) -> np.ndarray:
+        a = np.linspace(0, 1, self.counts[0]) if self.counts[0] > 1 else np.zeros(1)
+        b = np.linspace(0, 1, self.counts[1]) if self.counts[1] > 1 else np.zeros(1)
+        A, B = np.meshgrid(a, b, indexing="ij")
+        pts = (np.asarray(self.origin) + A.ravel()[:, None] * np.asarray(self.u)
+               + B.ravel()[:, None] * np.asarray(self.v))
+        return pts + center
+
+
+@dataclass(frozen=True)
+class OutputParams:
+    """What a run writes and how often (simulated seconds, or steps for checkpoints)."""
+
+    trajectory_every: float = 1.0e-4
+    checkpoint_every: int = 2000
+    max_stretch: float = 0.5
+    vtk: bool = False
+    field: FieldSpec | None = None
+    tracers: TracerSpec | None = None
+
+    def __post_init__(self) -> None:
+        if not (isinstance(self.trajectory_every, float) and self.trajectory_every > 0
+                and math.isfinite(self.trajectory_every)):
+            raise ValueError(f"output.trajectory_every = {self.trajectory_every!r}: must be positive")
+        if isinstance(self.checkpoint_every, bool) or not isinstance(self.checkpoint_every, int) \
+                or self.checkpoint_every < 1:
+            raise ValueError(f"output.checkpoint_every = {self.checkpoint_every!r}: must be an integer >= 1")
+        if not (0 < self.max_stretch < 1):
+            raise ValueError(f"output.max_stretch = {self.max_stretch!r}: must lie in (0, 1)")
+
+
+def _health(sim: Simulation, max_stretch: float, step: int) -> None:
+    """Raise RunAborted naming the first sign of a blow-up in the current state."""
+    X, D, lay = sim.X, sim.D, sim.model.layout
+    if not np.all(np.isfinite(X)):
+        i = int(np.argwhere(~np.isfinite(X))[0, 0])
+        raise RunAborted(f"non-finite position at marker {i} at step {step}, t = {sim.t:.6e} s")
+    ds = sim.model.rod.ds
+    for n in range(lay.n_flagella):
+        P = X[lay.flagellum(n)]
+        strain = np.linalg.norm(np.diff(P, axis=0), axis=1) / ds - 1.0
+        j = int(np.argmax(np.abs(strain)))
+        if abs(strain[j]) > max_stretch:
+            raise RunAborted(f"runaway stretch: flagellum {n} segment {j} (s = {j * ds:.3f} µm) "
+                             f"strained {strain[j]:+.1%} at step {step}, t = {sim.t:.6e} s "
+                             f"(limit ±{max_stretch:.0%}; dt too large or moduli too soft?)")
+    box = sim.solver.info().options.get("box") if sim.solver.info().domain != "free" else None
+    if box is not None:
+        lo, hi = np.zeros(3), np.asarray(box, dtype=float)
+        out = np.any((X < lo) | (X >= hi), axis=1)
+        if np.any(out):
+            i = int(np.argmax(out))
+            raise RunAborted(f"marker {i} at {X[i].round(3).tolist()} µm left the periodic box "
+                             f"[0, {hi.tolist()}) at step {step}, t = {sim.t:.6e} s")
+
+
+def _layout_dict(sim: Simulation, n_tracers: int) -> dict[str, int]:
+    lay = sim.model.layout
+    return {"n_body": lay.n_body, "n_flagella": lay.n_flagella, "n_points": lay.n_points,
+            "n_tracers": n_tracers}
+
+
+@dataclass
+class _Clock:
+    """Next output times; part of the checkpointed state."""
+
+    traj: float = 0.0
+    field: float = 0.0
+
+
+def drive(params: SimulationParams, out: Path, t_end: float, output: OutputParams, *,
+          resume: bool = False, log: Callable[[str], None] = print, progress: bool | None = None,
+          provenance: dict[str, Any] | None = None, solver: Any = None) -> dict[str, Any]:
+    """Run (or resume) a swimmer to ``t_end`` [s] writing into ``out``; return the summary.
+
+    Files: ``run.h5`` (+ ``run.xdmf``), ``checkpoint.h5``, ``summary.json`` is written by the
+    caller. ``progress``: a live progress bar on stderr (default: when stderr is a terminal),
+    else a log line every 5 % of the run.
+    """
+    out = Path(out)
+    sim = Simulation(params, solver)
+    dt = params.integrator.dt
+    n_total = int(math.ceil(t_end / dt - 1e-9))
+    h5, ckpt = out / "run.h5", out / "checkpoint.h5"
+    C0 = sim.C.copy()                      # initial centroid: origin of tracer and field boxes
+    tracers = output.tracers.seeds(C0) if output.tracers is not None else None
+    clock = _Clock()
+    if resume:
+        if not ckpt.is_file():
+            raise FileNotFoundError(f"{ckpt}: no checkpoint to resume from")
+        state, meta = io.load_checkpoint(ckpt)
+        sim.X, sim.D, sim.C, sim.R = state["X"], state["D"], state["C"], state["R"]
+        sim.t, sim.n_steps = float(state["t"]), int(state["n_steps"])
+        tracers = state.get("tracers") if tracers is not None else None
+        clock = _Clock(float(state["next_traj"]), float(state["next_field"]))
+        writer = io.TrajectoryWriter.open_for_resume(h5, int(meta["writer"]["n_frames"]),
+                                                     meta["writer"].get("field_frames"))
+        log(f"resumed from {ckpt} at step {sim.n_steps}, t = {sim.t:.6e} s")
+    else:
+        static = {"Z": sim.model.Z, "ZF": sim.model.ZF, "E_ref": sim.model.E_ref,
+                  "eps": np.asarray(sim.model.eps, dtype=float)}
+        writer = io.TrajectoryWriter(h5, _layout_dict(sim, 0 if tracers is None else len(tracers)),
+                                     provenance or io.provenance(), static=static)
+    use_bar = sys.stderr.isatty() if progress is None else progress
+    bar = None
+    if use_bar:
+        from tqdm import tqdm
+        bar = tqdm(total=n_total, initial=sim.n_steps, unit="step", file=sys.stderr,
+                   dynamic_ncols=True, smoothing=0.05)
+    every_line = max(1, n_total // 20)
+    w0 = time.perf_counter()
+    speed = 0.0
+    last_frame: tuple[float, np.ndarray] | None = None
+
+    def write_frame(t: float, step: int, X: np.ndarray, D: np.ndarray, G, T, rep) -> None:
+        nonlocal speed, last_frame
+        extra = {"motor_torque": np.asarray(rep.tau, dtype=float)}
+        if tracers is not None:
+            extra["tracers"] = tracers
+        f, q = _net(X, G, T)
+        writer.append(t, step, io.frame_from_state(X, D, rep.C, rep.R, writer.layout, **extra),
+                      diagnostics={"net_force": f, "net_torque": q,
+                                   "rigid_iterations": float(rep.rigid_iterations)})
+        if last_frame is not None and t > last_frame[0]:
+            speed = float((rep.C - last_frame[1]) @ rep.R[:, 2] / (t - last_frame[0]))
+        last_frame = (t, rep.C.copy())
+
+    def save() -> None:
+        io.save_checkpoint(ckpt, {"X": sim.X, "D": sim.D, "C": sim.C, "R": sim.R, "t": sim.t,
+                                  "n_steps": sim.n_steps, "next_traj": clock.traj,
+                                  "next_field": clock.field,
+                                  **({"tracers": tracers} if tracers is not None else {})},
+                           {"writer": writer.counts(), "step": sim.n_steps, "t": sim.t})
+        io.write_xdmf(h5)
+
+    try:
+        if not resume:
+            save()  # the initial state: there is always a last good checkpoint
+        while sim.n_steps < n_total:
+            t, X, D, step = sim.t, sim.X, sim.D, sim.n_steps
+            try:
+                G, T, rep = sim.step(dt)
+            except FloatingPointError as exc:
+                raise RunAborted(str(exc)) from None
+            if t >= clock.traj - 0.5 * dt:
+                write_frame(t, step, X, D, G, T, rep)
+                clock.traj += output.trajectory_every
+            if output.field is not None and t >= clock.field - 0.5 * dt:
+                origin, pts = output.field.points(C0)
+                U, W = sim.solver.velocities_at(pts, X, G, T)
+                nx, ny, nz = output.field.shape
+                for name, V in (("velocity", U), ("angular_velocity", W)):
+                    writer.append_field(t, name, origin, output.field.spacing(), (nx, ny, nz),
+                                        V.reshape(nz, ny, nx, 3).transpose(2, 1, 0, 3))
+                clock.field += output.field.every
+            if tracers is not None:
+                Ut, _ = sim.solver.velocities_at(tracers, X, G, T)
+                tracers = tracers + dt * Ut
+            _health(sim, output.max_stretch, sim.n_steps)
+            if sim.n_steps % output.checkpoint_every == 0:
+                save()
+            if bar is not None:
+                bar.update(1)
+                if sim.n_steps % 50 == 0:
+                    bar.set_postfix_str(f"t={sim.t:.3e}s v={speed:+.2f}um/s")
+            elif sim.n_steps % every_line == 0:
+                el = time.perf_counter() - w0
+                done = sim.n_steps / n_total
+                log(f"  {done:6.1%}  step {sim.n_steps}/{n_total}  t = {sim.t:.4e} s  "
+                    f"speed {speed:+.2f} µm/s  wall {el:.0f} s")
+        save()  # before the final frame, so a resume with a longer t_end continues from here
+        U, W, (G, T, rep) = sim.velocities(sim.X, sim.D, sim.t)
+        write_frame(sim.t, sim.n_steps, sim.X, sim.D, G, T, rep)
+        io.write_xdmf(h5)
+    finally:
+        if bar is not None:
+            bar.close()
+        writer.close()
+    return summary_from_run(h5, params)
+
+
+def _net(X: np.ndarray, G: np.ndarray, T: np.ndarray) -> tuple[float, float]:
+    """Max-norm of the net force and of the net torque (about the origin) on the fluid."""
+    f = G.sum(axis=0)
+    q = T.sum(axis=0) + np.cross(X, G).sum(axis=0)
+    return float(np.abs(f).max()), float(np.abs(q).max())
+
+
+def summary_from_run(h5: Path, params: SimulationParams, turns: float = 5.0) -> dict[str, Any]:
+    """Steady-state kinematics of a run read back from its trajectory file.
+
+    Uses :func:`ibsolver.simulation.summary` on the recorded frames, so a resumed run and an
+    uninterrupted one summarise the same samples.
+    """
+    with io.RunReader(h5) as r:
+        if r.n_frames < 3:
+            t = float(r.times[-1]) if r.n_frames else 0.0
+            return {"t": t, "speed_um_per_s": None, "motor_rate_hz": None, "body_rate_hz": None,
+                    "note": f"run too short for a summary: {r.n_frames} trajectory frames "
+                            "(need 3; lower output.trajectory_every or run longer)"}
+        hist = History(E_ref=r.static("E_ref"), params=params)
+        hist.t = r.times
+        hist.C = r.series("C")
+        hist.R = r.series("R")
+        hist.base_frames = r.series("D_flagella")[:, :, 0]
+        hist.tau = r.series("motor_torque")
+        hist.net_force = r.series("net_force")
+        hist.net_torque = r.series("net_torque")
+        hist.n_steps = int(r.steps[-1]) if r.n_frames else 0
+        hist.wall = float(r.wall_times[-1]) if r.n_frames else 0.0
+    return summary(hist, turns=turns)

@@ -1,0 +1,140 @@
+"""The run loop: trajectory + checkpoints, kill -9 and --resume (bit-identical), health aborts."""
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from ibsolver import io
+from ibsolver.cli import main
+
+TINY = """
+[case]
+type = "swimmer"
+name = "tiny"
+
+[swimmer]
+n_flagella = 2
+motors = [-0.0025, -0.002]
+
+[swimmer.body]
+length = 1.6
+radius = 0.4
+spacing = 0.25
+eps = 0.2
+
+[swimmer.flagellum]
+hook_length = 0.2
+filament_length = 1.4
+ds = 0.1
+eps = 0.2
+
+[integrator]
+method = "euler"
+dt = 1.0e-6
+
+[run]
+t_end = {t_end}
+
+[output]
+trajectory_every = 2.0e-6
+checkpoint_every = {ckpt}
+{extra}
+"""
+
+
+def tiny_case(tmp_path: Path, name="case", t_end=1.0e-4, ckpt=10, extra="") -> Path:
+    d = tmp_path / name
+    d.mkdir()
+    (d / "case.toml").write_text(TINY.format(t_end=t_end, ckpt=ckpt, extra=extra))
+    return d
+
+
+def test_tiny_run_writes_trajectory_checkpoint_and_summary(tmp_path):
+    case = tiny_case(tmp_path, t_end=2.0e-5, extra="[output.tracers]\ncounts = [2, 3]\n"
+                     "[output.field]\nevery = 1.0e-5\nshape = [3, 1, 4]")
+    assert main(["run", str(case)]) == 0
+    out = case / "output"
+    s = json.loads((out / "summary.json").read_text())
+    assert s["t"] == pytest.approx(2.0e-5)
+    with io.RunReader(out / "run.h5") as r:
+        assert r.n_frames == 11                          # t = 0, 2e-6, …, 2e-5
+        assert np.allclose(np.diff(r.times), 2e-6)
+        assert r.series("tracers").shape == (11, 6, 3)
+        assert np.abs(r.series("net_force")).max() < 1e-12   # force-free at every frame
+        assert r.field_names == ("angular_velocity", "velocity")
+        assert r.case_text is not None and "tiny" in r.case_text
+    assert (out / "run.xdmf").is_file() and (out / "checkpoint.h5").is_file()
+
+
+def _series(path):
+    with io.RunReader(path) as r:
+        return {k: r.series(k) for k in (*r.keys, *r.diagnostics, "time", "step")}
+
+
+def test_kill9_then_resume_is_bit_identical(tmp_path):
+    ref = tiny_case(tmp_path, "ref", t_end=8.0e-5)
+    assert main(["run", str(ref)]) == 0
+    case = tiny_case(tmp_path, "killed", t_end=8.0e-5)
+    env = dict(os.environ, NUMBA_NUM_THREADS=os.environ.get("NUMBA_NUM_THREADS", "2"))
+    p = subprocess.Popen([sys.executable, "-m", "ibsolver.cli", "run", str(case)],
+                         stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, env=env)
+    ck = case / "output" / "checkpoint.h5"
+    t0 = time.time()
+    step = 0
+    while time.time() - t0 < 120 and p.poll() is None:
+        if ck.is_file():
+            try:
+                step = io.load_checkpoint(ck)[1]["step"]
+            except Exception:
+                step = 0
+            if step >= 30:
+                break
+        time.sleep(0.05)
+    assert p.poll() is None, "the run finished before it could be killed: " + p.stderr.read().decode()[-800:]
+    os.kill(p.pid, signal.SIGKILL)
+    p.wait()
+    assert not (case / "output" / "summary.json").exists()
+    with io.RunReader(case / "output" / "run.h5") as r:   # readable after kill -9
+        assert r.n_frames >= 15
+    assert main(["run", str(case), "--resume"]) == 0
+    a, b = _series(ref / "output" / "run.h5"), _series(case / "output" / "run.h5")
+    for k in a:
+        assert a[k].shape == b[k].shape, k
+        if k != "rigid_iterations":
+            assert np.array_equal(a[k], b[k]), f"{k}: max diff {np.abs(a[k] - b[k]).max():.3e}"
+    sa = json.loads((ref / "output" / "summary.json").read_text())
+    sb = json.loads((case / "output" / "summary.json").read_text())
+    for k in ("speed_um_per_s", "motor_rate_hz", "body_rate_hz"):
+        assert sa[k] == sb[k], k
+
+
+def test_resume_refusals(tmp_path, capsys):
+    case = tiny_case(tmp_path, t_end=4.0e-6)
+    assert main(["run", str(case), "--resume"]) == 2
+    assert "no checkpoint.h5" in capsys.readouterr().err
+    assert main(["run", str(case)]) == 0
+    (case / "case.toml").write_text((case / "case.toml").read_text().replace("tiny", "other"))
+    assert main(["run", str(case), "--resume"]) == 2
+    assert "differs from the one" in capsys.readouterr().err
+    assert main(["run", str(case), "--resume", "--overwrite"]) == 2
+
+
+def test_runaway_stretch_aborts_with_diagnostic_and_keeps_checkpoint(tmp_path, capsys):
+    # forward Euler far above its stability limit blows up within a few steps
+    case = tiny_case(tmp_path, t_end=1.0e-3, ckpt=1)
+    (case / "case.toml").write_text((case / "case.toml").read_text()
+                                    .replace("dt = 1.0e-6", "dt = 2.0e-4")
+                                    .replace("trajectory_every = 2.0e-6", "trajectory_every = 2.0e-4"))
+    assert main(["run", str(case)]) == 1
+    err = capsys.readouterr().err
+    assert ("runaway stretch: flagellum" in err or "non-finite" in err), err
+    assert "t = " in err
+    state, meta = io.load_checkpoint(case / "output" / "checkpoint.h5")
+    assert np.all(np.isfinite(state["X"]))
+    assert not (case / "output" / "summary.json").exists()
