@@ -2,7 +2,14 @@
 VTK frames. Comparisons are exact: VTK reads the float64 bytes of the .h5 unchanged."""
 from __future__ import annotations
 
+import os
 import shutil
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -171,3 +178,63 @@ def test_no_sidecar_without_frames(tmp_path):
         assert write_xdmf(p) == [tmp_path / "run.xdmf"]
     TrajectoryWriter.open_for_resume(p, 0).close()
     assert write_xdmf(p) == [] and not (tmp_path / "run.xdmf").exists()
+
+
+LIVE_WRITER = textwrap.dedent("""
+    import sys, time, numpy as np
+    sys.path.insert(0, {root!r})
+    from ibsolver.io import TrajectoryWriter, write_xdmf
+    w = TrajectoryWriter({path!r}, dict(n_body=0, n_flagella=2, n_points=50))
+    k = 0
+    while True:
+        w.append(0.01 * (k + 1), k + 1, {{"X_flagella": np.full((2, 50, 3), float(k)),
+                                          "D_flagella": np.full((2, 50, 3, 3), float(k))}})
+        if k % 5 == 4:
+            write_xdmf({path!r})
+            print(k, flush=True)
+        k += 1
+        time.sleep(0.002)
+""")
+
+
+def test_vtk_reads_a_run_another_process_is_writing(tmp_path):
+    """What ParaView does with a live run: a second process reads the latest frame while the
+    writer appends and rewrites the sidecar (the writer holds no HDF5 lock).
+
+    Best effort, not guaranteed: without SWMR a read that coincides with a flush can fail
+    (seen here about 1 read in 30: VTK logs "Cannot open run.h5" and returns uninitialised
+    points for that step); reading again works. So: most reads exact, the run seen advancing.
+    """
+    root = Path(__file__).resolve().parents[1]
+    p = tmp_path / "run.h5"
+    proc = subprocess.Popen([sys.executable, "-c", LIVE_WRITER.format(root=str(root), path=str(p))],
+                            stdout=subprocess.PIPE, text=True)
+    try:
+        assert proc.stdout.readline(), "writer died"
+        exact, n_reads = set(), 16
+        n_ok = 0
+        for _ in range(n_reads):
+            r = pv.get_reader(str(tmp_path / "run.xdmf"))
+            t = r.time_values[-1]
+            m = read_at(r, t)
+            k = round(t / 0.01) - 1
+            fl = m["flagella"] if isinstance(m, pv.MultiBlock) else m
+            if np.all(fl.points == k) and np.all(fl.point_data["D2"] == k):
+                exact.add(k)
+                n_ok += 1
+            time.sleep(0.02)
+        assert n_ok >= n_reads // 2, f"only {n_ok} of {n_reads} live reads exact"
+        assert len(exact) > 1, "the reader saw the run advance"
+        for attempt in range(3):                # our reader on the live file, same caveat
+            try:
+                with RunReader(p) as run:
+                    last = run.frame(-1)["X_flagella"]
+                    assert np.all(last == run.n_frames - 1), run.n_frames
+                break
+            except (OSError, ValueError, KeyError):
+                if attempt == 2:
+                    raise
+                time.sleep(0.05)
+    finally:
+        os.kill(proc.pid, signal.SIGKILL)
+        proc.wait()

@@ -14,6 +14,7 @@ flushed since opening.
 from __future__ import annotations
 
 import os
+import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -71,20 +72,29 @@ class RunReader:
         Scalar diagnostic names.
     """
 
-    def __init__(self, path: str | os.PathLike) -> None:
+    def __init__(self, path: str | os.PathLike, *, retries: int = 5) -> None:
         self.path = Path(path)
         if not self.path.is_file():
             raise FileNotFoundError(f"{self.path}: no such run file")
         self._f: h5py.File | None = None
-        self.reload()
+        self.reload(retries)
 
-    def reload(self) -> None:
-        """(Re)open the file, picking up frames flushed since the last open."""
+    def reload(self, retries: int = 5) -> None:
+        """(Re)open the file, picking up frames flushed since the last open.
+
+        Opening a run while its writer flushes can fail transiently (HDF5 without SWMR: the
+        superblock may briefly point past the end of the file), so an OSError is retried
+        ``retries`` times, 50 ms apart, before it is reported as ValueError.
+        """
         self.close()
-        try:
-            f = h5py.File(self.path, "r", locking=False)
-        except OSError as exc:
-            raise ValueError(f"{self.path}: not a readable HDF5 file ({exc})") from None
+        for attempt in range(retries + 1):
+            try:
+                f = h5py.File(self.path, "r", locking=False)
+                break
+            except OSError as exc:
+                if attempt == retries:
+                    raise ValueError(f"{self.path}: not a readable HDF5 file ({exc})") from None
+                time.sleep(0.05)
         if f.attrs.get("format") != FORMAT_NAME:
             f.close()
             raise ValueError(f"{self.path}: not an {FORMAT_NAME} file "
