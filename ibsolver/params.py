@@ -221,9 +221,9 @@ class IntegratorParams(_FromDict):
     ~ (2 - 4 eta / 3) s^2 times forward Euler's)."""
 
     method: str = "rkc"
-    dt: float = 1.0e-6
+    dt: float = 5.0e-6
     stages: int = 10
-    damping: float = 0.05
+    damping: float = 0.3
 
     def __post_init__(self) -> None:
         if self.method not in ("euler", "rkc"):
