@@ -296,6 +296,65 @@ def test_open_for_resume_truncates_to_checkpoint_counts(tmp_path):
         TrajectoryWriter.open_for_resume(p, 9)
 
 
+TOY_RUN = textwrap.dedent("""
+    import sys, numpy as np
+    sys.path.insert(0, {root!r})
+    from ibsolver.io import TrajectoryWriter, save_checkpoint, load_checkpoint
+    run, ckpt, resume, n_steps = {run!r}, {ckpt!r}, sys.argv[1] == "resume", 300
+    lay = dict(n_body=0, n_flagella=1, n_points=4)
+    if resume:
+        state, meta = load_checkpoint(ckpt)
+        w = TrajectoryWriter.open_for_resume(run, **meta["writer"])
+    else:
+        state = {{"X": np.linspace(0.0, 1.0, 12).reshape(1, 4, 3), "t": 0.0, "step": 0}}
+        w = TrajectoryWriter(run, lay)
+    X, t, step = state["X"], state["t"], state["step"]
+    while step < n_steps:
+        if step % 3 == 0:                            # observer: state at the start of the step
+            w.append(t, step, {{"X_flagella": X}}, {{"norm": float(np.abs(X).sum())}})
+            if step % 5 == 0:
+                w.append_field(t, "u", [0, 0, 0], [1, 1, 1], (1, 2, 2), np.sin(X[0, :, :1].reshape(1, 2, 2)))
+        X = X + 1e-3 * np.sin(X[:, ::-1] * 3.0 + t)  # toy dynamics, deterministic
+        t += 1e-4
+        step += 1
+        if step % 20 == 0:
+            save_checkpoint(ckpt, {{"X": X, "t": t, "step": step}}, {{"writer": w.counts()}})
+        print(step, flush=True)
+    w.close()
+""")
+
+
+def _toy(tmp, name, *args):
+    code = TOY_RUN.format(root=str(ROOT), run=str(tmp / f"{name}.h5"), ckpt=str(tmp / f"{name}.ckpt"))
+    return subprocess.Popen([sys.executable, "-c", code, *args], stdout=subprocess.PIPE, text=True)
+
+
+def test_kill_and_resume_reproduces_the_uninterrupted_run_bit_for_bit(tmp_path):
+    """The resume protocol: checkpoint meta holds writer.counts(); open_for_resume cuts the
+    trajectory back to it and the replayed steps rewrite the same frames."""
+    ref = _toy(tmp_path, "ref", "new")
+    ref.communicate()
+    assert ref.returncode == 0
+    p = _toy(tmp_path, "cut", "new")
+    while int(p.stdout.readline()) < 150:
+        pass
+    os.kill(p.pid, signal.SIGKILL)
+    p.communicate()
+    with RunReader(tmp_path / "cut.h5") as run:
+        assert 0 < run.n_frames < 100, run.n_frames          # really cut mid-run
+    r = _toy(tmp_path, "cut", "resume")
+    r.communicate()
+    assert r.returncode == 0
+    with RunReader(tmp_path / "ref.h5") as a, RunReader(tmp_path / "cut.h5") as b:
+        assert a.n_frames == b.n_frames == 100
+        for name in ("time", "step", "X_flagella", "norm"):
+            assert a.series(name).tobytes() == b.series(name).tobytes(), name
+        assert a.field_times("u").tobytes() == b.field_times("u").tobytes()
+        for k in range(len(a.field_times("u"))):
+            assert a.field("u", k).values.tobytes() == b.field("u", k).values.tobytes(), k
+        assert len(b.attrs["resume_log"]) == 1
+
+
 # ---------------------------------------------------------------------------------- fields
 def test_field_roundtrip_box_plane_and_bad_grids(tmp_path):
     p = tmp_path / "run.h5"
