@@ -119,7 +119,7 @@ class OutputParams:
     trajectory_every: float = 1.0e-4
     checkpoint_every: int = 2000
     max_stretch: float = 0.5
-    vtk: bool = False
+    vtk: bool = False          # also one .vtu set per trajectory frame in out/vtk (meshio)
     field: FieldSpec | None = None
     tracers: TracerSpec | None = None
 
@@ -206,6 +206,7 @@ def drive(params: SimulationParams, out: Path, t_end: float, output: OutputParam
                   "eps": np.asarray(sim.model.eps, dtype=float)}
         writer = io.TrajectoryWriter(h5, _layout_dict(sim, 0 if tracers is None else len(tracers)),
                                      provenance or io.provenance(), static=static)
+    faces = io.surface_triangles(sim.model.Z) if output.vtk else None
     use_bar = sys.stderr.isatty() if progress is None else progress
     bar = None
     if use_bar:
@@ -223,9 +224,11 @@ def drive(params: SimulationParams, out: Path, t_end: float, output: OutputParam
         if tracers is not None:
             extra["tracers"] = tracers
         f, q = _net(X, G, T)
-        writer.append(t, step, io.frame_from_state(X, D, rep.C, rep.R, writer.layout, **extra),
-                      diagnostics={"net_force": f, "net_torque": q,
-                                   "rigid_iterations": float(rep.rigid_iterations)})
+        frame = io.frame_from_state(X, D, rep.C, rep.R, writer.layout, **extra)
+        writer.append(t, step, frame, diagnostics={"net_force": f, "net_torque": q,
+                                                   "rigid_iterations": float(rep.rigid_iterations)})
+        if output.vtk:
+            io.write_vtk_frame(out / "vtk", frame, step=step, faces=faces)
         if last_frame is not None and t > last_frame[0]:
             speed = float((rep.C - last_frame[1]) @ rep.R[:, 2] / (t - last_frame[0]))
         last_frame = (t, rep.C.copy())

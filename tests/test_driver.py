@@ -56,7 +56,7 @@ def tiny_case(tmp_path: Path, name="case", t_end=1.0e-4, ckpt=10, extra="") -> P
 
 
 def test_tiny_run_writes_trajectory_checkpoint_and_summary(tmp_path):
-    case = tiny_case(tmp_path, t_end=2.0e-5, extra="[output.tracers]\ncounts = [2, 3]\n"
+    case = tiny_case(tmp_path, t_end=2.0e-5, extra="vtk = true\n[output.tracers]\ncounts = [2, 3]\n"
                      "[output.field]\nevery = 1.0e-5\nshape = [3, 1, 4]")
     assert main(["run", str(case)]) == 0
     out = case / "output"
@@ -70,6 +70,7 @@ def test_tiny_run_writes_trajectory_checkpoint_and_summary(tmp_path):
         assert r.field_names == ("angular_velocity", "velocity")
         assert r.case_text is not None and "tiny" in r.case_text
     assert (out / "run.xdmf").is_file() and (out / "checkpoint.h5").is_file()
+    assert len(list((out / "vtk").glob("*.vtu"))) >= 11
 
 
 def _series(path):

@@ -30,6 +30,7 @@ OUTPUT_FIELDS = {
                               "checkpoint interval [steps]"),
     "max_stretch": Field(0.5, (float,), lambda v: None if 0 < v < 1 else "must lie in (0, 1)",
                          "abort when a flagellar segment is strained by more than this"),
+    "vtk": Field(False, (bool,), None, "also write .vtu files per trajectory frame"),
     "field": Field(None, (dict, type(None)), None, "flow-field box/plane (see FieldSpec)"),
     "tracers": Field(None, (dict, type(None)), None, "tracer seeding plane (see TracerSpec)"),
 }
@@ -44,15 +45,17 @@ def load(data: dict[str, Any]) -> dict[str, Any]:
                         f"valid: {', '.join(TABLES)}")
     run = check_table("run", data.get("run"), RUN_FIELDS)
     out = check_table("output", data.get("output"), OUTPUT_FIELDS)
+    _check_motors(data.get("swimmer", {}))
     try:
         params = SimulationParams.from_dict({k: data[k] for k in ("swimmer", "fluid", "integrator")
                                              if k in data})
     except (ValueError, TypeError) as exc:
-        raise CaseError(str(exc)) from None
+        raise CaseError(_toml_names(str(exc))) from None
+    _check_fluid(params.fluid)
     try:
         output = OutputParams(
             trajectory_every=out["trajectory_every"], checkpoint_every=out["checkpoint_every"],
-            max_stretch=out["max_stretch"],
+            max_stretch=out["max_stretch"], vtk=out["vtk"],
             field=None if out["field"] is None else _spec(FieldSpec, "output.field", out["field"]),
             tracers=None if out["tracers"] is None else _spec(TracerSpec, "output.tracers", out["tracers"]))
     except ValueError as exc:
@@ -60,6 +63,54 @@ def load(data: dict[str, Any]) -> dict[str, Any]:
     if params.integrator.dt > run["t_end"]:
         raise CaseError(f"[integrator] dt = {params.integrator.dt}: longer than [run] t_end = {run['t_end']}")
     return {"params": params, "run": run, "output": output}
+
+
+# parameter classes -> the case-file tables they come from, so messages name TOML fields
+_TABLE_OF = {"BodyParams": "swimmer.body", "FlagellumParams": "swimmer.flagellum",
+             "AttachmentParams": "swimmer.attachment", "RepulsionConfig": "swimmer.repulsion",
+             "SwimmerParams": "swimmer", "FluidParams": "fluid", "IntegratorParams": "integrator",
+             "SimulationParams": "top level"}
+
+
+def _toml_names(msg: str) -> str:
+    for cls, table in _TABLE_OF.items():
+        msg = msg.replace(f"{cls}.", f"[{table}] ").replace(f"{cls}:", f"[{table}]:")
+    return msg
+
+
+def _check_motors(swimmer: Any) -> None:
+    if not isinstance(swimmer, dict) or "motors" not in swimmer:
+        return
+    m = swimmer["motors"]
+    ok = lambda v: (isinstance(v, (int, float, dict)) and not isinstance(v, bool))  # noqa: E731
+    if not (ok(m) or (isinstance(m, list) and all(ok(v) for v in m))):
+        raise CaseError(f"[swimmer] motors = {m!r}: expected a torque [g µm² s⁻²], a schedule "
+                        "table, or a list of those (one per flagellum)")
+
+
+def _check_fluid(fluid: Any) -> None:
+    """The solver name and its option keys, before anything runs (values are checked when the
+    solver is built)."""
+    import inspect
+
+    from ibsolver.fluids.base import _load, registered
+    if not isinstance(fluid.solver, str):
+        raise CaseError(f"[fluid] solver = {fluid.solver!r}: expected a solver name")
+    if not isinstance(fluid.options, dict):
+        raise CaseError(f"[fluid] options = {fluid.options!r}: expected a table of solver settings")
+    if fluid.solver not in registered():
+        raise CaseError(f"[fluid] solver = {fluid.solver!r}: unknown; known: {', '.join(registered())}")
+    try:
+        cls = _load(fluid.solver)
+    except ImportError as exc:
+        raise CaseError(f"[fluid] solver = {fluid.solver!r}: not available here ({exc})") from None
+    accepted = set(inspect.signature(cls.__init__).parameters) - {"self", "mu", "eps"}
+    for key in fluid.options:
+        if key not in accepted:
+            near = difflib.get_close_matches(key, sorted(accepted), n=1)
+            raise CaseError(f"[fluid.options] {key}: not a setting of the {fluid.solver!r} solver"
+                            + (f" (did you mean '{near[0]}'?)" if near else "")
+                            + f"; its settings: {', '.join(sorted(accepted)) or 'none'}")
 
 
 def _spec(cls: type, where: str, d: dict[str, Any]) -> Any:

@@ -1,0 +1,114 @@
+"""Malformed swimmer case files: each gives one clear message naming the field, exit code 2,
+and no output directory (issue 4). Plus a property-based fuzz of the loader."""
+import tomllib
+from pathlib import Path
+
+import pytest
+from hypothesis import HealthCheck, given, settings, strategies as st
+
+from ibsolver.casefile import CaseError
+from ibsolver.cli import main
+from ibsolver.runner import load_case_data
+
+HEAD = '[case]\ntype = "swimmer"\n'
+
+# name -> (case text after the [case] table, fragment the message must contain)
+MALFORMED = {
+    "unknown top table": ("[swimer]\nn_flagella = 2\n", "unknown table(s) for a swimmer case: swimer"),
+    "unknown swimmer key": ("[swimmer]\nn_flagela = 2\n", "n_flagela"),
+    "unknown body key": ("[swimmer.body]\nradus = 0.4\n", "radus"),
+    "unknown flagellum key": ("[swimmer.flagellum]\npich = 2.0\n", "pich"),
+    "unknown fluid key": ("[fluid]\nviscosity = 1e-6\n", "viscosity"),
+    "unknown integrator key": ("[integrator]\nstep = 1e-6\n", "step"),
+    "unknown run key": ("[run]\ntend = 0.1\n", "[run] tend: unknown key (did you mean 't_end'?)"),
+    "unknown output key": ("[output]\ntrajectory = 1e-4\n", "[output] trajectory: unknown key"),
+    "unknown field key": ("[output.field]\nshap = [3, 1, 3]\n", "[output.field] shap: unknown key (did you mean 'shape'?)"),
+    "unknown tracer key": ("[output.tracers]\ncount = [2, 2]\n", "[output.tracers] count: unknown key"),
+    "negative bending modulus": ("[swimmer.flagellum]\nbend_filament = -3.5e-3\n",
+                                 "[swimmer.flagellum] bend_filament: must be a positive number"),
+    "zero twist modulus": ("[swimmer.flagellum]\ntwist_hook = 0.0\n", "twist_hook"),
+    "negative stretch modulus": ("[swimmer.flagellum]\nstretch = -0.8\n", "stretch"),
+    "flagellum eps zero": ("[swimmer.flagellum]\neps = 0.0\n", "eps"),
+    "body eps negative": ("[swimmer.body]\neps = -0.1\n", "eps"),
+    "capsule too short": ("[swimmer.body]\nlength = 0.8\nradius = 0.45\n", "length"),
+    "handedness 0": ("[swimmer.flagellum]\nhandedness = 0\n", "handedness"),
+    "too few segments": ("[swimmer.flagellum]\nhook_length = 0.0\nfilament_length = 0.1\nds = 0.05\n", "segments"),
+    "attachment angle 95": ("[swimmer.attachment]\npolar_angle_deg = 95.0\n", "polar_angle_deg"),
+    "beta negative": ("[swimmer.attachment]\nbeta = -1.0\n", "beta"),
+    "motor count mismatch": ("[swimmer]\nn_flagella = 2\nmotors = [-0.0025]\n", "motors"),
+    "motor not a number": ("[swimmer]\nmotors = 'fast'\n", "[swimmer] motors = 'fast': expected a torque"),
+    "motor schedule kind": ("[swimmer]\nmotors = [{kind = 'wobble', tau = 1.0}, -0.0025]\n", "wobble"),
+    "n_flagella text": ("[swimmer]\nn_flagella = 'two'\n", "n_flagella"),
+    "repulsion range negative": ("[swimmer.repulsion]\nrange = -0.1\n", "range"),
+    "viscosity negative": ("[fluid]\nmu = -1.0e-6\n", "mu"),
+    "unknown solver": ("[fluid]\nsolver = 'lattice-boltzmann'\n", "[fluid] solver = 'lattice-boltzmann': unknown"),
+    "integrator method": ("[integrator]\nmethod = 'rk4'\n", "method"),
+    "dt negative": ("[integrator]\ndt = -1.0e-6\n", "dt"),
+    "dt longer than run": ("[integrator]\ndt = 1.0e-3\n[run]\nt_end = 1.0e-4\n", "longer than [run] t_end"),
+    "rkc stages zero": ("[integrator]\nstages = 0\n", "stages"),
+    "t_end zero": ("[run]\nt_end = 0.0\n", "[run] t_end = 0.0: must be positive"),
+    "t_end text": ("[run]\nt_end = 'long'\n", "[run] t_end: expected float"),
+    "checkpoint_every float": ("[output]\ncheckpoint_every = 10.5\n", "[output] checkpoint_every: expected int"),
+    "max_stretch 2": ("[output]\nmax_stretch = 2.0\n", "max_stretch = 2.0: must lie in (0, 1)"),
+    "field shape short": ("[output.field]\nshape = [3, 3]\n", "output.field.shape"),
+    "field shape zero": ("[output.field]\nshape = [3, 0, 3]\n", "output.field.shape"),
+    "tracers counts text": ("[output.tracers]\ncounts = ['a', 'b']\n", "output.tracers.counts"),
+    "vtk not bool": ("[output]\nvtk = 1\n", "[output] vtk: expected bool"),
+    "body a number": ("[swimmer]\nbody = 3\n", "[swimmer.body]: expected a table"),
+    "fluid option unknown": ("[fluid]\nsolver = 'stokeslet'\noptions = {box = 3.0}\n",
+                             "[fluid.options] box: not a setting of the 'stokeslet' solver"),
+}
+
+
+@pytest.mark.parametrize("name", sorted(MALFORMED))
+def test_malformed_case(tmp_path, capsys, name):
+    text, fragment = MALFORMED[name]
+    case = tmp_path / "case"
+    case.mkdir()
+    (case / "case.toml").write_text(HEAD + text)
+    assert main(["run", str(case)]) == 2
+    err = capsys.readouterr().err
+    assert "invalid case" in err and fragment in err, err
+    assert err.count("\n") == 1, f"one message, got: {err!r}"
+    assert not (case / "output").exists()
+
+
+def test_there_are_at_least_30_malformed_cases():
+    assert len(MALFORMED) >= 30
+
+
+def test_valid_minimal_case_loads_with_defaults():
+    mod, cfg = load_case_data(tomllib.loads(HEAD))
+    assert cfg["params"].swimmer.n_flagella == 2
+    assert cfg["run"]["t_end"] > 0 and cfg["output"].trajectory_every > 0
+
+
+# Property-based fuzz: any TOML-representable junk in any table either loads or raises
+# CaseError — never another exception, never executed.
+scalars = st.one_of(st.none(), st.booleans(), st.integers(-10**6, 10**6),
+                    st.floats(allow_nan=True, allow_infinity=True), st.text(max_size=8))
+values = st.recursive(scalars.filter(lambda v: v is not None),
+                      lambda inner: st.one_of(st.lists(inner, max_size=3),
+                                              st.dictionaries(st.text(min_size=1, max_size=6), inner, max_size=3)),
+                      max_leaves=6)
+KEYS = {"swimmer": ["n_flagella", "motors", "body", "flagellum", "attachment", "repulsion", "x"],
+        "fluid": ["solver", "mu", "options", "x"], "integrator": ["method", "dt", "stages", "damping"],
+        "run": ["t_end", "summary_turns", "x"],
+        "output": ["trajectory_every", "checkpoint_every", "max_stretch", "vtk", "field", "tracers"]}
+
+
+@st.composite
+def case_tables(draw):
+    data = {"case": {"type": "swimmer"}}
+    for table in draw(st.lists(st.sampled_from(sorted(KEYS)), max_size=3, unique=True)):
+        data[table] = draw(st.dictionaries(st.sampled_from(KEYS[table]), values, max_size=3))
+    return data
+
+
+@settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(case_tables())
+def test_loader_fuzz_raises_only_case_errors(data):
+    try:
+        load_case_data(data)
+    except CaseError as exc:
+        assert str(exc)
