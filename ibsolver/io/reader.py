@@ -135,6 +135,7 @@ class RunReader:
 
     @property
     def static_names(self) -> tuple[str, ...]:
+        """Names of the static arrays in this file."""
         return tuple(self._file["static"])
 
     # ------------------------------------------------------------------ frames
@@ -191,6 +192,7 @@ class RunReader:
     # ------------------------------------------------------------------ fields
     @property
     def field_names(self) -> tuple[str, ...]:
+        """Names of the grid fields in this file."""
         return tuple(self._file["fields"])
 
     def _field_group(self, name: str) -> h5py.Group:
