@@ -167,7 +167,9 @@ def build_parser() -> argparse.ArgumentParser:
     pi = sub.add_parser("info", help="versions of ibsolver and its dependencies")
     pi.add_argument("--json", action="store_true", help="machine-readable output")
     pi.set_defaults(func=cmd_info)
-    pr = sub.add_parser("run", help="run a case directory")
+    pr = sub.add_parser("run", help="run a case directory",
+                        epilog="PETSc options for the mac solver may follow the case directory, "
+                               "e.g. -mac_ksp_type gmres -mac_ksp_monitor (prefix mac_).")
     pr.add_argument("case_dir", help="directory holding case.toml")
     pr.add_argument("--out", help="output directory (default CASE_DIR/output)")
     pr.add_argument("--t-end", type=float, help="simulated time [s] (overrides [run] t_end)")
@@ -180,8 +182,28 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+def pass_petsc_options(options: list[str]) -> None:
+    """Put command-line PETSc options (``-mac_ksp_type gmres ...``) into PETSc's database.
+
+    Options already set there (from the environment's PETSC_OPTIONS) are overridden: the
+    command line wins over defaults and the case file (see ibsolver.fluids.mac)."""
+    import petsc4py
+    if "petsc4py.PETSc" not in sys.modules:
+        petsc4py.init([sys.argv[0] if sys.argv else "ibsolver", *options])
+    else:
+        from petsc4py import PETSc
+        PETSc.Options().insertString(" ".join(options))
+
+
 def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+    parser = build_parser()
+    args, extra = parser.parse_known_args(argv)
+    extra = [a for a in extra if a != "--"]
+    if extra:
+        if args.command not in ("run", "sweep") or not extra[0].startswith("-") or extra[0].startswith("--"):
+            parser.error(f"unrecognized arguments: {' '.join(extra)} (PETSc options such as "
+                         "-mac_ksp_type go after the case directory of run/sweep)")
+        pass_petsc_options(extra)
     return int(args.func(args))
 
 

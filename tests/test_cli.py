@@ -73,3 +73,17 @@ def test_invalid_case_exits_2_and_writes_nothing(tmp_path, capsys, name):
 def test_missing_case_dir(tmp_path, capsys):
     assert main(["run", str(tmp_path / "nope")]) == 2
     assert "no such case directory" in capsys.readouterr().err
+
+
+def test_petsc_options_pass_through_and_bad_arguments(tmp_path, capsys):
+    assert main(["run", str(ROOT / "cases" / "helix"), "--out", str(tmp_path / "o"),
+                 "-mac_ksp_type", "gmres", "-mac_ksp_rtol", "1e-9"]) == 0
+    from petsc4py import PETSc
+    db = PETSc.Options()
+    assert db.getString("mac_ksp_type") == "gmres" and db.getReal("mac_ksp_rtol") == 1e-9
+    db.delValue("mac_ksp_type")
+    db.delValue("mac_ksp_rtol")
+    with pytest.raises(SystemExit) as e:
+        main(["info", "-mac_ksp_type", "gmres"])
+    assert e.value.code == 2
+    assert "unrecognized arguments" in capsys.readouterr().err
