@@ -242,12 +242,29 @@ def _rodrigues3(th):
 
 
 @njit(cache=True)
+def _mv(R, v):
+    """R @ v for a 3x3 matrix and a 3-vector (numba's @ calls BLAS: slow for tiny sizes)."""
+    return np.array([R[0, 0] * v[0] + R[0, 1] * v[1] + R[0, 2] * v[2],
+                     R[1, 0] * v[0] + R[1, 1] * v[1] + R[1, 2] * v[2],
+                     R[2, 0] * v[0] + R[2, 1] * v[1] + R[2, 2] * v[2]])
+
+
+@njit(cache=True)
+def _mm(A, B):
+    out = np.zeros((3, 3))
+    for i in range(3):
+        for j in range(3):
+            out[i, j] = A[i, 0] * B[0, j] + A[i, 1] * B[1, j] + A[i, 2] * B[2, j]
+    return out
+
+
+@njit(cache=True)
 def _load_kernel(C, R, ZF, E_ref, X0, D3, tau, beta, gamma):
     f = np.zeros(3)
     n = np.zeros(3)
     for k in range(ZF.shape[0]):
-        arm = R @ ZF[k]
-        E = R @ E_ref[k]
+        arm = _mv(R, ZF[k])
+        E = _mv(R, E_ref[k])
         fh = beta * (C + arm - X0[k])
         nh = gamma * _cross3(D3[k], E)
         tm = -tau[k] * E
@@ -258,23 +275,40 @@ def _load_kernel(C, R, ZF, E_ref, X0, D3, tau, beta, gamma):
 
 @njit(cache=True)
 def _residual_kernel(XB, Z, alpha, C, R, f_ext, n_ext):
-    r = np.zeros(6)
-    r[:3] = f_ext
-    r[3:] = n_ext
+    sf0 = sf1 = sf2 = st0 = st1 = st2 = 0.0
     sdev = 0.0
     for i in range(Z.shape[0]):
-        y = R @ Z[i]
-        d = XB[i] - C - y
-        r[:3] += alpha * d
-        r[3:] += alpha * _cross3(y, d)
-        sdev += abs(d[0]) + abs(d[1]) + abs(d[2])
+        y0 = R[0, 0] * Z[i, 0] + R[0, 1] * Z[i, 1] + R[0, 2] * Z[i, 2]
+        y1 = R[1, 0] * Z[i, 0] + R[1, 1] * Z[i, 1] + R[1, 2] * Z[i, 2]
+        y2 = R[2, 0] * Z[i, 0] + R[2, 1] * Z[i, 1] + R[2, 2] * Z[i, 2]
+        d0 = XB[i, 0] - C[0] - y0
+        d1 = XB[i, 1] - C[1] - y1
+        d2 = XB[i, 2] - C[2] - y2
+        sf0 += d0
+        sf1 += d1
+        sf2 += d2
+        st0 += y1 * d2 - y2 * d1
+        st1 += y2 * d0 - y0 * d2
+        st2 += y0 * d1 - y1 * d0
+        sdev += abs(d0) + abs(d1) + abs(d2)
+    r = np.empty(6)
+    r[0] = f_ext[0] + alpha * sf0
+    r[1] = f_ext[1] + alpha * sf1
+    r[2] = f_ext[2] + alpha * sf2
+    r[3] = n_ext[0] + alpha * st0
+    r[4] = n_ext[1] + alpha * st1
+    r[5] = n_ext[2] + alpha * st2
     return r, sdev
 
 
 @njit(cache=True)
 def _solve_attached_kernel(XB, Z, alpha, ZF, E_ref, X0, D3, tau, beta, gamma, C0, R0):
     n_b = Z.shape[0]
-    S = Z.T @ XB
+    S = np.zeros((3, 3))
+    for i in range(n_b):
+        for a in range(3):
+            for b in range(3):
+                S[a, b] += Z[i, a] * XB[i, b]
     ell = np.sqrt((Z * Z).sum() / n_b)
     floor = 8 * 2.220446049250313e-16 * alpha * np.sqrt(n_b) * np.abs(XB).max()
     C = C0.copy()
@@ -294,7 +328,7 @@ def _solve_attached_kernel(XB, Z, alpha, ZF, E_ref, X0, D3, tau, beta, gamma, C0
             J = np.zeros((6, 6))
             for k in range(3):
                 J[k, k] = -alpha * n_b
-            P = R @ S
+            P = _mm(R, S)
             tr = P[0, 0] + P[1, 1] + P[2, 2]
             for i in range(3):
                 for j in range(3):
@@ -307,14 +341,17 @@ def _solve_attached_kernel(XB, Z, alpha, ZF, E_ref, X0, D3, tau, beta, gamma, C0
                     dC[k] = h
                 else:
                     dth[k - 3] = h
-                f1, n1 = _load_kernel(C + dC, _rodrigues3(dth) @ R, ZF, E_ref, X0, D3, tau, beta, gamma)
+                f1, n1 = _load_kernel(C + dC, _mm(_rodrigues3(dth), R), ZF, E_ref, X0, D3, tau, beta, gamma)
                 J[:3, k] += (f1 - f_ext) / h
                 J[3:, k] += (n1 - n_ext) / h
             Jinv = body._gauss_inverse(J)
             have_J = True
-        step = -(Jinv @ r)
+        step = np.zeros(6)
+        for i in range(6):
+            for j in range(6):
+                step[i] -= Jinv[i, j] * r[j]
         C = C + step[:3]
-        R = _rodrigues3(step[3:].copy()) @ R
+        R = _mm(_rodrigues3(step[3:].copy()), R)
     return C, R, -1
 
 
