@@ -161,3 +161,23 @@ def test_bad_settings():
         make_solver("fft", mu=1.0, eps=[0.1, 0.2], box=1.0, n=8)
     with pytest.raises(ValueError):
         make_solver("fft", mu=1.0, eps=0.1, box=(1.0, 2.0), n=8)
+
+
+@pytest.mark.slow
+def test_cross_check_box_rate():
+    """Force/torque-free capsule + helix (tests/convergence/cross_check.py): the U difference
+    to free space falls as L⁻³ (measured slope −3.12 over L = 2 … 4 at ε/h = 4)."""
+    import os
+    import sys
+    sys.path.insert(0, os.path.join(os.path.dirname(__file__), "convergence"))
+    import cross_check as cc
+    from ibsolver.fluids.stokeslet import velocities as free_velocities
+    X, G, M, nb, D, eps = cc.configuration()
+    Uf, _ = free_velocities(X, G, M, eps, 1.0)
+    errs = []
+    Ls = (2.0, 2.5, 3.0)
+    for L in Ls:
+        U, _, _ = cc.grid_uw(X, G, M, eps, L, int(round(L / eps * 4 / 2)) * 2)
+        errs.append(rel(U, Uf))
+    slope = np.polyfit(np.log(Ls), np.log(errs), 1)[0]
+    assert -3.6 < slope < -2.6, (errs, slope)

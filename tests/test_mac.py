@@ -282,3 +282,41 @@ def test_zero_velocity_on_walls():
     U, _ = s.velocities_at(T, X, G, M)
     U0, _ = s.velocities(X, G, M)
     assert np.abs(U).max() < 1e-12 * np.abs(U0).max(), np.abs(U).max()
+
+
+@pytest.mark.slow
+def test_near_wall_self_mobility():
+    """BKP6 marker (R_H = 1.468h) at height H in a 48h channel, 48h periodic laterally.
+    Perpendicular: (M0 − M)/(3/(16πμH)) against the single-wall series 1 − (4/9)(a/H)²
+    [Lorentz/Brenner: M/M0 = 1 − 9/8 (a/H) + 1/2 (a/H)³]; measured 0.886, 0.933, 0.971 at
+    H = 3h, 4h, 6h vs series 0.893, 0.940, 0.973. Parallel: the channel's mean flow
+    (a net force in a laterally periodic channel) and the far wall pull the ratio below 1
+    (measured 0.946, 0.952, 0.922): asserted only loosely."""
+    mu, a, N = 1.0, 1.468, 48
+    s = make_solver("mac", mu=mu, box=float(N), n=N, kernel="bkp6", walls="z",
+                    petsc={"ksp_rtol": 1e-10})
+    M0 = 1 / (6 * math.pi * mu * a)
+    for H in (3.0, 4.0, 6.0):
+        X = np.array([[24.3, 24.6, H]])
+        Up, _ = s.velocities(X, np.array([[0.0, 0.0, 1.0]]))
+        Ux, _ = s.velocities(X, np.array([[1.0, 0.0, 0.0]]))
+        perp = (M0 - Up[0, 2]) / (3 / (16 * math.pi * mu * H))
+        par = (M0 - Ux[0, 0]) / (3 / (32 * math.pi * mu * H))
+        series = 1 - (4 / 9) * (a / H) ** 2
+        assert abs(perp - series) < 0.02, (H, perp, series)
+        assert 0.85 < par < 1.05, (H, par)
+
+
+@pytest.mark.slow
+def test_iterations_flat_to_64():
+    """Default options: 6–7 (periodic) and 11 (walls) iterations from 16³ to 64³ (measured;
+    96³ gave 7 and 11 as well, see docs/grid.md)."""
+    rng = np.random.default_rng(0)
+    for walls, hi in ((None, 9), ("z", 14)):
+        its = []
+        for N in (16, 32, 64):
+            s = make_solver("mac", mu=1.0, box=1.0, n=N, walls=walls)
+            s.solve_grid(rng.standard_normal((3, N, N, N)))
+            its.append(s.last_iterations)
+            s.close()
+        assert max(its) <= hi and max(its) - min(its) <= 2, (walls, its)
