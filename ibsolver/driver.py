@@ -31,7 +31,7 @@ import numpy as np
 
 from ibsolver import io
 from ibsolver.params import SimulationParams
-from ibsolver.simulation import History, Simulation, summary
+from ibsolver.simulation import History, Simulation, _base_angles, summary
 
 __all__ = ["OutputParams", "FieldSpec", "TracerSpec", "RunAborted", "drive", "summary_from_run"]
 
@@ -214,12 +214,14 @@ def drive(params: SimulationParams, out: Path, t_end: float, output: OutputParam
         bar = tqdm(total=n_total, initial=sim.n_steps, unit="step", file=sys.stderr,
                    dynamic_ncols=True, smoothing=0.05)
     every_line = max(1, n_total // 20)
+    step0 = sim.n_steps
     w0 = time.perf_counter()
     speed = 0.0
-    last_frame: tuple[float, np.ndarray] | None = None
+    rates = np.zeros(sim.model.layout.n_flagella)
+    last_frame: tuple[float, np.ndarray, np.ndarray, np.ndarray] | None = None
 
     def write_frame(t: float, step: int, X: np.ndarray, D: np.ndarray, G, T, rep) -> None:
-        nonlocal speed, last_frame
+        nonlocal speed, rates, last_frame
         extra = {"motor_torque": np.asarray(rep.tau, dtype=float)}
         if tracers is not None:
             extra["tracers"] = tracers
@@ -230,8 +232,11 @@ def drive(params: SimulationParams, out: Path, t_end: float, output: OutputParam
         if output.vtk:
             io.write_vtk_frame(out / "vtk", frame, step=step, faces=faces)
         if last_frame is not None and t > last_frame[0]:
-            speed = float((rep.C - last_frame[1]) @ rep.R[:, 2] / (t - last_frame[0]))
-        last_frame = (t, rep.C.copy())
+            t0, C0_, R0, D0 = last_frame
+            speed = float((rep.C - C0_) @ rep.R[:, 2] / (t - t0))
+            ang = _base_angles(np.stack([R0, rep.R]), np.stack([D0, D[:, 0]]), sim.model.E_ref)
+            rates = -(ang[1] - ang[0]) / (2 * np.pi * (t - t0))  # sign as in summary()
+        last_frame = (t, rep.C.copy(), rep.R.copy(), D[:, 0].copy())
 
     def save() -> None:
         io.save_checkpoint(ckpt, {"X": sim.X, "D": sim.D, "C": sim.C, "R": sim.R, "t": sim.t,
@@ -270,12 +275,15 @@ def drive(params: SimulationParams, out: Path, t_end: float, output: OutputParam
             if bar is not None:
                 bar.update(1)
                 if sim.n_steps % 50 == 0:
-                    bar.set_postfix_str(f"t={sim.t:.3e}s v={speed:+.2f}um/s")
+                    bar.set_postfix_str(f"t={sim.t:.3e}s v={speed:+.2f}um/s motors="
+                                        + ",".join(f"{r:+.0f}" for r in rates) + "Hz")
             elif sim.n_steps % every_line == 0:
                 el = time.perf_counter() - w0
                 done = sim.n_steps / n_total
+                eta = el * (n_total - sim.n_steps) / max(1, sim.n_steps - step0)
                 log(f"  {done:6.1%}  step {sim.n_steps}/{n_total}  t = {sim.t:.4e} s  "
-                    f"speed {speed:+.2f} µm/s  wall {el:.0f} s")
+                    f"speed {speed:+.2f} µm/s  motors {', '.join(f'{r:+.0f}' for r in rates)} Hz  "
+                    f"wall {el:.0f} s  ETA {eta:.0f} s")
         save()  # before the final frame, so a resume with a longer t_end continues from here
         U, W, (G, T, rep) = sim.velocities(sim.X, sim.D, sim.t)
         write_frame(sim.t, sim.n_steps, sim.X, sim.D, G, T, rep)

@@ -15,7 +15,7 @@ Every case is validated before anything runs (a bad one stops the sweep with exi
 no output). Ranks take cases dynamically from a shared counter (an MPI one-sided
 fetch-and-add), so long and short cases balance. Each case runs in ``out/case_NNNN`` exactly as
 ``ibsolver run`` would; a case whose ``summary.json`` exists is skipped on a rerun, an
-unfinished one is run again. At the end rank 0 writes ``out/summary.csv`` (one row per case:
+unfinished one resumes from its checkpoint (case types with checkpoints) or runs again. At the end rank 0 writes ``out/summary.csv`` (one row per case:
 its parameters, status and the scalar results of its summary).
 """
 from __future__ import annotations
@@ -35,7 +35,7 @@ from typing import Any
 import numpy as np
 
 from ibsolver.casefile import CaseError, Field, check_table, read_case
-from ibsolver.runner import execute, load_case_data, prepare_output, to_json
+from ibsolver.runner import check_resumable, execute, load_case_data, prepare_output, to_json
 
 __all__ = ["SweepCase", "plan_sweep", "run_sweep", "set_path"]
 
@@ -260,9 +260,15 @@ def run_sweep(sweep_file: Path, comm: Any = None, *, echo: bool = True) -> dict[
         else:
             try:
                 mod, cfg = load_case_data(copy.deepcopy(case.data))
-                prepare_output(case.out, overwrite=True)  # an unfinished run is started again
-                execute(mod, cfg, case.text, case.out, echo=False, source=f"sweep case {i}")
-                status = "done"
+                try:  # an unfinished run continues from its checkpoint when it can
+                    check_resumable(mod, case.text, case.out)
+                    resume = True
+                except CaseError:
+                    resume = False
+                    prepare_output(case.out, overwrite=True)  # else it starts again
+                execute(mod, cfg, case.text, case.out, echo=False, source=f"sweep case {i}",
+                        resume=resume)
+                status = "resumed" if resume else "done"
             except Exception as exc:  # one failed case must not stop the others
                 status = f"failed: {type(exc).__name__}: {exc}"
         mine.append((i, status, time.perf_counter() - t0))

@@ -84,3 +84,24 @@ def test_bad_sweep_exits_2_without_output(tmp_path, capsys):
     assert main(["sweep", str(f)]) == 2
     assert "non-empty list" in capsys.readouterr().err
     assert not (tmp_path / "runs").exists()
+
+
+def test_unfinished_swimmer_case_resumes_from_checkpoint(tmp_path):
+    """A sweep over tiny swimmers (one process); a case left without summary.json resumes."""
+    import json
+
+    from test_driver import TINY
+    from ibsolver.sweep import run_sweep
+    base = tmp_path / "tiny"
+    base.mkdir()
+    (base / "case.toml").write_text(TINY.format(t_end=1.0e-5, ckpt=4, extra=""))
+    f = tmp_path / "sweep.toml"
+    f.write_text('[sweep]\nbase = "tiny"\nout = "runs"\n[grid]\n"swimmer.motors[0]" = [-0.0025, 0.0025]\n')
+    res = run_sweep(f, None, echo=False)
+    assert res["counts"] == {"done": 2}, res
+    s1 = json.loads((tmp_path / "runs" / "case_0001" / "summary.json").read_text())
+    (tmp_path / "runs" / "case_0001" / "summary.json").unlink()
+    res = run_sweep(f, None, echo=False)
+    assert res["counts"] == {"skipped": 1, "resumed": 1}, res
+    s2 = json.loads((tmp_path / "runs" / "case_0001" / "summary.json").read_text())
+    assert s1["speed_um_per_s"] == s2["speed_um_per_s"] and s1["t"] == s2["t"]
