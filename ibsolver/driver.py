@@ -32,6 +32,14 @@ import numpy as np
 from ibsolver import io
 from ibsolver.params import SimulationParams
 from ibsolver.simulation import History, Simulation, _base_angles, summary
+from ibsolver.structures import rod
+from ibsolver.structures.swimmer import net_force_torque, total_energy
+
+# per-frame series beyond the standard trajectory keys (shapes use the layout's symbols)
+EXTRA_SERIES = {
+    "energy": "g um^2 s^-2",   # (n_F, 4): bending, twist, shear, stretch of each flagellum
+    "torsion": "um^-1",        # (n_F, M - 1): Ω3 at the half points
+}
 
 __all__ = ["OutputParams", "FieldSpec", "TracerSpec", "RunAborted", "drive", "summary_from_run"]
 
@@ -199,13 +207,15 @@ def drive(params: SimulationParams, out: Path, t_end: float, output: OutputParam
         tracers = state.get("tracers") if tracers is not None else None
         clock = _Clock(float(state["next_traj"]), float(state["next_field"]))
         writer = io.TrajectoryWriter.open_for_resume(h5, int(meta["writer"]["n_frames"]),
-                                                     meta["writer"].get("field_frames"))
+                                                     meta["writer"].get("field_frames"),
+                                                     extra_series=_extra_series(sim))
         log(f"resumed from {ckpt} at step {sim.n_steps}, t = {sim.t:.6e} s")
     else:
         static = {"Z": sim.model.Z, "ZF": sim.model.ZF, "E_ref": sim.model.E_ref,
                   "eps": np.asarray(sim.model.eps, dtype=float)}
         writer = io.TrajectoryWriter(h5, _layout_dict(sim, 0 if tracers is None else len(tracers)),
-                                     provenance or io.provenance(), static=static)
+                                     provenance or io.provenance(), static=static,
+                                     extra_series=_extra_series(sim))
     faces = io.surface_triangles(sim.model.Z) if output.vtk else None
     use_bar = sys.stderr.isatty() if progress is None else progress
     bar = None
@@ -222,7 +232,7 @@ def drive(params: SimulationParams, out: Path, t_end: float, output: OutputParam
 
     def write_frame(t: float, step: int, X: np.ndarray, D: np.ndarray, G, T, rep) -> None:
         nonlocal speed, rates, last_frame
-        extra = {"motor_torque": np.asarray(rep.tau, dtype=float)}
+        extra = {"motor_torque": np.asarray(rep.tau, dtype=float), **_rod_observables(sim, X, D)}
         if tracers is not None:
             extra["tracers"] = tracers
         f, q = _net(X, G, T)
@@ -297,9 +307,24 @@ def drive(params: SimulationParams, out: Path, t_end: float, output: OutputParam
 
 def _net(X: np.ndarray, G: np.ndarray, T: np.ndarray) -> tuple[float, float]:
     """Max-norm of the net force and of the net torque (about the origin) on the fluid."""
-    f = G.sum(axis=0)
-    q = T.sum(axis=0) + np.cross(X, G).sum(axis=0)
+    f, q = net_force_torque(X, G, T)
     return float(np.abs(f).max()), float(np.abs(q).max())
+
+
+def _extra_series(sim: Simulation) -> dict[str, tuple]:
+    m = sim.model.layout.n_points
+    return {"energy": (("n_flagella", 4), EXTRA_SERIES["energy"]),
+            "torsion": (("n_flagella", m - 1), EXTRA_SERIES["torsion"])}
+
+
+def _rod_observables(sim: Simulation, X: np.ndarray, D: np.ndarray) -> dict[str, np.ndarray]:
+    """Elastic energy split (paper eq. 7, per flagellum) and torsion Ω3(s) of each flagellum."""
+    lay, ds = sim.model.layout, sim.model.rod.ds
+    E = total_energy(sim.model, X, D)
+    energy = np.array([[e.bending, e.twist, e.shear, e.stretch] for e in E]).reshape(lay.n_flagella, 4)
+    torsion = np.array([rod.strains(X[lay.flagellum(n)], D[n], ds)[1][:, 2]
+                        for n in range(lay.n_flagella)]).reshape(lay.n_flagella, lay.n_points - 1)
+    return {"energy": energy, "torsion": torsion}
 
 
 def summary_from_run(h5: Path, params: SimulationParams, turns: float = 5.0) -> dict[str, Any]:

@@ -68,6 +68,9 @@ def test_tiny_run_writes_trajectory_checkpoint_and_summary(tmp_path):
         assert r.series("tracers").shape == (11, 6, 3)
         assert np.abs(r.series("net_force")).max() < 1e-12   # force-free at every frame
         assert r.field_names == ("angular_velocity", "velocity")
+        E = r.series("energy")
+        assert E.shape == (11, 2, 4) and np.all(E >= 0) and E[-1].sum() > 0
+        assert r.series("torsion").shape == (11, 2, r.layout["n_points"] - 1)
         assert r.case_text is not None and "tiny" in r.case_text
     assert (out / "run.xdmf").is_file() and (out / "checkpoint.h5").is_file()
     assert len(list((out / "vtk").glob("*.vtu"))) >= 11
