@@ -194,7 +194,8 @@ class FFTStokes(FluidSolver):
             nyq = np.isclose(np.abs(kd), np.pi * m / o.box[d]) if m % 2 == 0 else False
             kn.append(np.where(nyq, 0.0, kd))
         self._kodd = tuple(kn)
-        self._sigma_grid = (o.sigma / min(o.h)) if o.sigma is not None else 1.0
+        # Gaussian width in grid units per dimension (default: one grid spacing)
+        self._sigma_grid = tuple(o.sigma / hd for hd in o.h) if o.sigma is not None else 1.0
         #: wall times [s] of the phases of the last call: spread, solve, interpolate
         self.timings: dict[str, float] = {}
 

@@ -367,7 +367,7 @@ class MACStokes(FluidSolver):
         self.rank, self.size = self._mpi.Get_rank(), self._mpi.Get_size()
         if o.linear_solver == "fft" and self.size > 1:
             raise ValueError("linear_solver: 'fft' runs on one process only")
-        self._sig = 1.0 if o.sigma is None else o.sigma / min(o.h)
+        self._sig = 1.0 if o.sigma is None else tuple(o.sigma / hd for hd in o.h)
         self.slabs = _slabs(o.n[2], self.size)
         self.z0, self.z1 = self.slabs[self.rank]
         self.m = self.z1 - self.z0

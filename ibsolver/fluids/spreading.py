@@ -111,7 +111,8 @@ def _weights(X: Array, h: Sequence[float], n: Sequence[int], shift: Sequence[flo
              window: tuple[int, int] | None = None):
     out = []
     for d in range(3):
-        i0, w = _k.stencil(kernel, X[:, d] / h[d] - shift[d], sigma)
+        sig = float(sigma[d]) if np.ndim(sigma) else float(sigma)
+        i0, w = _k.stencil(kernel, X[:, d] / h[d] - shift[d], sig)
         idx, sgn = _node_map(int(n[d]), w.shape[1], folds[d], i0, window if d == 2 else None)
         out.append((np.ascontiguousarray(idx), np.ascontiguousarray(w * sgn)))
     return out
@@ -182,8 +183,8 @@ def spread(X: Array, F: Array, *, h: Sequence[float], n: Sequence[int],
     kernel : {"peskin4", "bkp6", "gaussian"}
     shift : 3 floats
         Node offset in cell units: node i sits at (i + shift_d) h_d.
-    sigma : float
-        Gaussian width in grid units.
+    sigma : float or 3 floats
+        Gaussian width in grid units (per dimension when a 3-tuple).
     folds : 3 entries, None (periodic) or (kind, sign)
         Wall treatment per dimension, see the module docstring.
     window : (start, m), optional
