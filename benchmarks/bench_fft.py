@@ -91,7 +91,8 @@ def main():
                 t, _ = best(run, args.repeat)
                 ph = min(phases, key=lambda p: sum(p.values()))
                 base = t_c if kernel == "blob" else t_r
-                rows.append({"kernel": kernel, "settings": extra, "n": n, "markers": N, "eps_over_h": 4.0,
+                rows.append({"kernel": kernel, "settings": extra, "n": n, "markers": N,
+                             "eps_over_h": 4.0,
                              "total_s": t, "phases_s": ph, "bare_ffts_s": base,
                              "ratio_total_over_bare": t / base,
                              "method": s.info().options.get("nufft") if kernel == "blob"

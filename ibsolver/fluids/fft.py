@@ -33,7 +33,7 @@ back with the same kernel (adjoint pair, so the mobility is symmetric).
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any, Mapping, Sequence
+from typing import Any, Mapping
 
 import time
 

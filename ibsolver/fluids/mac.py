@@ -133,7 +133,8 @@ def face_curl_T(tx: Array, ty: Array, tz: Array, h, m: int,
     hx, hy, hz = h
     gx = (np.roll(tz, -1, axis=1) - tz) / hy - (ty[:, :, 1:] - ty[:, :, :-1]) / hz
     gy = (tx[:, :, 1:] - tx[:, :, :-1]) / hz - (np.roll(tz, -1, axis=0) - tz) / hx
-    gz = (np.roll(ty, -1, axis=0) - ty)[:, :, :m] / hx - (np.roll(tx, -1, axis=1) - tx)[:, :, :m] / hy
+    gz = ((np.roll(ty, -1, axis=0) - ty)[:, :, :m] / hx
+          - (np.roll(tx, -1, axis=1) - tx)[:, :, :m] / hy)
     if wall_lo:
         gx[:, :, 0] += ty[:, :, 0] / hz
         gy[:, :, 0] -= tx[:, :, 0] / hz
@@ -203,7 +204,6 @@ def _assemble_rows(n, h, mu, z0, z1, walls):
     diag0 = 2.0 * mu * (1 / hx**2 + 1 / hy**2 + 1 / hz**2)
     for c in range(3):
         r = local * 4 + c
-        e = [np.zeros(ncell, int) for _ in range(3)]
         diag = np.full(ncell, diag0)
         if walls and c == 2:
             wall_row = K == 0
@@ -283,7 +283,8 @@ class MACOptions:
         if self.walls not in (None, "z"):
             raise ValueError(f"walls: expected None or 'z', got {self.walls!r}")
         if self.linear_solver not in ("krylov", "fft"):
-            raise ValueError(f"linear_solver: expected 'krylov' or 'fft', got {self.linear_solver!r}")
+            raise ValueError("linear_solver: expected 'krylov' or 'fft', got "
+                             f"{self.linear_solver!r}")
         if self.linear_solver == "fft" and self.walls is not None:
             raise ValueError("linear_solver: 'fft' handles the periodic box only (walls=None)")
         if not isinstance(self.petsc, Mapping):
@@ -469,8 +470,8 @@ class MACStokes(FluidSolver):
 
     def close(self) -> None:
         if not self._closed and self.ksp is not None:
-            for obj in (self.ksp, self.A, self.P, self.Sp, self.nullspace, self.is_u, self.is_p, self.x,
-                        self.b):
+            for obj in (self.ksp, self.A, self.P, self.Sp, self.nullspace, self.is_u, self.is_p,
+                        self.x, self.b):
                 obj.destroy()
             self.ksp = None
         super().close()

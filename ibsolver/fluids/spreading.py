@@ -17,7 +17,8 @@ Per dimension the grid is periodic, or bounded by walls (``fold``): nodes that f
 For a wall at the node plane i = 0 (a w-face, value fixed at 0) use fold = ("node", −1): node −i
 maps to +i with weight sign −1, and node 0 itself receives nothing (it is the Dirichlet value).
 For edges lying on the wall planes (kept as unknowns) use fold = ("edge", s): the same mirror
-without dropping planes 0 and n. For a wall half-way between nodes (u, v, p at cell centres, wall at i = −½) use fold = ("cell", s):
+without dropping planes 0 and n. For a wall half-way between nodes (u, v, p at cell centres,
+wall at i = −½) use fold = ("cell", s):
 node −1−i maps to i with sign s (−1 for the no-slip tangential velocity, +1 for pressure).
 
 Blob (Fourier side, GRID.md §1)
