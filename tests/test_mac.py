@@ -320,3 +320,26 @@ def test_iterations_flat_to_64():
             its.append(s.last_iterations)
             s.close()
         assert max(its) <= hi and max(its) - min(its) <= 2, (walls, its)
+
+
+@pytest.mark.parametrize("kernel, wall_err", [("peskin4", 0.0625), ("bkp6", 0.0759)])
+def test_angular_velocity_poiseuille_walls(kernel, wall_err):
+    """Poiseuille between walls: ω_y = ½ u'(z) = g(H − 2z)/(4μ) is linear, so interpolation is
+    exact (to the solve) farther than the kernel's half-width from a wall. Within it, the even
+    fold of the edge values (kernel reaching through the wall) gives an O(h) error, largest on
+    the wall: measured 6.25e−2 (peskin4) and 7.59e−2 (bkp6) of max|ω| at h = H/16."""
+    n, L, mu, gx = (8, 8, 16), (1.0, 1.0, 2.0), 0.7, 3.0
+    s = make_solver("mac", mu=mu, box=L, n=n, walls="z", kernel=kernel,
+                    petsc={"ksp_rtol": 1e-13})
+    g = np.zeros((3,) + n)
+    g[0] = gx
+    u = s.solve_grid(g)
+    z = np.linspace(0, L[2], 33)
+    T = np.stack([0.3 + 0 * z, 0.4 + 0 * z, z], 1)
+    wy = s._interpolate_uw(u, T)[:, 4]
+    exact = gx * (L[2] - 2 * z) / (4 * mu)
+    err = np.abs(wy - exact) / np.abs(exact).max()
+    half = {"peskin4": 2, "bkp6": 3}[kernel] * L[2] / n[2]
+    interior = (z >= half) & (z <= L[2] - half)
+    assert err[interior].max() < 1e-10, err[interior].max()
+    assert abs(err.max() - wall_err) < 2e-3, err.max()

@@ -528,6 +528,29 @@ class MACStokes(FluidSolver):
             below = np.stack([-u[0, :, :, :1], -u[1, :, :, :1], np.zeros_like(u[2, :, :, :1])])
         return below
 
+    def _interpolate_uw(self, u: Array, T: Array) -> Array:
+        """This rank's partial sums of (U, W) (K, 6) at targets T from face velocities u
+        (3, n1, n2, m) on its slab: U = J u, W = ½ J_e C u (C on the slab's edges plus the top
+        wall's edge plane, with one ghost plane of u from the rank below)."""
+        o = self.opts
+        h, n, ker, sig = o.h, o.n, o.kernel, self._sig
+        wall_hi = o.walls is not None and self.z1 == n[2]
+        below = self._ghost_below(u)
+        pad = [np.concatenate([below[c], u[c]], axis=2) for c in range(3)]
+        if wall_hi:
+            above = [-u[0, :, :, -1:], -u[1, :, :, -1:], np.zeros_like(u[2, :, :, -1:])]
+            pad = [np.concatenate([pad[c], above[c]], axis=2) for c in range(3)]
+        om = edge_curl(*pad, h, top_ghost=wall_hi)
+        out = np.zeros((T.shape[0], 6))
+        for c in range(3):
+            out[:, c] += _s.interpolate(u[c:c + 1], T, h=h, kernel=ker, shift=FACE_SHIFT[c],
+                                        sigma=sig, folds=self._face_folds(c),
+                                        window=(self.z0, self.m), n=n)[:, 0]
+            out[:, 3 + c] += 0.5 * _s.interpolate(
+                om[c][None], T, h=h, kernel=ker, shift=EDGE_SHIFT[c], sigma=sig,
+                folds=self._edge_folds(c), window=(self.z0, om[c].shape[2]), n=n)[:, 0]
+        return out
+
     # ---------------------------------------------------------------- markers
     def velocities_at(self, targets: Array, X: Array, G: Array, M: Array | None = None,
                       *, _self_targets: bool = False) -> tuple[Array, Array]:
@@ -565,21 +588,7 @@ class MACStokes(FluidSolver):
         t1 = time.perf_counter()
         u = self.solve_grid(g)
         t2 = time.perf_counter()
-        # ω = ½ C u on the slab's edges (plus the top wall's edge plane)
-        below = self._ghost_below(u)
-        pad = [np.concatenate([below[c], u[c]], axis=2) for c in range(3)]
-        if wall_hi:
-            above = [-u[0, :, :, -1:], -u[1, :, :, -1:], np.zeros_like(u[2, :, :, -1:])]
-            pad = [np.concatenate([pad[c], above[c]], axis=2) for c in range(3)]
-        om = edge_curl(*pad, h, top_ghost=wall_hi)
-        out = np.zeros((T.shape[0], 6))
-        for c in range(3):
-            out[:, c] += _s.interpolate(u[c:c + 1], T, h=h, kernel=ker, shift=FACE_SHIFT[c],
-                                        sigma=sig, folds=self._face_folds(c),
-                                        window=(self.z0, self.m), n=n)[:, 0]
-            out[:, 3 + c] += 0.5 * _s.interpolate(
-                om[c][None], T, h=h, kernel=ker, shift=EDGE_SHIFT[c], sigma=sig,
-                folds=self._edge_folds(c), window=(self.z0, om[c].shape[2]), n=n)[:, 0]
+        out = self._interpolate_uw(u, T)
         if self.size > 1:
             self._mpi.Allreduce(np.ascontiguousarray(out).copy(), out)
         t3 = time.perf_counter()
