@@ -10,9 +10,9 @@ Observers run at their own cadences (STYLE.md rule 9) and are the only code that
 * flow field: (U, W) of the current forces on a box or plane of points (following the body or
   fixed in the lab), every ``field.every`` seconds;
 * checkpoint: the whole state every ``checkpoint_every`` steps, replaced atomically;
-* health: a non-finite state, a flagellar segment stretched or compressed past ``max_stretch``
-  or (periodic solvers) a marker leaving the box stops the run with :class:`RunAborted` saying
-  what, where and when; the last good checkpoint is kept.
+* health: a non-finite state, a flagellar segment stretched or compressed past ``max_stretch``,
+  a marker crossing a wall, or a swimmer grown larger than its periodic box stops the run with
+  :class:`RunAborted` saying what, where and when; the last good checkpoint is kept.
 
 Resuming (``resume=True``) reloads the checkpoint, cuts the trajectory back to the frames it had
 then, and continues: the same steps in the same order on one process, so the trajectory is
@@ -157,14 +157,23 @@ def _health(sim: Simulation, max_stretch: float, step: int) -> None:
             raise RunAborted(f"runaway stretch: flagellum {n} segment {j} (s = {j * ds:.3f} µm) "
                              f"strained {strain[j]:+.1%} at step {step}, t = {sim.t:.6e} s "
                              f"(limit ±{max_stretch:.0%}; dt too large or moduli too soft?)")
-    box = sim.solver.info().options.get("box") if sim.solver.info().domain != "free" else None
-    if box is not None:
-        lo, hi = np.zeros(3), np.asarray(box, dtype=float)
-        out = np.any((X < lo) | (X >= hi), axis=1)
-        if np.any(out):
-            i = int(np.argmax(out))
-            raise RunAborted(f"marker {i} at {X[i].round(3).tolist()} µm left the periodic box "
-                             f"[0, {hi.tolist()}) at step {step}, t = {sim.t:.6e} s")
+    info = sim.solver.info()
+    if info.domain == "free":
+        return
+    box = np.asarray(info.options.get("box"), dtype=float)
+    walls = info.options.get("walls")
+    if walls == "z":   # no-slip walls at z = 0 and z = L_z: markers must stay between them
+        z = X[:, 2]
+        bad = (z <= 0.0) | (z >= box[2])
+        if np.any(bad):
+            i = int(np.argmax(bad))
+            raise RunAborted(f"marker {i} at z = {z[i]:.4f} µm crossed a wall (0 < z < {box[2]}) "
+                             f"at step {step}, t = {sim.t:.6e} s")
+    extent = np.ptp(X, axis=0)
+    if np.any(extent >= box):  # periodic images would overlap the swimmer itself
+        d = int(np.argmax(extent / box))
+        raise RunAborted(f"the swimmer spans {extent[d]:.3f} µm along axis {'xyz'[d]}, more than "
+                         f"the periodic box ({box[d]} µm), at step {step}, t = {sim.t:.6e} s")
 
 
 def _layout_dict(sim: Simulation, n_tracers: int) -> dict[str, int]:

@@ -142,3 +142,18 @@ def test_runaway_stretch_aborts_with_diagnostic_and_keeps_checkpoint(tmp_path, c
     state, meta = io.load_checkpoint(case / "output" / "checkpoint.h5")
     assert np.all(np.isfinite(state["X"]))
     assert not (case / "output" / "summary.json").exists()
+
+
+@pytest.mark.parametrize("fluid", [
+    "[fluid]\nsolver = 'fft'\noptions = {box = 12.0, n = 32}\n",
+    "[fluid]\nsolver = 'mac'\noptions = {box = 12.0, n = 24, kernel = 'peskin4'}\n",
+])
+def test_same_swimmer_runs_on_grid_backends(tmp_path, fluid):
+    """One line of the case file changes the backend; the swimmer stays force-free."""
+    case = tiny_case(tmp_path, t_end=6.0e-6)
+    (case / "case.toml").write_text((case / "case.toml").read_text().replace("[integrator]", fluid + "[integrator]"))
+    assert main(["run", str(case)]) == 0
+    with io.RunReader(case / "output" / "run.h5") as r:
+        assert r.n_frames == 4
+        assert np.abs(r.series("net_force")).max() < 1e-12
+        assert r.config["params"]["fluid"]["solver"] in fluid
