@@ -19,7 +19,8 @@ happen on the Fourier side with the exact transform ψ̂(k) = ½(εk)²K₂(εk)
 
     ĝ(k) = (1/V) ψ̂(|k|) Σ_j (g_j + ½ i k × m_j) e^{−i k·X_j},   u(x) = Σ_k û(k) e^{i k·x},
 
-a type-1 then a type-2 NUFFT (FINUFFT when installed, else an exact direct sum). u and w are
+a type-1 then a type-2 NUFFT (FINUFFT when installed, else an exact direct sum), each carrying
+two real components per complex transform (3 + 3 transforms for forces and torques). u and w are
 evaluated pointwise, so the result is the periodic regularized-Stokeslet sum truncated to the
 modes |m_d| < n_d/2 (Nyquist planes dropped so the mode set is conjugate-symmetric). The
 truncation error of the self-mobility is 1.4e−5 at ε/h = 4, 3e−8 at 6, 7e−11 at 8 and round-off
@@ -229,13 +230,13 @@ class FFTStokes(FluidSolver):
         C = G if M is None else np.concatenate([G, M], axis=1)
         t0 = time.perf_counter()
         if o.kernel == "blob":
-            S = _s.fourier_sums(X, C, o.box, o.n, method=self._method, tol=o.nufft_tol,
-                                nufft_opts=o.nufft_opts)
+            S = _s.fourier_sums_real(X, C, o.box, o.n, method=self._method, tol=o.nufft_tol,
+                                     nufft_opts=o.nufft_opts)
             t1 = time.perf_counter()
             u, w = self._solve_hat(S[:3], None if M is None else S[3:])
             t2 = time.perf_counter()
-            out = _s.fourier_eval(np.concatenate([u, w]), T, o.box, method=self._method,
-                                  tol=o.nufft_tol, nufft_opts=o.nufft_opts).real
+            out = _s.fourier_eval_real(np.concatenate([u, w]), T, o.box, method=self._method,
+                                       tol=o.nufft_tol, nufft_opts=o.nufft_opts)
         else:
             f = _s.spread(X, C, h=o.h, n=o.n, kernel=o.kernel, sigma=self._sigma_grid)
             t1 = time.perf_counter()

@@ -46,7 +46,7 @@ from ibsolver.fluids import kernels as _k
 Array = NDArray[np.float64]
 
 __all__ = ["spread", "interpolate", "fourier_sums", "fourier_eval", "have_finufft",
-           "wavenumbers", "half_curl_hat"]
+           "wavenumbers", "half_curl_hat", "fourier_sums_real", "fourier_eval_real"]
 
 try:  # optional dependency: exact (to tol) fast Fourier-side spreading of the blob
     import finufft as _finufft
@@ -339,3 +339,41 @@ def half_curl_hat(A: Array, k: Sequence[Array]) -> Array:
     zeroes k on Nyquist planes (odd-derivative symbols there have no real counterpart)."""
     kx, ky, kz = k
     return 0.5j * np.stack([ky * A[2] - kz * A[1], kz * A[0] - kx * A[2], kx * A[1] - ky * A[0]])
+
+
+def _neg_modes(S: Array) -> Array:
+    """S(−k) for arrays (Q, n1, n2, n3) in FFT order (index m ↦ −m mod n on each axis)."""
+    return np.roll(np.flip(S, axis=(1, 2, 3)), 1, axis=(1, 2, 3))
+
+
+def fourier_sums_real(X: Array, C: Array, box: Sequence[float], n: Sequence[int], *,
+                      method: str = "finufft", tol: float = 1e-14,
+                      nufft_opts: dict | None = None) -> Array:
+    """:func:`fourier_sums` for real strengths C (P, Q), two components per complex transform.
+
+    Columns a, b are sent as a + i b; since each real column's sums are Hermitian,
+    S_a(k) = (S(k) + conj S(−k))/2 and S_b(k) = (S(k) − conj S(−k))/(2i). Returns (Q, n1, n2, n3)
+    complex (the unpaired Nyquist modes of even n are not meaningful; callers drop them).
+    """
+    C = np.asarray(C, dtype=np.float64).reshape(X.shape[0], -1)
+    Q = C.shape[1]
+    h = (Q + 1) // 2
+    Cp = np.zeros((C.shape[0], 2 * h))
+    Cp[:, :Q] = C
+    S = fourier_sums(X, Cp[:, :h] + 1j * Cp[:, h:], box, n, method=method, tol=tol,
+                     nufft_opts=nufft_opts)
+    Sn = np.conj(_neg_modes(S))
+    out = np.concatenate([0.5 * (S + Sn), -0.5j * (S - Sn)])
+    return out[:Q]
+
+
+def fourier_eval_real(F: Array, X: Array, box: Sequence[float], *, method: str = "finufft",
+                      tol: float = 1e-14, nufft_opts: dict | None = None) -> Array:
+    """Real fields Σ_k F[c, k] e^{ik·X_p} (P, Q) for Hermitian coefficients F (Q, n1, n2, n3),
+    evaluating two fields per complex transform (F_a + i F_b gives u_a + i u_b)."""
+    Q = F.shape[0]
+    h = (Q + 1) // 2
+    Fp = np.zeros((2 * h,) + F.shape[1:], dtype=np.complex128)
+    Fp[:Q] = F
+    u = fourier_eval(Fp[:h] + 1j * Fp[h:], X, box, method=method, tol=tol, nufft_opts=nufft_opts)
+    return np.concatenate([u.real, u.imag], axis=1)[:, :Q]
