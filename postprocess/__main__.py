@@ -1,0 +1,76 @@
+"""Command line: ``python -m postprocess summary RUN_DIR [--json]`` and
+``python -m postprocess figures RUN_DIR [--out DIR]``.
+
+Exit codes: 0 success, 2 bad input (no run.h5, not a run file, too few frames, bad arguments).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+from postprocess.data import RunError
+
+__all__ = ["main"]
+
+
+def _print_text(s: dict) -> None:
+    print(f"run        {s['run']}  ({s['n_frames']} frames, t_end {s['t_end']:.4g} s)")
+    w = s["window"]
+    print(f"window     {w['t0']:.4g} .. {w['t1']:.4g} s  (motor turns {w['motor_turns']})")
+    print(f"speed      {s['speed_um_per_s']:+.3f} um/s (+ body-first)")
+    print(f"motors     {', '.join(f'{r:+.1f}' for r in s['motor_rate_hz'])} Hz; "
+          f"body {s['body_rate_hz']:+.1f} Hz")
+    if s["energy"]:
+        t = s["energy"]["total"]
+        print("energy     " + ", ".join(f"{k} {t[k]:.3g}" for k in t) + " g um^2 s^-2 (summed)")
+    b = s["bundle"]
+    print(f"bundle     separation {b['separation_helix_radii']} R, winding {b['winding_turns']}"
+          f" turns, radius x{b['radius_ratio']}, pitch x{b['pitch_ratio']}")
+    print(f"mode       {s['mode']}  ({s['mode_reason']})")
+    for n in s["notes"]:
+        print(f"note       {n}")
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m postprocess",
+                                 description="Analyse an ibsolver run (directory holding run.h5).")
+    sub = ap.add_subparsers(dest="cmd", required=True)
+    a = sub.add_parser("summary", help="steady-state numbers and the detected swimming mode")
+    a.add_argument("run")
+    a.add_argument("--json", action="store_true", help="print JSON")
+    a.add_argument("--turns", type=float, default=5.0,
+                   help="steady window: last TURNS motor turns (at most the last half)")
+    b = sub.add_parser("figures", help="standard plots and a rendered snapshot")
+    b.add_argument("run")
+    b.add_argument("--out", default=None, help="output directory (default RUN_DIR/figures)")
+    b.add_argument("--frame", type=int, default=-1, help="frame of the snapshot")
+    b.add_argument("--no-snapshot", action="store_true", help="skip the pyvista snapshot")
+    try:
+        args = ap.parse_args(argv)
+    except SystemExit as exc:
+        return int(exc.code or 0)
+    try:
+        if args.cmd == "summary":
+            from postprocess.summary import summarize
+            s = summarize(args.run, turns=args.turns)
+            if args.json:
+                print(json.dumps(s, indent=2))
+            else:
+                _print_text(s)
+        else:
+            from postprocess.figures import write_figures
+            written, notes = write_figures(args.run, args.out, snapshot=not args.no_snapshot,
+                                           frame=args.frame)
+            for name, p in written.items():
+                print(f"{name:12s} {p}")
+            for n in notes:
+                print(f"note: {n}", file=sys.stderr)
+    except RunError as exc:
+        print(f"postprocess: error: {exc}", file=sys.stderr)
+        return 2
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,193 @@
+"""Standard plots of a run (matplotlib, Agg) and a rendered snapshot (pyvista, off-screen, in a
+child process). ``write_figures(path, out_dir)`` returns {name: file} of what was written and
+a list of notes for what was skipped (no energies, no tracers, no GL...)."""
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from postprocess import kinematics as kin
+from postprocess.bundle import bundle_series
+from postprocess.data import RunData, load_run
+from postprocess.energies import PARTS, energy_series, torsion_kymograph
+
+__all__ = ["write_figures", "plot_kinematics", "plot_energies", "plot_torsion",
+           "plot_trajectory", "plot_bundle", "plot_tracers"]
+
+
+def _plt():
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    return plt
+
+
+def _save(fig, path: Path) -> Path:
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    _plt().close(fig)
+    return path
+
+
+def plot_kinematics(run: RunData, path: Path) -> Path:
+    """Speed along the body axis, motor rates, body rate vs time."""
+    plt = _plt()
+    fig, ax = plt.subplots(3, 1, figsize=(7, 7), sharex=True)
+    tm, _, sp = kin.axial_velocity(run)
+    ax[0].plot(tm * 1e3, sp, lw=0.8)
+    ax[0].set_ylabel("speed along axis [µm/s]\n(+ body-first)")
+    tm, r = kin.motor_rates(run)
+    for n in range(run.n_flagella):
+        ax[1].plot(tm * 1e3, r[:, n], lw=0.8, label=f"motor {n + 1}")
+    ax[1].set_ylabel("motor rate ω_m [Hz]\n(+ CW from distal end)")
+    ax[1].legend(fontsize=8)
+    tm, wb = kin.body_rates(run)
+    ax[2].plot(tm * 1e3, wb, lw=0.8, color="k")
+    ax[2].set_ylabel("body rate ω_b [Hz]")
+    ax[2].set_xlabel("t [ms]")
+    for a in ax:
+        a.axhline(0, color="gray", lw=0.5)
+    return _save(fig, path)
+
+
+def plot_energies(run: RunData, path: Path) -> Path:
+    """Bending, twist, shear, stretch energy of each flagellum and the total vs time."""
+    plt = _plt()
+    e = energy_series(run)
+    nf = run.n_flagella
+    fig, ax = plt.subplots(nf + 1, 1, figsize=(7, 2.2 * (nf + 1)), sharex=True)
+    t = e["t"] * 1e3
+    for n in range(nf):
+        for i, name in enumerate(PARTS):
+            ax[n].plot(t, e["per_flagellum"][:, n, i], lw=0.8, label=name)
+        ax[n].set_ylabel(f"flagellum {n + 1}\n[g µm² s⁻²]")
+        ax[n].legend(fontsize=7, ncol=4)
+    ax[nf].plot(t, e["total"], color="k", lw=0.8)
+    ax[nf].set_ylabel("total (all flagella)")
+    ax[nf].set_xlabel("t [ms]")
+    return _save(fig, path)
+
+
+def plot_torsion(run: RunData, path: Path) -> Path:
+    """Kymograph of the torsion Ω3(s, t) of each flagellum."""
+    plt = _plt()
+    nf = run.n_flagella
+    fig, ax = plt.subplots(1, nf, figsize=(4 * nf, 4), squeeze=False)
+    vmax = float(np.abs(run.torsion).max()) or 1.0
+    for n in range(nf):
+        k = torsion_kymograph(run, n)
+        im = ax[0, n].pcolormesh(k["t"] * 1e3, k["s"], k["omega"].T, shading="nearest",
+                                 cmap="RdBu_r", vmin=-vmax, vmax=vmax)
+        ax[0, n].set_xlabel("t [ms]")
+        ax[0, n].set_ylabel("s [µm] (from the motor)")
+        ax[0, n].set_title(f"torsion Ω3, flagellum {n + 1}")
+        fig.colorbar(im, ax=ax[0, n], label="µm⁻¹")
+    return _save(fig, path)
+
+
+def plot_trajectory(run: RunData, path: Path) -> Path:
+    """Centroid trajectory: the three coordinate projections, coloured by time."""
+    plt = _plt()
+    C, t = run.C, run.t * 1e3
+    fig, ax = plt.subplots(1, 3, figsize=(12, 4))
+    for a, (i, j, lab) in zip(ax, [(0, 1, "xy"), (0, 2, "xz"), (1, 2, "yz")]):
+        sc = a.scatter(C[:, i], C[:, j], c=t, s=4, cmap="viridis")
+        a.plot(C[:, i], C[:, j], lw=0.4, color="gray")
+        a.set_xlabel(f"{lab[0]} [µm]")
+        a.set_ylabel(f"{lab[1]} [µm]")
+        a.set_aspect("equal", adjustable="datalim")
+    fig.colorbar(sc, ax=ax, label="t [ms]")
+    fig.savefig(path, dpi=120)
+    _plt().close(fig)
+    return path
+
+
+def plot_bundle(run: RunData, path: Path) -> Path:
+    """Separation, winding, tilt and wrapped fraction vs time."""
+    plt = _plt()
+    g = bundle_series(run)
+    t = g["t"] * 1e3
+    fig, ax = plt.subplots(4, 1, figsize=(7, 8), sharex=True)
+    ax[0].plot(t, g["separation"], lw=0.8)
+    ax[0].set_ylabel("separation\n[helix radii]")
+    ax[1].plot(t, g["winding"], lw=0.8, color="k")
+    ax[1].set_ylabel("winding [turns]")
+    ax[2].plot(t, g["tilt"], lw=0.8)
+    ax[2].plot(t, g["bundle_tilt"], lw=1.0, color="k", ls="--", label="bundle")
+    ax[2].set_ylabel("tilt from −axis [deg]")
+    ax[2].legend(fontsize=7)
+    ax[3].plot(t, g["wrap"], lw=0.8)
+    ax[3].set_ylabel("fraction beside body")
+    ax[3].set_xlabel("t [ms]")
+    return _save(fig, path)
+
+
+def plot_tracers(run: RunData, path: Path) -> Path:
+    """Tracer paths in the body's frame of the first frame, projected on x-z, coloured by
+    time (the paper's fluid-marker picture), with the last frame's flagella."""
+    plt = _plt()
+    P, t = run.tracers, run.t * 1e3
+    fig, ax = plt.subplots(figsize=(6, 6))
+    for k in range(P.shape[1]):
+        ax.scatter(P[:, k, 0], P[:, k, 2], c=t, s=2, cmap="viridis")
+    ax.scatter(P[-1, :, 0], P[-1, :, 2], color="k", s=6)
+    for n in range(run.n_flagella):
+        ax.plot(run.Xf[-1, n, :, 0], run.Xf[-1, n, :, 2], lw=1.5)
+    ax.plot(run.X_body[-1, :, 0], run.X_body[-1, :, 2], ".", color="indianred", ms=2)
+    ax.set_xlabel("x [µm]")
+    ax.set_ylabel("z [µm]")
+    ax.set_aspect("equal", adjustable="datalim")
+    return _save(fig, path)
+
+
+def _snapshot(run_path: Path, out: Path, frame: int, timeout: float = 120.0) -> str | None:
+    """Render in a child process; None on success, else why it failed."""
+    env = dict(os.environ)
+    root = str(Path(__file__).resolve().parent.parent)
+    env["PYTHONPATH"] = root + os.pathsep + env.get("PYTHONPATH", "")
+    try:
+        p = subprocess.run([sys.executable, "-m", "postprocess.render", str(run_path), str(out),
+                            "--frame", str(frame)], capture_output=True, text=True,
+                           timeout=timeout, env=env)
+    except subprocess.TimeoutExpired:
+        return f"snapshot: renderer timed out after {timeout:.0f} s"
+    if p.returncode != 0 or not out.is_file():
+        tail = (p.stderr or "").strip().splitlines()[-1:] or ["no message"]
+        return f"snapshot: renderer failed (exit {p.returncode}: {tail[0][:200]})"
+    return None
+
+
+def write_figures(path: str | os.PathLike, out_dir: str | os.PathLike | None = None, *,
+                  snapshot: bool = True, frame: int = -1) -> tuple[dict[str, Path], list[str]]:
+    """Write the standard figures of the run at ``path`` into ``out_dir`` (default
+    RUN_DIR/figures). Returns ({name: path}, notes)."""
+    run = load_run(path)
+    out = Path(out_dir) if out_dir is not None else run.path.parent / "figures"
+    out.mkdir(parents=True, exist_ok=True)
+    written: dict[str, Path] = {}
+    notes: list[str] = []
+    written["kinematics"] = plot_kinematics(run, out / "kinematics.png")
+    written["trajectory"] = plot_trajectory(run, out / "trajectory.png")
+    if run.n_flagella >= 1:
+        written["bundle"] = plot_bundle(run, out / "bundle.png")
+    if run.energy is not None:
+        written["energies"] = plot_energies(run, out / "energies.png")
+    else:
+        notes.append("no energy series: energies.png skipped")
+    if run.torsion is not None:
+        written["torsion"] = plot_torsion(run, out / "torsion_kymograph.png")
+    else:
+        notes.append("no torsion series: torsion_kymograph.png skipped")
+    if run.tracers is not None:
+        written["tracers"] = plot_tracers(run, out / "tracers.png")
+    if snapshot:
+        why = _snapshot(run.path, out / "snapshot.png", frame)
+        if why is None:
+            written["snapshot"] = out / "snapshot.png"
+        else:
+            notes.append(why)
+    return written, notes

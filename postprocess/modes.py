@@ -1,0 +1,189 @@
+"""Automatic classification of the swimming mode (the paper's nine modes, or ``transient``).
+
+The criteria, their thresholds and the reasons for them are documented in docs/postprocess.md;
+the thresholds are the fields of :class:`Thresholds` (defaults = the module constants).
+
+Features of the steady window (see :mod:`postprocess.bundle` for the geometry):
+  direction_n  sign of the mean motor torque (+1 CW, -1 CCW, 0 off)
+  stalled_n    |mean motor rate relative to the body| < stall_rate_hz
+  bundled      the largest pairwise filament separation < bundle_separation helix radii in at
+               least bundled_fraction of the window's frames
+  wrapped_n    mean fraction of the flagellum's filament beside/ahead of the pole > wrapped_fraction
+  aligned      mean tilt of the bundle from -e_z < align_tilt_deg
+  buckled_n    mean tilt of the flagellum from -e_z > buckle_tilt_deg
+  erratic      some flagellum's tilt fluctuates by more than irregular_tilt_std_deg (std)
+
+Decision (first match): jamming (all motors stalled) -> bundled: wrapping (some flagellum
+wrapped) | pull (aligned, all CW) | push (aligned, all CCW) | wrapping (buckled, CW) |
+overwhirling (buckled, CCW) | irregular (mixed directions) -> unbundled: semi-wrapping (some
+but not all wrapped) | wrapping (all wrapped) | irregular (some buckled or erratic) | repelling
+(opposite directions, weaker/stronger torque >= weak_torque_ratio) | cylindrical-enveloping.
+``transient``: too few frames or motor turns for a steady state, or the two halves of the window
+classify differently (unless one of them is irregular: then ``irregular``).
+"""
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+from postprocess import kinematics as kin
+from postprocess.bundle import bundle_series
+from postprocess.data import RunData
+
+__all__ = ["MODES", "Thresholds", "features", "decide", "classify"]
+
+MODES = ("jamming", "cylindrical-enveloping", "pull", "wrapping", "overwhirling", "push",
+         "irregular", "semi-wrapping", "repelling", "transient")
+
+MIN_FRAMES = 10              # frames in the run
+MIN_WINDOW_FRAMES = 8        # frames in the steady window
+MIN_TURNS = 10.0             # turns of the fastest motor over the run (steady state needs time)
+MIN_STALL_S = 0.01           # s: how long all motors must have run before "stalled" is believed
+STALL_RATE_HZ = 10.0         # Hz: a motor slower than this (relative to the body) is stalled
+BUNDLE_SEPARATION = 3.0      # helix radii: filaments closer than this are bundled
+BUNDLED_FRACTION = 0.6       # of the window's frames
+ALIGN_TILT_DEG = 30.0        # bundle within 30 deg of -e_z: standing behind the body
+BUCKLE_TILT_DEG = 60.0       # flagellum/bundle more than 60 deg off -e_z: buckled
+WRAPPED_FRACTION = 0.3       # of a flagellum's filament beside/ahead of the pole
+WEAK_TORQUE_RATIO = 0.25     # |tau|_min / |tau|_max below this: "one torque very small"
+IRREGULAR_TILT_STD_DEG = 15.0  # deg: tilt fluctuation of an erratic flagellum
+TORQUE_OFF = 1e-9            # g um^2 s^-2: a motor with |tau| below this is off
+
+
+@dataclass(frozen=True)
+class Thresholds:
+    """The classifier's thresholds (docs/postprocess.md gives the reasons)."""
+
+    min_frames: int = MIN_FRAMES
+    min_window_frames: int = MIN_WINDOW_FRAMES
+    min_turns: float = MIN_TURNS
+    min_stall_s: float = MIN_STALL_S
+    stall_rate_hz: float = STALL_RATE_HZ
+    bundle_separation: float = BUNDLE_SEPARATION
+    bundled_fraction: float = BUNDLED_FRACTION
+    align_tilt_deg: float = ALIGN_TILT_DEG
+    buckle_tilt_deg: float = BUCKLE_TILT_DEG
+    wrapped_fraction: float = WRAPPED_FRACTION
+    weak_torque_ratio: float = WEAK_TORQUE_RATIO
+    irregular_tilt_std_deg: float = IRREGULAR_TILT_STD_DEG
+    torque_off: float = TORQUE_OFF
+
+
+def features(run: RunData, i0: int, i1: int | None = None,
+             th: Thresholds = Thresholds()) -> dict[str, object]:
+    """Measured features of frames i0..i1 (inclusive) and the per-criterion booleans."""
+    i1 = run.n_frames - 1 if i1 is None else i1 % run.n_frames
+    w = kin.window_means(run, i0, i1)
+    g = bundle_series(run, i0, i1)
+    tau = np.asarray(w["motor_torque"])
+    rate = np.asarray(w["motor_rate_hz"])
+    sep = g["separation"].max(axis=1) if g["separation"].size else np.full(len(g["t"]), np.inf)
+    amax = np.abs(tau).max(initial=0.0)
+    f = {
+        "t0": w["t0"], "t1": w["t1"], "n_frames": int(len(g["t"])),
+        "motor_torque": tau.tolist(), "motor_rate_hz": rate.tolist(),
+        "speed_um_per_s": w["speed_um_per_s"],
+        "direction": [int(np.sign(x)) if abs(x) > th.torque_off else 0 for x in tau],
+        "torque_ratio": float(np.abs(tau).min() / amax) if amax > th.torque_off else 0.0,
+        "separation_mean": float(np.mean(sep)),
+        "bundled_fraction": float(np.mean(sep < th.bundle_separation)),
+        "tilt_mean_deg": g["tilt"].mean(axis=0).tolist(),
+        "tilt_std_deg": g["tilt"].std(axis=0).tolist(),
+        "bundle_tilt_deg": float(g["bundle_tilt"].mean()),
+        "wrap_fraction": g["wrap"].mean(axis=0).tolist(),
+        "winding_turns": float(np.nanmean(g["winding"])) if np.isfinite(g["winding"]).any()
+        else None,
+    }
+    f["stalled"] = [bool(abs(r) < th.stall_rate_hz) for r in rate]
+    f["bundled"] = bool(f["bundled_fraction"] >= th.bundled_fraction)
+    f["wrapped"] = [bool(x > th.wrapped_fraction) for x in f["wrap_fraction"]]
+    f["aligned"] = bool(f["bundle_tilt_deg"] < th.align_tilt_deg)
+    f["buckled"] = [bool(x > th.buckle_tilt_deg) for x in f["tilt_mean_deg"]]
+    f["erratic"] = bool(max(f["tilt_std_deg"]) > th.irregular_tilt_std_deg)
+    return f
+
+
+def decide(f: dict[str, object], th: Thresholds = Thresholds()) -> tuple[str, str]:
+    """(mode, reason) from features (the decision list of the module docstring)."""
+    d = f["direction"]
+    cw, ccw = all(x > 0 for x in d), all(x < 0 for x in d)
+    if all(f["stalled"]):
+        return "jamming", "all motors stalled (|rate| < %g Hz)" % th.stall_rate_hz
+    if f["bundled"]:
+        if any(f["wrapped"]):
+            return "wrapping", "bundled, a flagellum lies beside the body"
+        if f["aligned"]:
+            if cw:
+                return "pull", "bundled, aligned with the body axis, motors CW"
+            if ccw:
+                return "push", "bundled, aligned with the body axis, motors CCW"
+            return "irregular", "bundled with motors in mixed directions"
+        if cw:
+            return "wrapping", "bundled, buckled away from the body axis, motors CW"
+        if ccw:
+            return "overwhirling", "bundled, buckled away from the body axis, motors CCW"
+        return "irregular", "bundled and buckled with motors in mixed directions"
+    nw = sum(f["wrapped"])
+    if 0 < nw < len(f["wrapped"]):
+        return "semi-wrapping", "unbundled, some flagella beside the body, others not"
+    if nw and nw == len(f["wrapped"]):
+        return "wrapping", "unbundled, every flagellum beside the body"
+    if any(f["buckled"]) or f["erratic"]:
+        return "irregular", "unbundled, a flagellum buckled or its tilt erratic"
+    if any(x > 0 for x in d) and any(x < 0 for x in d) and f["torque_ratio"] >= th.weak_torque_ratio:
+        return "repelling", "unbundled, motors in opposite directions with similar torques"
+    return "cylindrical-enveloping", "unbundled, flagella standing behind the body and rotating"
+
+
+def _turns_total(run: RunData) -> float:
+    ang = kin.motor_angles(run)
+    return float(np.abs(np.diff(ang, axis=0)).sum(axis=0).max(initial=0.0) / (2 * np.pi))
+
+
+def classify(run: RunData, i0: int | None = None, th: Thresholds = Thresholds()
+             ) -> dict[str, object]:
+    """Mode of the steady window [t[i0], t[-1]] (default :func:`kinematics.window`).
+
+    Returns {"mode", "reason", "features" (full window), "halves" (modes of the window's two
+    halves), "notes", "thresholds"}."""
+    out = {"mode": "transient", "reason": "", "features": None, "halves": None, "notes": [],
+           "thresholds": asdict(th)}
+    n = run.n_frames
+    if n < th.min_frames:
+        out["reason"] = f"only {n} frames (need {th.min_frames})"
+        return out
+    if kin.max_turn_per_frame(run) > 0.5:
+        out["notes"].append("motors or body turn more than half a turn between frames: rates "
+                            "are aliased; write frames more often")
+    i0 = kin.window(run) if i0 is None else i0
+    if n - i0 < th.min_window_frames:
+        i0 = max(0, n - th.min_window_frames)
+    f = features(run, i0, None, th)
+    out["features"] = f
+    duration = float(run.t[-1] - run.t[0])
+    turns = _turns_total(run)
+    f["run_turns"] = turns
+    if all(f["stalled"]):
+        if duration < th.min_stall_s:
+            out["reason"] = (f"motors stalled but the run lasted only {duration:.3g} s "
+                             f"(< {th.min_stall_s} s)")
+            return out
+    elif turns < th.min_turns:
+        out["reason"] = f"fastest motor made {turns:.3g} turns (< {th.min_turns}) over the run"
+        return out
+    mode, why = decide(f, th)
+    im = (i0 + n - 1) // 2
+    halves = [decide(features(run, i0, im, th), th)[0], decide(features(run, im, None, th), th)[0]]
+    out["halves"] = halves
+    if halves[0] != halves[1] or halves[0] != mode:
+        if "irregular" in halves or mode == "irregular":
+            mode, why = "irregular", f"mode changes within the window ({halves[0]} -> {halves[1]})"
+        else:
+            mode, why = "transient", f"mode changes within the window ({halves[0]} -> {halves[1]})"
+    out["mode"], out["reason"] = mode, why
+    if mode == "pull" and f["speed_um_per_s"] > 0:
+        out["notes"].append("pull configuration but travelling body-first (speed > 0)")
+    if mode == "push" and f["speed_um_per_s"] < 0:
+        out["notes"].append("push configuration but travelling flagella-first (speed < 0)")
+    return out
