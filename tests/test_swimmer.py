@@ -123,3 +123,32 @@ def test_compiled_body_solve_matches_generic_solve():
     r = body.balance_residual(C1, R1, XB.sum(0), model.Z.T @ XB, lay.n_body, 0.1, *body_load(C1, R1, *a))
     assert np.abs(r).max() < 1e-13, f"balance residual {np.abs(r).max():.2e}"
     assert it1 <= 12
+
+
+def test_summary_on_a_prescribed_motion():
+    """summary() recovers the speed, body rate and motor rates of a synthetic history: body
+    translating at 20 um/s along its axis (body-first) while spinning at +50 Hz about it; base
+    triads turning at -150 Hz (CCW, about +E) relative to the body."""
+    from ibsolver.rotations import rodrigues
+    from ibsolver.simulation import History
+    from ibsolver.structures.swimmer import ForceReport
+    model = build_model(SwimmerParams())
+    h = History(E_ref=model.E_ref.copy(), params=SimulationParams())
+    axis0 = np.array([0.0, 0.6, 0.8])
+    R0 = np.array([[1.0, 0, 0], [0, 0.8, 0.6], [0, -0.6, 0.8]])  # R0 e_z = axis0
+    X, D, _, _ = initial_state(model)
+    D0 = D[:, 0].copy()
+    for k in range(2001):
+        t = k * 1e-5
+        R = rodrigues(2 * np.pi * 50 * t * axis0) @ R0
+        C = 20.0 * t * axis0
+        base = np.stack([R @ rodrigues(2 * np.pi * 150 * t * model.E_ref[n]) @ D0[n].T for n in range(2)])
+        Dk = D.copy()
+        Dk[:, 0] = np.transpose(base, (0, 2, 1))
+        rep = ForceReport(C, R, np.zeros(2), np.zeros((2, 3)), np.zeros((2, 3)), 1)
+        h.record(t, X, Dk, np.zeros_like(X), np.zeros_like(X), rep)
+    s = summary(h, turns=5)
+    assert abs(s["speed_um_per_s"] - 20.0) < 1e-9
+    assert abs(s["body_rate_hz"] - 50.0) < 1e-6
+    assert all(abs(r + 150.0) < 1e-6 for r in s["motor_rate_hz"]), s["motor_rate_hz"]
+    assert abs(s["window_s"] - min(5 / 150, 0.5 * 0.02)) < 2e-5  # 5 turns, at most half the run
