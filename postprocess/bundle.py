@@ -13,9 +13,12 @@ Per frame (arrays over the chosen frames):
                     pole: body z > z_pole + WRAP_MARGIN_FRAC * body length and within
                     WRAP_SHELL_RADII helix radii of the body surface (radially)
   winding           turns of the vector joining corresponding points of flagella 0 and 1 about
-                    the bundle's principal axis, along the filament (signed, + right-handed):
-                    ~0 for phase-locked side-by-side helices, ~ the number of helical turns for
-                    two helices twisted about a common axis
+                    the bundle's principal axis, along the filaments past the radius ramp (where
+                    a bundle has formed; nearer the motors the joining vector is tied to the
+                    bases on the body), signed, + right-handed: ~0 for phase-locked
+                    side-by-side helices, ~ -(axial length)/pitch for two left-handed helices
+                    twisted about a common axis
+  winding_per_um    winding / axial extent of that part [turns/um] (1/pitch for a twisted pair)
   radius, pitch, handedness (n_F,)  helix fitted to each filament (past the ramp) about its own
                     axis (normal to the second differences): circle fit of the projection,
                     pitch = 2 pi |dz/dphi|
@@ -67,7 +70,7 @@ def helix_axis(P: np.ndarray) -> np.ndarray:
     dd = P[2:] - 2 * P[1:-1] + P[:-2]
     _, sv, Vt = np.linalg.svd(dd, full_matrices=False)
     a = Vt[-1]
-    if len(sv) < 2 or sv[-2] < 1e-12 * max(sv[0], 1e-300):  # straight: use the chord
+    if len(sv) < 2 or sv[-2] <= 1e-9 * np.linalg.norm(P[-1] - P[0]):  # straight: the chord
         a = P[-1] - P[0]
         a = a / max(np.linalg.norm(a), 1e-300)
     return a if (P[-1] - P[0]) @ a >= 0 else -a
@@ -134,12 +137,15 @@ def frame_geometry(Y: np.ndarray, j0: int, j1: int, helix_radius: float,
     out = {"tilt": tilt, "bundle_tilt": btilt, "wrap": beside.mean(axis=1).tolist(),
            "separation": sep, "radius": [f["radius"] for f in fits],
            "pitch": [f["pitch"] for f in fits], "handedness": [f["handedness"] for f in fits],
-           "winding": np.nan}
+           "winding": np.nan, "winding_per_um": np.nan}
     if nf >= 2:
         c, a = _pca_axis(F[:2].reshape(-1, 3))
         if (cen[:2].mean(axis=0) - F[:2, 0].mean(axis=0)) @ a < 0:
             a = -a
-        out["winding"] = winding_number(F[0], F[1], a)
+        B = Y[:2, j1:]
+        out["winding"] = winding_number(B[0], B[1], a)
+        ext = float(np.ptp(B.reshape(-1, 3) @ a))
+        out["winding_per_um"] = out["winding"] / ext if ext > 0 else np.nan
         out["bundle_axis"] = a.tolist()
     return out
 
@@ -157,7 +163,7 @@ def bundle_series(run: RunData, i0: int = 0, i1: int | None = None,
     Xb = np.einsum("kji,knpj->knpi", run.R[idx], Y)  # R^T (X - C)
     rows = [frame_geometry(Xb[k], j0, j1, fp["helix_radius"], body) for k in range(len(idx))]
     keys = ("tilt", "bundle_tilt", "wrap", "separation", "radius", "pitch", "handedness",
-            "winding")
+            "winding", "winding_per_um")
     out = {k: np.array([r[k] for r in rows], dtype=float) for k in keys}
     out["t"], out["index"] = run.t[idx], idx
     return out

@@ -48,7 +48,10 @@ def motor_rates(run: RunData) -> tuple[np.ndarray, np.ndarray]:
 
 
 def max_turn_per_frame(run: RunData) -> float:
-    """Largest motor or body rotation between consecutive frames [turns] (> 0.5: aliased)."""
+    """Largest motor or body rotation between consecutive frames [turns], as measured. A true
+    rotation of more than half a turn per frame is aliased and *looks* smaller (0.7 turn reads
+    as 0.3), so a value above 0.25 already means "possibly aliased"; one above 0.75 turn per
+    frame cannot be detected at all."""
     ang = np.abs(np.diff(motor_angles(run), axis=0)).max(initial=0.0) / TWO_PI
     rel = np.einsum("kij,kmj->kim", run.R[1:], run.R[:-1])
     rot = np.linalg.norm(rotation_vector(rel), axis=-1).max(initial=0.0) / TWO_PI
@@ -75,14 +78,14 @@ def axial_velocity(run: RunData) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
 
 def window(run: RunData, turns: float = 5.0) -> int:
-    """Index i0 of the steady-state window [t[i0], t[-1]]: the last ``turns`` turns of the
-    fastest motor, at most the last half of the run (as ibsolver.simulation.summary)."""
+    """Index i0 of the steady-state window [t[i0], t[-1]]: the last ``turns`` turns at the
+    motors' mean |rate|, at most the last half of the run (as ibsolver.simulation.summary)."""
     t = run.t
     i0 = int(np.searchsorted(t, t[-1] - 0.5 * (t[-1] - t[0]), side="left"))
     ang = motor_angles(run)
     dt = t[-1] - t[i0]
-    if dt > 0:
-        rate = float(np.max(np.abs(ang[-1] - ang[i0])) / (TWO_PI * dt))
+    if dt > 0:  # mean |rate| of the motors, as ibsolver.simulation.summary
+        rate = float(np.mean(np.abs(ang[-1] - ang[i0])) / (TWO_PI * dt))
         if rate > 0 and turns / rate < 0.5 * (t[-1] - t[0]):
             i0 = int(np.searchsorted(t, t[-1] - turns / rate, side="left"))
     return min(i0, len(t) - 2)

@@ -48,6 +48,7 @@ BUCKLE_TILT_DEG = 60.0       # flagellum/bundle more than 60 deg off -e_z: buckl
 WRAPPED_FRACTION = 0.3       # of a flagellum's filament beside/ahead of the pole
 WEAK_TORQUE_RATIO = 0.25     # |tau|_min / |tau|_max below this: "one torque very small"
 IRREGULAR_TILT_STD_DEG = 15.0  # deg: tilt fluctuation of an erratic flagellum
+ALIAS_TURNS_PER_FRAME = 0.25  # measured turns per frame above which rates may be aliased
 TORQUE_OFF = 1e-9            # g um^2 s^-2: a motor with |tau| below this is off
 
 
@@ -70,12 +71,18 @@ class Thresholds:
     torque_off: float = TORQUE_OFF
 
 
+def _sub(g: dict[str, np.ndarray], i0: int, i1: int) -> dict[str, np.ndarray]:
+    keep = (g["index"] >= i0) & (g["index"] <= i1)
+    return {k: v[keep] for k, v in g.items()}
+
+
 def features(run: RunData, i0: int, i1: int | None = None,
-             th: Thresholds = Thresholds()) -> dict[str, object]:
-    """Measured features of frames i0..i1 (inclusive) and the per-criterion booleans."""
+             th: Thresholds = Thresholds(), geometry: dict | None = None) -> dict[str, object]:
+    """Measured features of frames i0..i1 (inclusive) and the per-criterion booleans.
+    ``geometry``: a :func:`bundle_series` covering those frames (computed if None)."""
     i1 = run.n_frames - 1 if i1 is None else i1 % run.n_frames
     w = kin.window_means(run, i0, i1)
-    g = bundle_series(run, i0, i1)
+    g = bundle_series(run, i0, i1) if geometry is None else _sub(geometry, i0, i1)
     tau = np.asarray(w["motor_torque"])
     rate = np.asarray(w["motor_rate_hz"])
     sep = g["separation"].max(axis=1) if g["separation"].size else np.full(len(g["t"]), np.inf)
@@ -153,13 +160,14 @@ def classify(run: RunData, i0: int | None = None, th: Thresholds = Thresholds()
     if n < th.min_frames:
         out["reason"] = f"only {n} frames (need {th.min_frames})"
         return out
-    if kin.max_turn_per_frame(run) > 0.5:
-        out["notes"].append("motors or body turn more than half a turn between frames: rates "
-                            "are aliased; write frames more often")
+    if kin.max_turn_per_frame(run) > ALIAS_TURNS_PER_FRAME:
+        out["notes"].append("motors or body turn more than a quarter turn between frames: "
+                            "rates may be aliased; write frames more often")
     i0 = kin.window(run) if i0 is None else i0
     if n - i0 < th.min_window_frames:
         i0 = max(0, n - th.min_window_frames)
-    f = features(run, i0, None, th)
+    geo = bundle_series(run, i0)
+    f = features(run, i0, None, th, geo)
     out["features"] = f
     duration = float(run.t[-1] - run.t[0])
     turns = _turns_total(run)
@@ -174,7 +182,8 @@ def classify(run: RunData, i0: int | None = None, th: Thresholds = Thresholds()
         return out
     mode, why = decide(f, th)
     im = (i0 + n - 1) // 2
-    halves = [decide(features(run, i0, im, th), th)[0], decide(features(run, im, None, th), th)[0]]
+    halves = [decide(features(run, i0, im, th, geo), th)[0],
+              decide(features(run, im, None, th, geo), th)[0]]
     out["halves"] = halves
     if halves[0] != halves[1] or halves[0] != mode:
         if "irregular" in halves or mode == "irregular":

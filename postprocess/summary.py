@@ -57,6 +57,7 @@ def summarize_run(run: RunData, turns: float = 5.0, th: Thresholds = Thresholds(
     bundle = {
         "separation_helix_radii": _nanmean(g["separation"]).tolist(),
         "bundled_fraction": None, "winding_turns": _nanmean(g["winding"]),
+        "winding_per_um": _nanmean(g["winding_per_um"]),
         "radius_um": rad.tolist(), "pitch_um": pit.tolist(),
         "radius_ratio": (rad / fp["helix_radius"]).tolist(),
         "pitch_ratio": (pit / fp["pitch"]).tolist(),

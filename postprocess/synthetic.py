@@ -210,7 +210,7 @@ def _repelling(t):
 
 def _irregular(t):
     f0 = helix(_HOOK_END[0], (0, 0, -1.0), HELIX_RADIUS, PITCH, -2 * np.pi * 80 * t, NF_PTS, 0.09)
-    tilt = 75 + 20 * np.sin(2 * np.pi * 23 * t) + 10 * np.sin(2 * np.pi * 61 * t)
+    tilt = 100 + 20 * np.sin(2 * np.pi * 23 * t) + 10 * np.sin(2 * np.pi * 61 * t)
     a = _whirl_axis(t, 40.0, tilt, np.pi)
     f1 = helix(_HOOK_END[1], a, HELIX_RADIUS, PITCH, -2 * np.pi * 400 * t, NF_PTS, 0.09)
     return np.stack([_flagellum(0, f0), _flagellum(1, f1)])
@@ -222,8 +222,8 @@ def _semi_wrapping(t):
     return np.stack([_flagellum(0, _coil(t, 0.75)), _flagellum(1, f1)])
 
 
-def _bundling(t, t_end=0.08):  # push pair closing from 8 R apart to 1 R: no steady state yet
-    return _push(t, offset=0.5 * HELIX_RADIUS * (8 * (1 - t / t_end) + 1))
+def _bundling(t, t_end=0.08):  # push pair closing from 15.5 R apart to 1 R: not steady yet
+    return _push(t, offset=0.5 * HELIX_RADIUS * (14.5 * (1 - t / t_end) + 1))
 
 
 # mode: (shape, tau (2,), motor_hz (2,), body_hz, speed)

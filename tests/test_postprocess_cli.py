@@ -1,0 +1,145 @@
+"""python -m postprocess summary/figures: JSON numbers on synthetic runs, agreement with the
+driver's own summary on a real (tiny) run, figures, snapshot, and exit code 2 on bad input."""
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from ibsolver.cli import main as ibsolver_main
+from postprocess import synthetic as sy
+from postprocess.__main__ import main
+
+ROOT = Path(__file__).resolve().parent.parent
+
+TINY = """
+[case]
+type = "swimmer"
+name = "tiny"
+
+[swimmer]
+n_flagella = 2
+motors = [0.0025, 0.002]
+
+[swimmer.body]
+length = 1.6
+radius = 0.4
+spacing = 0.25
+eps = 0.2
+
+[swimmer.flagellum]
+hook_length = 0.2
+filament_length = 1.4
+ds = 0.1
+eps = 0.2
+
+[integrator]
+method = "euler"
+dt = 1.0e-6
+
+[run]
+t_end = 2.4e-5
+
+[output]
+trajectory_every = 2.0e-6
+checkpoint_every = 100
+[output.tracers]
+counts = [2, 2]
+"""
+
+
+@pytest.fixture(scope="module")
+def pull(tmp_path_factory):
+    return sy.write_mode_run(tmp_path_factory.mktemp("pull"), "pull", tracers=True)
+
+
+def test_summary_json_numbers(pull, capsys):
+    assert main(["summary", str(pull), "--json"]) == 0
+    s = json.loads(capsys.readouterr().out)
+    assert s["mode"] == "pull" and s["mode_halves"] == ["pull", "pull"]
+    assert s["speed_um_per_s"] == pytest.approx(-20.0, rel=1e-9)
+    assert s["motor_rate_hz"] == pytest.approx([150.0, 150.0], rel=1e-9)
+    assert s["body_rate_hz"] == pytest.approx(-25.0, rel=1e-9)
+    assert s["motor_torque"] == pytest.approx([2.5e-3, 2.5e-3])
+    # 1.5e-3 +- 10 % at 200 Hz averaged over 6.7 periods (window of 5 turns at 150 Hz): the
+    # partial period shifts the mean by at most 0.1 / (pi 6.7) = 0.5 %
+    assert s["energy"]["per_flagellum"][0]["twist"] == pytest.approx(1.5e-3, rel=5e-3)
+    b = s["bundle"]
+    assert b["radius_ratio"] == pytest.approx([1.2, 1.2], rel=0.005)
+    assert b["pitch_ratio"] == pytest.approx([1.15, 1.15], rel=0.005)
+    assert b["winding_turns"] == pytest.approx(-2.25 / 2.3, abs=1e-6)
+    assert b["bundled_fraction"] == 1.0 and b["handedness"] == [-1, -1]
+    assert s["torsion"]["mean_um^-1"][1] == pytest.approx(-0.9)
+    assert main(["summary", str(pull)]) == 0
+    assert "mode       pull" in capsys.readouterr().out
+
+
+def test_bad_input_exits_2(tmp_path, capsys):
+    assert main(["summary", str(tmp_path)]) == 2
+    assert "no run.h5" in capsys.readouterr().err
+    assert main(["figures", str(tmp_path / "missing")]) == 2
+    assert "no such run" in capsys.readouterr().err
+    d = sy.write_mode_run(tmp_path / "two", "push", t_end=1e-3, n_frames=2)
+    assert main(["summary", str(d), "--json"]) == 2
+    assert "2 complete trajectory frame(s)" in capsys.readouterr().err
+    assert main(["nonsense"]) == 2
+    p = subprocess.run([sys.executable, "-m", "postprocess", "summary", str(tmp_path)],
+                       capture_output=True, text=True, cwd=ROOT)
+    assert p.returncode == 2 and "postprocess: error:" in p.stderr
+
+
+def test_figures_without_snapshot(pull, tmp_path, capsys):
+    out = tmp_path / "figs"
+    assert main(["figures", str(pull), "--out", str(out), "--no-snapshot"]) == 0
+    for name in ("kinematics", "trajectory", "bundle", "energies", "torsion_kymograph",
+                 "tracers"):
+        assert (out / f"{name}.png").stat().st_size > 10_000, name
+
+
+def _gl_works() -> bool:
+    code = ("import pyvista as pv; pv.OFF_SCREEN = True; p = pv.Plotter(off_screen=True, "
+            "window_size=(64, 64)); p.add_mesh(pv.Sphere()); img = p.screenshot(); "
+            "print('ok' if img.std() > 0 else 'blank')")
+    try:
+        p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                           timeout=60)
+    except subprocess.TimeoutExpired:
+        return False
+    return p.returncode == 0 and "ok" in p.stdout
+
+
+def test_snapshot_rendered_off_screen(pull, tmp_path):
+    if not _gl_works():
+        pytest.skip("no working off-screen GL stack for VTK")
+    import matplotlib.image as mpimg
+    from postprocess.figures import write_figures
+    written, notes = write_figures(pull, tmp_path, snapshot=True)
+    assert "snapshot" in written, notes
+    img = mpimg.imread(written["snapshot"])
+    assert img.shape[:2] == (700, 1000)
+    assert img[..., :3].std() > 0.05            # not a blank image
+
+
+def test_real_tiny_run_agrees_with_the_driver_summary(tmp_path, capsys):
+    case = tmp_path / "case"
+    case.mkdir()
+    (case / "case.toml").write_text(TINY)
+    assert ibsolver_main(["run", str(case)]) == 0
+    out = case / "output"
+    ref = json.loads((out / "summary.json").read_text())
+    capsys.readouterr()
+    assert main(["summary", str(out), "--json"]) == 0
+    s = json.loads(capsys.readouterr().out)
+    # same window and formulas as ibsolver.simulation.summary
+    assert s["speed_um_per_s"] == pytest.approx(ref["speed_um_per_s"], rel=1e-12)
+    assert s["motor_rate_hz"] == pytest.approx(ref["motor_rate_hz"], rel=1e-12)
+    assert s["body_rate_hz"] == pytest.approx(ref["body_rate_hz"], rel=1e-4)  # midpoint axis
+    assert s["n_frames"] == 13 and s["mode"] == "transient"     # 13 frames, << 10 turns
+    assert "turns" in s["mode_reason"]
+    E = np.array([[e[k] for k in ("bending", "twist", "shear", "stretch")]
+                  for e in s["energy"]["per_flagellum"]])
+    assert np.all(E >= 0) and E[:, :2].sum() > 10 * E[:, 2:].sum()   # bending+twist dominate
+    assert main(["figures", str(out), "--no-snapshot"]) == 0
+    assert (out / "figures" / "tracers.png").is_file()

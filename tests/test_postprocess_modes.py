@@ -1,0 +1,107 @@
+"""Mode classifier: every mode on a synthetic run that shows it, the transient rules, each
+criterion's threshold acting, and the decision list on hand-made features."""
+import numpy as np
+import pytest
+
+from postprocess import synthetic as sy
+from postprocess.data import load_run
+from postprocess.modes import MODES, Thresholds, classify, decide
+
+
+@pytest.fixture(scope="module")
+def runs(tmp_path_factory):
+    d = tmp_path_factory.mktemp("modes")
+    return {m: load_run(sy.write_mode_run(d / m, m)) for m in sy.SHAPES}
+
+
+def test_the_ten_labels():
+    assert set(sy.SHAPES) == set(MODES) and len(MODES) == 10
+
+
+@pytest.mark.parametrize("mode", sorted(sy.SHAPES))
+def test_each_synthetic_mode_is_recognised(runs, mode):
+    c = classify(runs[mode])
+    assert c["mode"] == mode, (c["reason"], c["features"])
+    if mode != "transient":
+        assert c["halves"] == [mode, mode]
+
+
+def test_features_of_the_modes(runs):
+    f = {m: classify(r)["features"] for m, r in runs.items()}
+    assert f["pull"]["bundled_fraction"] == 1.0 and f["push"]["bundled_fraction"] == 1.0
+    for m in ("repelling", "cylindrical-enveloping", "irregular", "semi-wrapping"):
+        assert f[m]["bundled_fraction"] == 0.0
+    assert f["jamming"]["motor_rate_hz"] == pytest.approx([0.0, 0.0], abs=1e-9)
+    assert f["pull"]["speed_um_per_s"] == pytest.approx(-20.0)    # flagella-first
+    assert f["push"]["speed_um_per_s"] == pytest.approx(25.0)     # body-first
+    assert f["overwhirling"]["bundle_tilt_deg"] == pytest.approx(76.0, abs=2.0)
+    assert f["wrapping"]["wrap_fraction"] == pytest.approx([31 / 41] * 2, abs=1e-9)
+    assert f["cylindrical-enveloping"]["torque_ratio"] == pytest.approx(0.125)
+    assert f["repelling"]["direction"] == [1, -1]
+    assert f["irregular"]["buckled"] == [False, True]
+    assert f["transient"]["bundled_fraction"] == pytest.approx(0.5, abs=0.1)
+
+
+@pytest.mark.parametrize("mode,change,expect", [
+    ("push", {"bundle_separation": 1.0}, "cylindrical-enveloping"),   # not bundled any more
+    ("push", {"align_tilt_deg": 0.5}, "overwhirling"),                # CCW bundle off the axis
+    ("pull", {"bundle_separation": 1.0}, "cylindrical-enveloping"),
+    ("overwhirling", {"align_tilt_deg": 80.0}, "push"),               # counted as aligned
+    ("wrapping", {"wrapped_fraction": 0.8}, "wrapping"),              # buckled CW: still
+    ("semi-wrapping", {"wrapped_fraction": 0.8}, "irregular"),        # nobody wrapped
+    ("irregular", {"buckle_tilt_deg": 120.0}, "cylindrical-enveloping"),
+    ("repelling", {"weak_torque_ratio": 1.01}, "cylindrical-enveloping"),
+    ("cylindrical-enveloping", {"weak_torque_ratio": 0.1}, "cylindrical-enveloping"),
+    ("jamming", {"stall_rate_hz": 0.0}, "transient"),   # not stalled: 0 turns < MIN_TURNS
+    ("push", {"stall_rate_hz": 300.0}, "jamming"),
+    ("repelling", {"irregular_tilt_std_deg": 1.0}, "irregular"),       # tilt std 2.1 deg
+])
+def test_each_threshold_acts(runs, mode, change, expect):
+    assert classify(runs[mode], th=Thresholds(**change))["mode"] == expect
+
+
+def test_transient_rules(tmp_path):
+    few = load_run(sy.write_mode_run(tmp_path / "few", "push", t_end=0.02, n_frames=6))
+    c = classify(few)
+    assert c["mode"] == "transient" and "only 6 frames" in c["reason"]
+    short = load_run(sy.write_mode_run(tmp_path / "short", "push", t_end=0.02, n_frames=41))
+    c = classify(short)          # 4 turns at 200 Hz < MIN_TURNS = 10
+    assert c["mode"] == "transient" and "4 turns" in c["reason"]
+    jam = load_run(sy.write_mode_run(tmp_path / "jam", "jamming", t_end=0.005, n_frames=21))
+    c = classify(jam)            # stalled, but only for 5 ms < MIN_STALL_S
+    assert c["mode"] == "transient" and "stalled" in c["reason"]
+    coarse = load_run(sy.write_mode_run(tmp_path / "coarse", "push", t_end=0.08, n_frames=25))
+    c = classify(coarse)         # 0.67 motor turns per frame: aliased, said so
+    assert any("aliased" in n for n in c["notes"])
+
+
+def _f(**kw):
+    base = {"direction": [1, 1], "stalled": [False, False], "bundled": False,
+            "wrapped": [False, False], "aligned": True, "buckled": [False, False],
+            "erratic": False, "torque_ratio": 1.0}
+    base.update(kw)
+    return base
+
+
+@pytest.mark.parametrize("kw,expect", [
+    ({"stalled": [True, True], "direction": [-1, -1]}, "jamming"),
+    ({"stalled": [True, False]}, "cylindrical-enveloping"),
+    ({"bundled": True}, "pull"),
+    ({"bundled": True, "direction": [-1, -1]}, "push"),
+    ({"bundled": True, "direction": [1, -1]}, "irregular"),
+    ({"bundled": True, "aligned": False, "direction": [1, -1]}, "irregular"),
+    ({"bundled": True, "aligned": False}, "wrapping"),
+    ({"bundled": True, "aligned": False, "direction": [-1, -1]}, "overwhirling"),
+    ({"bundled": True, "wrapped": [True, False], "direction": [-1, -1]}, "wrapping"),
+    ({"wrapped": [True, False]}, "semi-wrapping"),
+    ({"wrapped": [True, True]}, "wrapping"),
+    ({"buckled": [False, True]}, "irregular"),
+    ({"erratic": True}, "irregular"),
+    ({"direction": [1, -1]}, "repelling"),
+    ({"direction": [1, -1], "torque_ratio": 0.1}, "cylindrical-enveloping"),
+    ({"direction": [1, 0], "torque_ratio": 0.0}, "cylindrical-enveloping"),
+    ({"direction": [-1, -1, -1], "stalled": [False] * 3, "wrapped": [True, True, False],
+      "buckled": [False] * 3}, "semi-wrapping"),
+])
+def test_decision_list(kw, expect):
+    assert decide(_f(**kw))[0] == expect
