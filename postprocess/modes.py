@@ -148,9 +148,10 @@ def _turns_total(run: RunData) -> float:
     return float(np.abs(np.diff(ang, axis=0)).sum(axis=0).max(initial=0.0) / (2 * np.pi))
 
 
-def classify(run: RunData, i0: int | None = None, th: Thresholds = Thresholds()
-             ) -> dict[str, object]:
+def classify(run: RunData, i0: int | None = None, th: Thresholds = Thresholds(),
+             geometry: dict | None = None) -> dict[str, object]:
     """Mode of the steady window [t[i0], t[-1]] (default :func:`kinematics.window`).
+    ``geometry``: :func:`bundle_series` of frames i0.. if already computed.
 
     Returns {"mode", "reason", "features" (full window), "halves" (modes of the window's two
     halves), "notes", "thresholds"}."""
@@ -166,7 +167,8 @@ def classify(run: RunData, i0: int | None = None, th: Thresholds = Thresholds()
     i0 = kin.window(run) if i0 is None else i0
     if n - i0 < th.min_window_frames:
         i0 = max(0, n - th.min_window_frames)
-    geo = bundle_series(run, i0)
+    geo = geometry if geometry is not None and geometry["index"][0] == i0 \
+        else bundle_series(run, i0)
     f = features(run, i0, None, th, geo)
     out["features"] = f
     duration = float(run.t[-1] - run.t[0])

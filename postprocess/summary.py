@@ -67,7 +67,7 @@ def summarize_run(run: RunData, turns: float = 5.0, th: Thresholds = Thresholds(
         "wrap_fraction": g["wrap"].mean(axis=0).tolist(),
         "intrinsic": {"helix_radius_um": fp["helix_radius"], "pitch_um": fp["pitch"]},
     }
-    cls = classify(run, i0, th)
+    cls = classify(run, i0, th, geometry=g)
     if cls["features"] is not None:
         bundle["bundled_fraction"] = cls["features"]["bundled_fraction"]
     tors = None
