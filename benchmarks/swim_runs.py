@@ -1,7 +1,7 @@
 """Push / pull swimming runs of the default swimmer and their refinement (docs/results.md).
 
-Usage: NUMBA_NUM_THREADS=1 python benchmarks/swim_runs.py TAU T_END [dt=..] [stages=..] [ds=..]
-          [eps=..] [method=..] [out=PATH.npz]
+Usage: NUMBA_NUM_THREADS=1 python benchmarks/swim_runs.py TAU T_END [dt=..] [stages=..] [method=..]
+          [out=PATH.npz] [<any FlagellumParams field>=..]  (e.g. ds=0.1 eps=0.1 bend_hook=3.5e-3)
 Prints one JSON object: the summary() of the run (last 5 motor turns), the parameters varied,
 and the speed / motor rates / body rate in consecutive windows of 5 ms (to show whether the run
 is steady). Units g, um, s.
@@ -41,11 +41,9 @@ def windows(h, width=5e-3):
 if __name__ == "__main__":
     tau, t_end = float(sys.argv[1]), float(sys.argv[2])
     kw = dict(a.split("=") for a in sys.argv[3:])
-    fl = {}
-    if "ds" in kw:
-        fl["ds"] = float(kw["ds"])
-    if "eps" in kw:
-        fl["eps"] = float(kw["eps"])
+    import dataclasses
+    names = {f.name for f in dataclasses.fields(FlagellumParams)}
+    fl = {k: float(v) for k, v in kw.items() if k in names}
     ip = IntegratorParams(method=kw.get("method", "rkc"), dt=float(kw.get("dt", 5e-6)),
                           stages=int(kw.get("stages", 10)))
     sp = SwimmerParams(flagellum=FlagellumParams(**fl), motors=(TorqueSchedule.constant(tau),) * 2)
