@@ -18,6 +18,11 @@ Writes one JSON object (stdout or --out) and optionally a plot (--plot PATH). Ru
 
     .venv/bin/python tests/convergence/cross_check.py --out benchmarks/results/cross_check.json \
         --plot docs/figures/cross_check.png
+
+``--swimmer`` instead takes the default two-flagella push swimmer (ibsolver.simulation with the
+stokeslet solver, 20 RKC steps from the initial state), its markers and the forces and torques
+of that time step, and runs the box study for boxes s·(5, 5, 9) µm, s from ``--scales``, at
+``--eps-over-h`` (one run per process is the memory-friendly way: 8 GB at s = 1.4, ε/h = 3).
 """
 from __future__ import annotations
 
@@ -92,13 +97,60 @@ def grid_uw(X, G, M, eps, L, n, fast=True):
     return U, W, time.perf_counter() - t0
 
 
+def swimmer_state(steps: int = 20):
+    """(X, G, M, eps) of the default push swimmer after ``steps`` steps (stokeslet solver)."""
+    from ibsolver.params import SimulationParams
+    from ibsolver.simulation import Simulation
+    p = SimulationParams.from_dict({"swimmer": {"n_flagella": 2, "motors": -0.0025},
+                                    "fluid": {"solver": "stokeslet", "mu": 1e-6}})
+    sim = Simulation(p)
+    for _ in range(steps):
+        sim.step()
+    _, _, (G, M, _) = sim.velocities(sim.X, sim.D, sim.t)
+    eps = np.unique(sim.model.eps)
+    if eps.size != 1:
+        raise ValueError(f"the grid solvers take one blob width; the swimmer has {eps}")
+    return sim.X, G, M, float(eps[0])
+
+
+def swimmer_study(scales, eps_over_h):
+    X, G, M, eps = swimmer_state()
+    mu = 1e-6
+    Uf, Wf = free_velocities(X, G, M, eps, mu)
+    c = 0.5 * (X.max(0) + X.min(0))
+    rows = []
+    for s in scales:
+        box = np.array([5.0, 5.0, 9.0]) * s
+        n = tuple(int(round(b / eps * eps_over_h / 2)) * 2 for b in box)
+        sol = make_solver("fft", mu=mu, eps=eps, box=tuple(box), n=n, **FAST)
+        t0 = time.perf_counter()
+        U, W = sol.velocities(X - c + box / 2, G, M)
+        rows.append({"scale": s, "box": box.tolist(), "n": n, "eps_over_h": eps_over_h,
+                     "err_u": rel(U, Uf), "err_w": rel(W, Wf),
+                     "time_s": time.perf_counter() - t0})
+        print(json.dumps(rows[-1]), flush=True)
+        del sol
+    return {"markers": len(X), "eps": eps, "extent": np.ptp(X, axis=0).tolist(),
+            "net_force": float(np.abs(G.sum(0)).max()),
+            "net_torque": float(np.abs(np.cross(X, G).sum(0) + M.sum(0)).max()), "rows": rows}
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out")
     ap.add_argument("--plot")
     ap.add_argument("--eps-over-h", type=float, default=4.0)
     ap.add_argument("--boxes", type=float, nargs="+", default=[2.0, 2.5, 3.0, 4.0])
+    ap.add_argument("--swimmer", action="store_true")
+    ap.add_argument("--scales", type=float, nargs="+", default=[1.0, 1.2, 1.4])
     args = ap.parse_args()
+    if args.swimmer:
+        res = swimmer_study(args.scales, args.eps_over_h)
+        txt = json.dumps(res, indent=2)
+        if args.out:
+            open(args.out, "w").write(txt)
+        print(txt)
+        return
     X, G, M, nb, D, eps = configuration()
     res = {"markers": len(X), "body_markers": nb, "D": D, "eps": eps, "mu": 1.0,
            "net_force": np.abs(G.sum(0)).max(),
