@@ -1,4 +1,5 @@
-"""MAC solver distributed over MPI ranks: 2 ranks give the velocities of 1 rank to 1e−10.
+"""MAC solver distributed over MPI ranks: 2 and 3 ranks (3: uneven slabs 5, 5, 6) give the
+velocities of 1 rank to 1e−10 (measured 2e−13 periodic, 6e−13 / 1.8e−12 walls).
 
 The grid is split into slabs of z-planes; markers are replicated and each rank spreads and
 interpolates on its own planes (mac.py). Launches ``mpirun -n 2`` (as root it needs the
@@ -47,7 +48,8 @@ if __name__ == "__main__":
 """
 
 
-def test_two_ranks_equal_one_rank(tmp_path):
+@pytest.mark.parametrize("ranks", [2, 3])
+def test_ranks_equal_one_rank(tmp_path, ranks):
     mpirun = shutil.which("mpirun") or "/usr/bin/mpirun"
     if not os.path.exists(mpirun):
         pytest.skip("mpirun not found")
@@ -55,8 +57,8 @@ def test_two_ranks_equal_one_rank(tmp_path):
     script.write_text(SCRIPT)
     env = dict(os.environ, OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1",
                PYTHONPATH=os.getcwd() + os.pathsep + os.environ.get("PYTHONPATH", ""))
-    out = tmp_path / "two.npy"
-    proc = subprocess.run([mpirun, "--oversubscribe", "-n", "2", sys.executable, str(script),
+    out = tmp_path / "many.npy"
+    proc = subprocess.run([mpirun, "--oversubscribe", "-n", str(ranks), sys.executable, str(script),
                            str(out)], env=env, capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stdout + proc.stderr
     two = np.load(out)
