@@ -17,7 +17,7 @@ Kernels
     third moments, constant second moment K = 59/60 − √29/20 and constant Σφ². It is defined
     implicitly; for each r in [0, 1) the six weights solve five linear moment conditions and the
     quadratic Σφ² = C, where C follows from the symmetric values at r = 0. Solved here
-    numerically (batched SVD null vector + the root that is continuous), not tabulated.
+    per point (a 5×5 solve and one quadratic, numba), not tabulated.
 ``gaussian``
     φ(r) = exp(−r²/(2σ²)) / (√(2π) σ), σ in grid units (default 1), truncated at |r| < 8σ
     (truncation error < 1e−14). Not an exact partition of unity (error ~ exp(−2π²σ²)).
@@ -33,6 +33,7 @@ import math
 
 import numpy as np
 from numpy.typing import NDArray
+from numba import njit
 from scipy import special
 
 Array = NDArray[np.float64]
@@ -78,26 +79,72 @@ def _peskin4(r: Array) -> Array:
     return out
 
 
+@njit(cache=True)
+def _bkp6_kernel(f, K, C, out):
+    """Fill out (P, 6) with the BKP6 weights of fractional parts f (P,); see _bkp6_weights."""
+    A = np.empty((5, 5))
+    rhs = np.empty((5, 2))
+    for p in range(f.shape[0]):
+        for c in range(5):
+            j = c - 2
+            d = f[p] - j
+            A[0, c] = 1.0 if j % 2 == 0 else 0.0
+            A[1, c] = 1.0 - A[0, c]
+            A[2, c] = d
+            A[3, c] = d * d
+            A[4, c] = d * d * d
+        d5 = f[p] - 3.0
+        rhs[0, 0], rhs[1, 0], rhs[2, 0], rhs[3, 0], rhs[4, 0] = 0.5, 0.5, 0.0, K, 0.0
+        rhs[0, 1], rhs[1, 1], rhs[2, 1], rhs[3, 1], rhs[4, 1] = 0.0, -1.0, -d5, -d5 * d5, \
+            -d5 * d5 * d5
+        # Gaussian elimination with partial pivoting, two right-hand sides
+        for k in range(5):
+            piv = k
+            for r in range(k + 1, 5):
+                if abs(A[r, k]) > abs(A[piv, k]):
+                    piv = r
+            if piv != k:
+                for c in range(5):
+                    A[k, c], A[piv, c] = A[piv, c], A[k, c]
+                for c in range(2):
+                    rhs[k, c], rhs[piv, c] = rhs[piv, c], rhs[k, c]
+            for r in range(k + 1, 5):
+                m = A[r, k] / A[k, k]
+                for c in range(k, 5):
+                    A[r, c] -= m * A[k, c]
+                for c in range(2):
+                    rhs[r, c] -= m * rhs[k, c]
+        for k in range(4, -1, -1):
+            for c in range(2):
+                acc = rhs[k, c]
+                for cc in range(k + 1, 5):
+                    acc -= A[k, cc] * rhs[cc, c]
+                rhs[k, c] = acc / A[k, k]
+        qa = 1.0
+        qb = 0.0
+        qc = -C
+        for k in range(5):
+            qa += rhs[k, 1] * rhs[k, 1]
+            qb += 2.0 * rhs[k, 0] * rhs[k, 1]
+            qc += rhs[k, 0] * rhs[k, 0]
+        x = (-qb + np.sqrt(max(qb * qb - 4.0 * qa * qc, 0.0))) / (2.0 * qa)
+        for k in range(5):
+            out[p, k] = rhs[k, 0] + rhs[k, 1] * x
+        out[p, 5] = x
+
+
 def _bkp6_weights(f: Array) -> Array:
     """BKP6 weights for fractional parts f in [0, 1): shape (len(f), 6), column c holds
-    φ(f − j) with j = c − 2 (nodes floor(s) − 2 ... floor(s) + 3)."""
-    f = np.asarray(f, dtype=np.float64).ravel()
-    j = np.arange(-2, 4, dtype=np.float64)
-    d = f[:, None] - j[None, :]                                   # (P, 6)
-    even = np.broadcast_to((j % 2 == 0).astype(np.float64), d.shape)
-    odd = 1.0 - even
-    A = np.stack([even, odd, d, d**2, d**3], axis=1)              # (P, 5, 6)
-    b = np.array([0.5, 0.5, 0.0, BKP6_K, 0.0])
-    # particular solution of minimum norm and the null vector, from one SVD per point
-    U, S, Vt = np.linalg.svd(A)                                   # Vt (P, 6, 6)
-    ap = np.einsum("pij,pi,pi->pj", Vt[:, :5, :], np.einsum("pij,i->pj", U, b), 1.0 / S)
-    n = Vt[:, 5, :]
-    n = n * np.sign(n[:, 5])[:, None]                             # orient: n[5] > 0
-    qa = np.einsum("pj,pj->p", n, n)
-    qb = 2.0 * np.einsum("pj,pj->p", ap, n)
-    qc = np.einsum("pj,pj->p", ap, ap) - BKP6_SUM_SQUARES
-    t = (-qb + np.sqrt(np.maximum(qb * qb - 4.0 * qa * qc, 0.0))) / (2.0 * qa)
-    return ap + t[:, None] * n
+    φ(f − j) with j = c − 2 (nodes floor(s) − 2 ... floor(s) + 3).
+
+    The five linear moment conditions (even and odd sums ½, moments 0, K, 0) fix the first five
+    weights as p + q x in terms of the last one, x = φ(f − 3); the quadratic Σφ² = C then gives
+    x, taking the larger root (the branch continuous with x = 0 at f = 0).
+    """
+    f = np.ascontiguousarray(np.asarray(f, dtype=np.float64).ravel())
+    out = np.empty((f.size, 6))
+    _bkp6_kernel(f, BKP6_K, BKP6_SUM_SQUARES, out)
+    return out
 
 
 def _gauss(r: Array, sigma: float) -> Array:
