@@ -40,6 +40,7 @@ import time
 
 import numpy as np
 import scipy.fft as sfft
+from numba import njit
 
 from ibsolver.fluids import kernels as _k
 from ibsolver.fluids import spreading as _s
@@ -187,7 +188,6 @@ class FFTStokes(FluidSolver):
         if o.kernel == "blob":
             inv = inv * _k.blob_hat(np.sqrt(k2), o.eps) * mask / self._vol
         self._inv = inv * mask
-        self._k2 = k2
         # odd-derivative symbols (curl) with the Nyquist planes zeroed
         kn = []
         for d, kd in enumerate((kx, ky, kz)):
@@ -195,6 +195,11 @@ class FFTStokes(FluidSolver):
             nyq = np.isclose(np.abs(kd), np.pi * m / o.box[d]) if m % 2 == 0 else False
             kn.append(np.where(nyq, 0.0, kd))
         self._kodd = tuple(kn)
+        # 1-D copies for the fused numba kernel
+        self._k1 = tuple(np.ascontiguousarray(a.ravel()) for a in self._k)
+        self._o1 = tuple(np.ascontiguousarray(np.broadcast_to(a, b.shape).ravel())
+                         for a, b in zip(self._kodd, self._k))
+        self._inv = np.ascontiguousarray(np.broadcast_to(self._inv, k2.shape))
         # Gaussian width in grid units per dimension (default: one grid spacing)
         self._sigma_grid = tuple(o.sigma / hd for hd in o.h) if o.sigma is not None else 1.0
         #: wall times [s] of the phases of the last call: spread, solve, interpolate
@@ -206,16 +211,13 @@ class FFTStokes(FluidSolver):
                 "nufft": self._method, "nufft_tol": o.nufft_tol, "nufft_opts": o.nufft_opts}
 
     # the Fourier-space Stokes solve shared by both spreading routes
-    def _solve_hat(self, Fg: Array, Fm: Array | None) -> tuple[Array, Array]:
-        """û, ŵ (3, ...) from force and torque coefficients, both (3, ...) in FFT order."""
-        kx, ky, kz = self._k
-        g = Fg if Fm is None else Fg + _s.half_curl_hat(Fm, self._kodd)
-        g = g * self._inv                       # ψ̂/(μk²V) or 1/(μk²), zero at k = 0
-        kdotg = kx * g[0] + ky * g[1] + kz * g[2]
-        with np.errstate(divide="ignore", invalid="ignore"):
-            r = np.where(self._k2 > 0, kdotg / self._k2, 0.0)
-        u = np.stack([g[0] - kx * r, g[1] - ky * r, g[2] - kz * r])
-        return u, _s.half_curl_hat(u, self._kodd)
+    def _solve_hat(self, Fg: Array, Fm: Array | None) -> Array:
+        """(û, ŵ) stacked (6, ...) from force and torque coefficients (3, ...), FFT order."""
+        out = np.empty((6,) + Fg.shape[1:], dtype=np.complex128)
+        Fg = np.ascontiguousarray(Fg, dtype=np.complex128)
+        Fm = Fg[:0] if Fm is None else np.ascontiguousarray(Fm, dtype=np.complex128)
+        _stokes_hat(Fg, Fm, *self._k1, *self._o1, self._inv, out)
+        return out
 
     def velocities_at(self, targets: Array, X: Array, G: Array, M: Array | None = None,
                       *, _self_targets: bool = False) -> tuple[Array, Array]:
@@ -233,18 +235,60 @@ class FFTStokes(FluidSolver):
             S = _s.fourier_sums_real(X, C, o.box, o.n, method=self._method, tol=o.nufft_tol,
                                      nufft_opts=o.nufft_opts)
             t1 = time.perf_counter()
-            u, w = self._solve_hat(S[:3], None if M is None else S[3:])
+            uw = self._solve_hat(S[:3], None if M is None else S[3:])
             t2 = time.perf_counter()
-            out = _s.fourier_eval_real(np.concatenate([u, w]), T, o.box, method=self._method,
+            out = _s.fourier_eval_real(uw, T, o.box, method=self._method,
                                        tol=o.nufft_tol, nufft_opts=o.nufft_opts)
         else:
             f = _s.spread(X, C, h=o.h, n=o.n, kernel=o.kernel, sigma=self._sigma_grid)
             t1 = time.perf_counter()
             Fh = sfft.rfftn(f, axes=(1, 2, 3))
-            u, w = self._solve_hat(Fh[:3], None if M is None else Fh[3:])
-            grid = sfft.irfftn(np.concatenate([u, w]), s=o.n, axes=(1, 2, 3))
+            uw = self._solve_hat(Fh[:3], None if M is None else Fh[3:])
+            grid = sfft.irfftn(uw, s=o.n, axes=(1, 2, 3))
             t2 = time.perf_counter()
             out = _s.interpolate(grid, T, h=o.h, kernel=o.kernel, sigma=self._sigma_grid)
         self.timings = {"spread": t1 - t0, "solve": t2 - t1,
                         "interpolate": time.perf_counter() - t2}
         return np.ascontiguousarray(out[:, :3]), np.ascontiguousarray(out[:, 3:])
+
+
+@njit(cache=True)
+def _stokes_hat(Fg, Fm, kx, ky, kz, ox, oy, oz, inv, out):
+    """One pass over the modes: g = Fg + ½ i o × Fm; g *= inv; û = (I − k kᵀ/k²) g;
+    ŵ = ½ i o × û. k: wavenumbers, o: the same with Nyquist zeroed (odd symbols); inv (…):
+    1/(μk²) (times ψ̂/V for the blob), 0 at k = 0. Fm may have 0 components (no torques)."""
+    n1, n2, n3 = inv.shape
+    has_m = Fm.shape[0] == 3
+    for i in range(n1):
+        for j in range(n2):
+            for l in range(n3):
+                c = inv[i, j, l]
+                if c == 0.0:
+                    for q in range(6):
+                        out[q, i, j, l] = 0.0
+                    continue
+                a, b, e = kx[i], ky[j], kz[l]
+                p, r, t = ox[i], oy[j], oz[l]
+                g0 = Fg[0, i, j, l]
+                g1 = Fg[1, i, j, l]
+                g2 = Fg[2, i, j, l]
+                if has_m:
+                    m0 = Fm[0, i, j, l]
+                    m1 = Fm[1, i, j, l]
+                    m2 = Fm[2, i, j, l]
+                    g0 += 0.5j * (r * m2 - t * m1)
+                    g1 += 0.5j * (t * m0 - p * m2)
+                    g2 += 0.5j * (p * m1 - r * m0)
+                g0 *= c
+                g1 *= c
+                g2 *= c
+                s = (a * g0 + b * g1 + e * g2) / (a * a + b * b + e * e)
+                u0 = g0 - a * s
+                u1 = g1 - b * s
+                u2 = g2 - e * s
+                out[0, i, j, l] = u0
+                out[1, i, j, l] = u1
+                out[2, i, j, l] = u2
+                out[3, i, j, l] = 0.5j * (r * u2 - t * u1)
+                out[4, i, j, l] = 0.5j * (t * u0 - p * u2)
+                out[5, i, j, l] = 0.5j * (p * u1 - r * u0)

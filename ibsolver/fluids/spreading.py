@@ -46,7 +46,7 @@ from ibsolver.fluids import kernels as _k
 Array = NDArray[np.float64]
 
 __all__ = ["spread", "interpolate", "fourier_sums", "fourier_eval", "have_finufft",
-           "wavenumbers", "half_curl_hat", "fourier_sums_real", "fourier_eval_real"]
+           "wavenumbers", "fourier_sums_real", "fourier_eval_real"]
 
 try:  # optional dependency: exact (to tol) fast Fourier-side spreading of the blob
     import finufft as _finufft
@@ -330,15 +330,6 @@ def fourier_eval(F: Array, X: Array, box: Sequence[float], *, method: str = "fin
         e = [np.exp(1j * np.outer(X[:, d], k[d])) for d in range(3)]
         return np.einsum("qabc,pa,pb,pc->pq", F, e[0], e[1], e[2], optimize=True)
     raise ValueError(f"method: expected 'finufft' or 'direct', got {method!r}")
-
-
-def half_curl_hat(A: Array, k: Sequence[Array]) -> Array:
-    """Return ½ i k × Â for Fourier coefficients Â (3, n1, n2, n3) and broadcastable wavenumbers
-    k = (kx, ky, kz) [µm⁻¹]: the Fourier symbol of ½∇×. Used both for torque spreading
-    (force density ½∇×(n δ)) and for the angular velocity w = ½∇×u (GRID.md §1). The caller
-    zeroes k on Nyquist planes (odd-derivative symbols there have no real counterpart)."""
-    kx, ky, kz = k
-    return 0.5j * np.stack([ky * A[2] - kz * A[1], kz * A[0] - kx * A[2], kx * A[1] - ky * A[0]])
 
 
 def _neg_modes(S: Array) -> Array:
