@@ -60,6 +60,7 @@ def test_gaussian_partition():
     assert np.abs(w.sum(1) - 1).max() < 2 * 2 * math.exp(-2 * math.pi**2)
 
 
+@pytest.mark.filterwarnings("ignore::scipy.integrate.IntegrationWarning")
 @pytest.mark.parametrize("z", [0.0, 0.3, 1.0, 5.0, 25.0, 39.0])
 def test_blob_transform_against_quadrature(z):
     # ψ̂(k) = ∫ ψ_ε(r) sin(kr)/(kr) 4π r² dr with ε = 1
