@@ -18,8 +18,8 @@ For a wall at the node plane i = 0 (a w-face, value fixed at 0) use fold = ("nod
 maps to +i with weight sign −1, and node 0 itself receives nothing (it is the Dirichlet value).
 For edges lying on the wall planes (kept as unknowns) use fold = ("edge", s): the same mirror
 without dropping planes 0 and n. For a wall half-way between nodes (u, v, p at cell centres,
-wall at i = −½) use fold = ("cell", s):
-node −1−i maps to i with sign s (−1 for the no-slip tangential velocity, +1 for pressure).
+wall at i = −½) use fold = ("cell", s): node −1−i maps to i with sign s (−1 for the no-slip
+tangential velocity, +1 for pressure).
 
 Blob (Fourier side, GRID.md §1)
 -------------------------------
@@ -32,6 +32,8 @@ k = 2π m / L with |m_d| < n_d/2,
 Both are done with FINUFFT when it is installed (``method="finufft"``, relative accuracy
 ``tol``), or by an exact direct sum (``method="direct"``, cost O(P n³), for small problems and as
 the test reference). The direct sum is separable: e^{−ik·X} = e^{−ik₁x}e^{−ik₂y}e^{−ik₃z}.
+:func:`fourier_sums_real` / :func:`fourier_eval_real` carry two real components per complex
+transform (real strengths give Hermitian sums), halving the transforms.
 """
 from __future__ import annotations
 
