@@ -144,27 +144,32 @@ def plot_tracers(run: RunData, path: Path) -> Path:
     return _save(fig, path)
 
 
-def _snapshot(run_path: Path, out: Path, frame: int, timeout: float = 120.0) -> str | None:
-    """Render in a child process; None on success, else why it failed."""
+def _snapshot(run_path: Path, out: Path, frame: int, timeout: float = 120.0,
+              movie_frames: int = 0) -> str | None:
+    """Render in a child process (a GIF of ``movie_frames`` frames if > 0); None on success,
+    else why it failed."""
     env = dict(os.environ)
     root = str(Path(__file__).resolve().parent.parent)
     env["PYTHONPATH"] = root + os.pathsep + env.get("PYTHONPATH", "")
     try:
+        extra = ["--movie", "--frames", str(movie_frames)] if movie_frames else []
         p = subprocess.run([sys.executable, "-m", "postprocess.render", str(run_path), str(out),
-                            "--frame", str(frame)], capture_output=True, text=True,
+                            "--frame", str(frame), *extra], capture_output=True, text=True,
                            timeout=timeout, env=env)
     except subprocess.TimeoutExpired:
-        return f"snapshot: renderer timed out after {timeout:.0f} s"
+        return f"{out.name}: renderer timed out after {timeout:.0f} s"
     if p.returncode != 0 or not out.is_file():
         tail = (p.stderr or "").strip().splitlines()[-1:] or ["no message"]
-        return f"snapshot: renderer failed (exit {p.returncode}: {tail[0][:200]})"
+        return f"{out.name}: renderer failed (exit {p.returncode}: {tail[0][:200]})"
     return None
 
 
 def write_figures(path: str | os.PathLike, out_dir: str | os.PathLike | None = None, *,
-                  snapshot: bool = True, frame: int = -1) -> tuple[dict[str, Path], list[str]]:
+                  snapshot: bool = True, frame: int = -1, movie_frames: int = 0
+                  ) -> tuple[dict[str, Path], list[str]]:
     """Write the standard figures of the run at ``path`` into ``out_dir`` (default
-    RUN_DIR/figures). Returns ({name: path}, notes)."""
+    RUN_DIR/figures), and movie.gif of ``movie_frames`` frames if > 0. Returns
+    ({name: path}, notes)."""
     run = load_run(path)
     out = Path(out_dir) if out_dir is not None else run.path.parent / "figures"
     out.mkdir(parents=True, exist_ok=True)
@@ -188,6 +193,13 @@ def write_figures(path: str | os.PathLike, out_dir: str | os.PathLike | None = N
         why = _snapshot(run.path, out / "snapshot.png", frame)
         if why is None:
             written["snapshot"] = out / "snapshot.png"
+        else:
+            notes.append(why)
+    if movie_frames > 0:
+        why = _snapshot(run.path, out / "movie.gif", frame, timeout=600.0,
+                        movie_frames=movie_frames)
+        if why is None:
+            written["movie"] = out / "movie.gif"
         else:
             notes.append(why)
     return written, notes

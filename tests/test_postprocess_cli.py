@@ -111,15 +111,25 @@ def _gl_works() -> bool:
 
 
 def test_snapshot_rendered_off_screen(pull, tmp_path):
-    if not _gl_works():
-        pytest.skip("no working off-screen GL stack for VTK")
     import matplotlib.image as mpimg
     from postprocess.figures import write_figures
-    written, notes = write_figures(pull, tmp_path, snapshot=True)
-    assert "snapshot" in written, notes
+    # the renderer runs in a child process, so a missing GL stack cannot crash this one; the
+    # GL probe runs only when rendering failed, to tell "no GL here" (skip) from a bug (fail)
+    written, notes = write_figures(pull, tmp_path, snapshot=True, movie_frames=3)
+    if ("snapshot" not in written or "movie" not in written) and not _gl_works():
+        pytest.skip("no working off-screen GL stack for VTK")
+    assert "snapshot" in written and "movie" in written, notes
     img = mpimg.imread(written["snapshot"])
     assert img.shape[:2] == (700, 1000)
     assert img[..., :3].std() > 0.05            # not a blank image
+    from PIL import Image
+    gif = Image.open(written["movie"])
+    assert gif.n_frames == 3 and gif.size == (640, 480)
+    frames = []
+    for k in range(3):
+        gif.seek(k)
+        frames.append(np.asarray(gif.convert("RGB"), dtype=float))
+    assert np.abs(frames[2] - frames[0]).mean() > 0.1   # the flagella move between frames
 
 
 def test_real_tiny_run_agrees_with_the_driver_summary(tmp_path, capsys):

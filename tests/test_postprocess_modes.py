@@ -1,6 +1,5 @@
 """Mode classifier: every mode on a synthetic run that shows it, the transient rules, each
 criterion's threshold acting, and the decision list on hand-made features."""
-import numpy as np
 import pytest
 
 from postprocess import synthetic as sy
