@@ -39,6 +39,13 @@ class Simulation:
     params : SimulationParams
     solver : a FluidSolver; default ``make_solver(params.fluid.solver, mu=..., eps=<per marker>,
         **params.fluid.options)``.
+
+    Attributes
+    ----------
+    X (N, 3), D (n_F, M, 3, 3), t : the state (layout: ibsolver.structures.swimmer).
+    C (3,), R (3, 3) : the body pose of the last force evaluation (the start of the next rigid
+        solve); the pose *at* a step's start time is in the ForceReport that step() returns.
+    timers : accumulated wall seconds in "forces", "fluid" and "update".
     """
 
     def __init__(self, params: SimulationParams, solver: Any = None) -> None:
