@@ -28,6 +28,10 @@ def _print_text(s: dict) -> None:
     print(f"bundle     separation {b['separation_helix_radii']} R, winding {b['winding_turns']}"
           f" turns, radius x{b['radius_ratio']}, pitch x{b['pitch_ratio']}")
     print(f"mode       {s['mode']}  ({s['mode_reason']})")
+    if "turning_angle_deg" in s:
+        ta = s["turning_angle_deg"]
+        print(f"turn       {ta['displacement']:.2f} deg (displacement), {ta['axis']:.2f} deg "
+              f"(body axis) between {ta['episodes_s'][0]} and {ta['episodes_s'][1]} s")
     for n in s["notes"]:
         print(f"note       {n}")
 
@@ -41,6 +45,8 @@ def main(argv: list[str] | None = None) -> int:
     a.add_argument("--json", action="store_true", help="print JSON")
     a.add_argument("--turns", type=float, default=5.0,
                    help="steady window: last TURNS motor turns (at most the last half)")
+    a.add_argument("--turn", type=float, nargs=4, metavar=("T0", "T1", "T2", "T3"),
+                   help="also report the turning angle between episodes [T0,T1] and [T2,T3] s")
     b = sub.add_parser("figures", help="standard plots and a rendered snapshot")
     b.add_argument("run")
     b.add_argument("--out", default=None, help="output directory (default RUN_DIR/figures)")
@@ -56,6 +62,18 @@ def main(argv: list[str] | None = None) -> int:
         if args.cmd == "summary":
             from postprocess.summary import summarize
             s = summarize(args.run, turns=args.turns)
+            if args.turn:
+                from postprocess import kinematics as kin
+                from postprocess.data import load_run
+                run = load_run(args.run)
+                t0, t1, t2, t3 = args.turn
+                try:
+                    s["turning_angle_deg"] = {
+                        "episodes_s": [[t0, t1], [t2, t3]],
+                        "displacement": kin.turning_angle(run, (t0, t1), (t2, t3)),
+                        "axis": kin.turning_angle(run, (t0, t1), (t2, t3), use="axis")}
+                except ValueError as exc:
+                    raise RunError(f"--turn: {exc}") from None
             if args.json:
                 print(json.dumps(s, indent=2))
             else:

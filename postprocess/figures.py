@@ -127,21 +127,39 @@ def plot_bundle(run: RunData, path: Path) -> Path:
 
 
 def plot_tracers(run: RunData, path: Path) -> Path:
-    """Tracer paths in the body's frame of the first frame, projected on x-z, coloured by
-    time (the paper's fluid-marker picture), with the last frame's flagella."""
+    """Tracer paths coloured by time (the paper's fluid-marker picture): (left) projected on
+    the lab x-z plane with the last frame's flagella and body; (right) projected on the plane
+    normal to the mean body axis, relative to the centroid's path."""
     plt = _plt()
     P, t = run.tracers, run.t * 1e3
-    fig, ax = plt.subplots(figsize=(6, 6))
+    fig, ax = plt.subplots(1, 2, figsize=(11, 5.5))
     for k in range(P.shape[1]):
-        ax.scatter(P[:, k, 0], P[:, k, 2], c=t, s=2, cmap="viridis")
-    ax.scatter(P[-1, :, 0], P[-1, :, 2], color="k", s=6)
+        ax[0].scatter(P[:, k, 0], P[:, k, 2], c=t, s=2, cmap="viridis")
+    ax[0].scatter(P[-1, :, 0], P[-1, :, 2], color="k", s=6)
     for n in range(run.n_flagella):
-        ax.plot(run.Xf[-1, n, :, 0], run.Xf[-1, n, :, 2], lw=1.5)
-    ax.plot(run.X_body[-1, :, 0], run.X_body[-1, :, 2], ".", color="indianred", ms=2)
-    ax.set_xlabel("x [µm]")
-    ax.set_ylabel("z [µm]")
-    ax.set_aspect("equal", adjustable="datalim")
-    return _save(fig, path)
+        ax[0].plot(run.Xf[-1, n, :, 0], run.Xf[-1, n, :, 2], lw=1.5)
+    ax[0].plot(run.X_body[-1, :, 0], run.X_body[-1, :, 2], ".", color="indianred", ms=2)
+    ax[0].set_xlabel("x [µm]")
+    ax[0].set_ylabel("z [µm]")
+    a = kin.body_axis(run).mean(axis=0)
+    a /= np.linalg.norm(a)
+    e1 = np.cross(a, [1.0, 0, 0]) if abs(a[0]) < 0.9 else np.cross(a, [0, 1.0, 0])
+    e1 /= np.linalg.norm(e1)
+    e2 = np.cross(a, e1)
+    Q = P - run.C[:, None, :]
+    sc = None
+    for k in range(P.shape[1]):
+        sc = ax[1].scatter(Q[:, k] @ e1, Q[:, k] @ e2, c=t, s=2, cmap="viridis")
+    ax[1].plot([0], [0], "o", color="indianred")
+    ax[1].set_xlabel("e1 [µm] (normal to the body axis)")
+    ax[1].set_ylabel("e2 [µm]")
+    for x in ax:
+        x.set_aspect("equal", adjustable="datalim")
+    if sc is not None:
+        fig.colorbar(sc, ax=ax, label="t [ms]")
+    fig.savefig(path, dpi=120)
+    _plt().close(fig)
+    return path
 
 
 def _snapshot(run_path: Path, out: Path, frame: int, timeout: float = 120.0,

@@ -54,6 +54,18 @@ def test_turning_angle_between_episodes(turn):
         kin.turning_angle(turn, (0.0, T / 3), (2 * T / 3, T), use="velocity")
 
 
+def test_turning_angle_from_the_cli(turn, capsys):
+    from postprocess.__main__ import main
+    import json
+    T = turn.t[-1]
+    assert main(["summary", str(turn.path.parent), "--json", "--turn", "0", str(T / 3),
+                 str(2 * T / 3), str(T)]) == 0
+    s = json.loads(capsys.readouterr().out)
+    assert s["turning_angle_deg"]["displacement"] == pytest.approx(90.0, abs=1e-6)
+    assert main(["summary", str(turn.path.parent), "--turn", "1", "2", "3", "4"]) == 2
+    assert "no frames" in capsys.readouterr().err
+
+
 def test_energies_and_torsion(push):
     e = energy_series(push)
     assert e["per_flagellum"].shape == (push.n_frames, 2, 4)
