@@ -158,7 +158,10 @@ def test_bad_settings():
     with pytest.raises(ValueError):
         make_solver("fft", mu=1.0, eps=0.1, box=1.0, n=8, wall="z")
     with pytest.raises(ValueError):
-        make_solver("fft", mu=1.0, eps=[0.1, 0.2], box=1.0, n=8)
+        make_solver("fft", mu=1.0, eps=[0.1, 0.2], box=1.0, n=8)   # blob: one width only
+    # IB kernels ignore ε and accept per-marker values (recorded as (min, max))
+    s = make_solver("fft", mu=1.0, eps=[0.1, 0.2], box=1.0, n=8, kernel="peskin4")
+    assert s.info().options["eps"] == (0.1, 0.2)
     with pytest.raises(ValueError):
         make_solver("fft", mu=1.0, eps=0.1, box=(1.0, 2.0), n=8)
 

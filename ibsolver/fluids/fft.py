@@ -46,7 +46,7 @@ from ibsolver.fluids import kernels as _k
 from ibsolver.fluids import spreading as _s
 from ibsolver.fluids.base import Array, FluidSolver, as_points, register
 
-__all__ = ["FFTStokes", "FFTOptions", "as_triple"]
+__all__ = ["FFTStokes", "FFTOptions", "as_triple", "scalar_eps", "recorded_eps"]
 
 KERNELS = ("blob",) + _k.IB_KERNELS
 
@@ -80,6 +80,17 @@ def scalar_eps(eps: Any) -> float:
     return float(e[0])
 
 
+def recorded_eps(eps: Any) -> float | tuple[float, float] | None:
+    """IB kernels ignore the blob width; keep it for provenance: one value, or (min, max) when
+    the markers carry several (a per-marker ε is fine here, unlike for the blob)."""
+    if eps is None:
+        return None
+    e = np.atleast_1d(np.asarray(eps, dtype=np.float64))
+    if e.size == 0 or not np.all(np.isfinite(e)) or np.any(e <= 0):
+        raise ValueError(f"eps: must be positive and finite, got {eps!r}")
+    return float(e[0]) if np.ptp(e) == 0 else (float(e.min()), float(e.max()))
+
+
 @dataclass(frozen=True)
 class FFTOptions:
     """Settings of the FFT solver.
@@ -89,7 +100,8 @@ class FFTOptions:
     box : 3 floats, box edges L_d [µm].
     n : 3 ints, grid nodes (or Fourier modes) per dimension.
     kernel : "blob" | "peskin4" | "bkp6" | "gaussian".
-    eps : float or None, blob width ε [µm] (required for "blob"; recorded otherwise).
+    eps : float or None, blob width ε [µm] (required for "blob"; IB kernels only record it,
+        as one value or (min, max)).
     sigma : float or None, Gaussian kernel width [µm] (default one grid spacing).
     nufft : "auto" | "finufft" | "direct", Fourier-side summation for the blob.
     nufft_tol : float, FINUFFT relative accuracy.
@@ -99,7 +111,7 @@ class FFTOptions:
     box: tuple[float, float, float]
     n: tuple[int, int, int]
     kernel: str = "blob"
-    eps: float | None = None
+    eps: float | tuple[float, float] | None = None
     sigma: float | None = None
     nufft: str = "auto"
     nufft_tol: float = 1e-13
@@ -162,7 +174,8 @@ class FFTStokes(FluidSolver):
         super().__init__(mu)
         self.opts = FFTOptions(box=as_triple("box", box, float), n=as_triple("n", n, int),
                                kernel=str(kernel),
-                               eps=None if eps is None else scalar_eps(eps),
+                               eps=(None if eps is None else scalar_eps(eps))
+                               if str(kernel) == "blob" else recorded_eps(eps),
                                sigma=None if sigma is None else float(sigma), nufft=str(nufft),
                                nufft_tol=float(nufft_tol),
                                nufft_opts=None if nufft_opts is None else dict(nufft_opts))

@@ -49,7 +49,7 @@ import scipy.sparse as sp
 from ibsolver.fluids import kernels as _k
 from ibsolver.fluids import spreading as _s
 from ibsolver.fluids.base import Array, FluidSolver, as_points, register
-from ibsolver.fluids.fft import as_triple, scalar_eps
+from ibsolver.fluids.fft import as_triple, recorded_eps
 
 try:
     import petsc4py
@@ -268,7 +268,7 @@ class MACOptions:
     box: tuple[float, float, float]
     n: tuple[int, int, int]
     kernel: str = "peskin4"
-    eps: float | None = None
+    eps: float | tuple[float, float] | None = None
     sigma: float | None = None
     walls: str | None = None
     linear_solver: str = "krylov"
@@ -324,8 +324,8 @@ class MACStokes(FluidSolver):
         Box edges [µm]; with walls="z" the walls are the planes z = 0 and z = box[2].
     n : int or 3 ints
         Cells per dimension.
-    eps : float, optional
-        Blob width of the Stokeslet model [µm]; recorded only (IB kernels set the width).
+    eps : float or array, optional
+        Blob width(s) of the Stokeslet model [µm]; recorded only (IB kernels set the width).
     kernel : {"peskin4", "bkp6", "gaussian"}
     sigma : float, optional
         Gaussian width [µm] (default one grid spacing).
@@ -354,7 +354,7 @@ class MACStokes(FluidSolver):
                  prefix: str = "mac_", pc_shift: float = 1e-3, comm: Any = None) -> None:
         super().__init__(mu)
         self.opts = MACOptions(box=as_triple("box", box, float), n=as_triple("n", n, int),
-                               kernel=str(kernel), eps=None if eps is None else scalar_eps(eps),
+                               kernel=str(kernel), eps=recorded_eps(eps),
                                sigma=None if sigma is None else float(sigma), walls=walls,
                                linear_solver=str(linear_solver), petsc=dict(petsc or {}),
                                prefix=str(prefix))
