@@ -85,7 +85,8 @@ def features(run: RunData, i0: int, i1: int | None = None,
     g = bundle_series(run, i0, i1) if geometry is None else _sub(geometry, i0, i1)
     tau = np.asarray(w["motor_torque"])
     rate = np.asarray(w["motor_rate_hz"])
-    sep = g["separation"].max(axis=1) if g["separation"].size else np.full(len(g["t"]), np.inf)
+    # one flagellum is its own "bundle": push/pull/wrapping/overwhirling as for a single helix
+    sep = g["separation"].max(axis=1) if g["separation"].size else np.zeros(len(g["t"]))
     amax = np.abs(tau).max(initial=0.0)
     f = {
         "t0": w["t0"], "t1": w["t1"], "n_frames": int(len(g["t"])),

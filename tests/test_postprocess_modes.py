@@ -104,3 +104,20 @@ def _f(**kw):
 ])
 def test_decision_list(kw, expect):
     assert decide(_f(**kw))[0] == expect
+
+
+def test_one_flagellum_is_its_own_bundle_and_three_bundle_together(tmp_path):
+    import numpy as np
+
+    one = sy.write_run(tmp_path / "one", lambda t: sy.SHAPES["push"][0](t)[:1], t_end=0.08,
+                       n_frames=81, tau=(-2.5e-3,), motor_hz=(-200.0,), body_hz=30.0,
+                       speed=25.0)
+    assert classify(load_run(one))["mode"] == "push"
+
+    def three(t):  # the pull pair plus a copy of flagellum 1 shifted by 0.05 um
+        Y = sy.SHAPES["pull"][0](t)
+        return np.concatenate([Y, Y[:1] + [0.05, 0.0, 0.0]])
+    d = sy.write_run(tmp_path / "three", three, t_end=0.08, n_frames=81, tau=(2.5e-3,) * 3,
+                     motor_hz=(150.0,) * 3, body_hz=-20.0, speed=-20.0)
+    c = classify(load_run(d))
+    assert c["mode"] == "pull" and c["features"]["direction"] == [1, 1, 1]
