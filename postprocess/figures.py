@@ -77,11 +77,17 @@ def plot_torsion(run: RunData, path: Path) -> Path:
     plt = _plt()
     nf = run.n_flagella
     fig, ax = plt.subplots(1, nf, figsize=(4 * nf, 4), squeeze=False)
-    vmax = float(np.abs(run.torsion).max()) or 1.0
+    # colour range from the filament (past the hook: the hook's Ω3 is near 0 and would wash out
+    # the filament's variation), 1st-99th percentile
+    j0 = int(np.ceil(run.flagellum_params()["hook_length"] / run.flagellum_params()["ds"]))
+    body = run.torsion[:, :, j0:] if run.torsion.shape[2] > j0 else run.torsion
+    vmin, vmax = np.percentile(body, [1, 99])
+    if vmax <= vmin:
+        vmin, vmax = vmin - 1.0, vmax + 1.0
     for n in range(nf):
         k = torsion_kymograph(run, n)
         im = ax[0, n].pcolormesh(k["t"] * 1e3, k["s"], k["omega"].T, shading="nearest",
-                                 cmap="RdBu_r", vmin=-vmax, vmax=vmax)
+                                 cmap="viridis", vmin=vmin, vmax=vmax)
         ax[0, n].set_xlabel("t [ms]")
         ax[0, n].set_ylabel("s [µm] (from the motor)")
         ax[0, n].set_title(f"torsion Ω3, flagellum {n + 1}")
