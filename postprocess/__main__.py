@@ -1,5 +1,6 @@
-"""Command line: ``python -m postprocess summary RUN_DIR [--json]`` and
-``python -m postprocess figures RUN_DIR [--out DIR]``.
+"""Command line: ``python -m postprocess summary RUN_DIR [--json]``,
+``python -m postprocess figures RUN_DIR [--out DIR]`` and
+``python -m postprocess modes RUN_DIR... [--csv FILE]`` (one line per run: torques, mode, speed).
 
 Exit codes: 0 success, 2 bad input (no run.h5, not a run file, too few frames, bad arguments).
 """
@@ -36,6 +37,32 @@ def _print_text(s: dict) -> None:
         print(f"note       {n}")
 
 
+def _modes(paths: list[str], csv_path: str | None) -> int:
+    """Classify each run; runs that cannot be read are listed with their error."""
+    from postprocess.summary import summarize
+    rows = []
+    for p in paths:
+        try:
+            s = summarize(p)
+            rows.append({"run": p, "motor_torque": " ".join(f"{x:+.5g}" for x in s["motor_torque"]),
+                         "mode": s["mode"], "speed_um_per_s": f"{s['speed_um_per_s']:+.4g}",
+                         "motor_rate_hz": " ".join(f"{x:+.4g}" for x in s["motor_rate_hz"]),
+                         "reason": s["mode_reason"]})
+        except RunError as exc:
+            rows.append({"run": p, "motor_torque": "", "mode": "error", "speed_um_per_s": "",
+                         "motor_rate_hz": "", "reason": str(exc)})
+    for r in rows:
+        print(f"{r['run']}\t{r['motor_torque']}\t{r['mode']}\t{r['speed_um_per_s']}\t"
+              f"{r['reason']}")
+    if csv_path:
+        import csv
+        with open(csv_path, "w", newline="") as f:
+            w = csv.DictWriter(f, fieldnames=list(rows[0]))
+            w.writeheader()
+            w.writerows(rows)
+    return 0 if all(r["mode"] != "error" for r in rows) else 2
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m postprocess",
                                  description="Analyse an ibsolver run (directory holding run.h5).")
@@ -54,6 +81,9 @@ def main(argv: list[str] | None = None) -> int:
     b.add_argument("--no-snapshot", action="store_true", help="skip the pyvista snapshot")
     b.add_argument("--movie", type=int, default=0, metavar="N",
                    help="also write movie.gif of N frames (pyvista, off-screen)")
+    c = sub.add_parser("modes", help="classify many runs (e.g. a sweep): one line per run")
+    c.add_argument("runs", nargs="+", help="run directories (those without run.h5 are skipped)")
+    c.add_argument("--csv", default=None, help="also write the table as CSV")
     try:
         args = ap.parse_args(argv)
     except SystemExit as exc:
@@ -78,6 +108,8 @@ def main(argv: list[str] | None = None) -> int:
                 print(json.dumps(s, indent=2))
             else:
                 _print_text(s)
+        elif args.cmd == "modes":
+            return _modes(args.runs, args.csv)
         else:
             from postprocess.figures import write_figures
             written, notes = write_figures(args.run, args.out, snapshot=not args.no_snapshot,

@@ -153,3 +153,17 @@ def test_real_tiny_run_agrees_with_the_driver_summary(tmp_path, capsys):
     assert np.all(E >= 0) and E[:, :2].sum() > 10 * E[:, 2:].sum()   # bending+twist dominate
     assert main(["figures", str(out), "--no-snapshot"]) == 0
     assert (out / "figures" / "tracers.png").is_file()
+
+
+def test_modes_table_over_several_runs(pull, tmp_path, capsys):
+    push = sy.write_mode_run(tmp_path / "push", "push", t_end=0.08, n_frames=81)
+    csv = tmp_path / "modes.csv"
+    assert main(["modes", str(pull), str(push), "--csv", str(csv)]) == 0
+    out = capsys.readouterr().out.splitlines()
+    assert [line.split("\t")[2] for line in out] == ["pull", "push"]
+    import csv as _csv
+    rows = list(_csv.DictReader(csv.open()))
+    assert [r["mode"] for r in rows] == ["pull", "push"]
+    assert float(rows[1]["speed_um_per_s"]) == pytest.approx(25.0, rel=1e-3)
+    assert main(["modes", str(pull), str(tmp_path / "none")]) == 2
+    assert capsys.readouterr().out.splitlines()[1].split("\t")[2] == "error"
