@@ -1,7 +1,8 @@
 """Push / pull swimming runs of the default swimmer and their refinement (docs/results.md).
 
 Usage: NUMBA_NUM_THREADS=1 python benchmarks/swim_runs.py TAU T_END [dt=..] [stages=..] [method=..]
-          [out=PATH.npz] [<any FlagellumParams field>=..]  (e.g. ds=0.1 eps=0.1 bend_hook=3.5e-3)
+          [out=PATH.npz] [<any FlagellumParams field>=..] [att_<AttachmentParams field>=..]
+          [rep_<RepulsionConfig field>=..]  (e.g. ds=0.1 bend_hook=3.5e-3 att_polar_angle_deg=10)
 Prints one JSON object: the summary() of the run (last 5 motor turns), the parameters varied,
 and the speed / motor rates / body rate in consecutive windows of 5 ms (to show whether the run
 is steady). Units g, um, s.
@@ -46,7 +47,13 @@ if __name__ == "__main__":
     fl = {k: float(v) for k, v in kw.items() if k in names}
     ip = IntegratorParams(method=kw.get("method", "rkc"), dt=float(kw.get("dt", 5e-6)),
                           stages=int(kw.get("stages", 10)))
-    sp = SwimmerParams(flagellum=FlagellumParams(**fl), motors=(TorqueSchedule.constant(tau),) * 2)
+    from ibsolver.params import AttachmentParams, RepulsionConfig
+    att = {k[4:]: float(v) for k, v in kw.items() if k.startswith("att_")}
+    rep = {k[4:]: float(v) for k, v in kw.items() if k.startswith("rep_")}
+    sp = SwimmerParams(flagellum=FlagellumParams(**fl), attachment=AttachmentParams(**att),
+                       repulsion=RepulsionConfig(**rep), motors=(TorqueSchedule.constant(tau),) * 2)
+    fl.update({"att_" + k: v for k, v in att.items()})
+    fl.update({"rep_" + k: v for k, v in rep.items()})
     h = run(SimulationParams(swimmer=sp, integrator=ip), t_end, record_every=1e-5)
     s = summary(h)
     s.update({"tau": tau, "dt": ip.dt, "method": ip.method, "stages": ip.stages, **fl,
