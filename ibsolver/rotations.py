@@ -12,6 +12,7 @@ A triad is rotated by Rm as D_new = D @ Rm.T (each row d -> Rm d).
 from __future__ import annotations
 
 import numpy as np
+from numba import njit
 from numpy.typing import NDArray
 
 Array = NDArray[np.float64]
@@ -29,21 +30,30 @@ def cross(a: Array, b: Array) -> Array:
                      a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]], axis=-1)
 
 
+@njit(cache=True)
 def rodrigues1(theta: Array) -> Array:
-    """rodrigues() for one rotation vector (3,) -> (3, 3), with scalar arithmetic (fast path)."""
-    x, y, z = float(theta[0]), float(theta[1]), float(theta[2])
+    """rodrigues() for one rotation vector (3,) -> (3, 3) with scalar arithmetic; compiled, so
+    it serves both Python callers and numba kernels."""
+    x, y, z = theta[0], theta[1], theta[2]
     a2 = x * x + y * y + z * z
     if a2 < 1e-8:
         c1 = 1.0 - a2 / 6.0 + a2 * a2 / 120.0
         c2 = 0.5 - a2 / 24.0 + a2 * a2 / 720.0
     else:
-        a = a2 ** 0.5
+        a = np.sqrt(a2)
         c1 = np.sin(a) / a
         c2 = (1.0 - np.cos(a)) / a2
-    return np.array([
-        [1.0 - c2 * (y * y + z * z), -c1 * z + c2 * x * y, c1 * y + c2 * x * z],
-        [c1 * z + c2 * x * y, 1.0 - c2 * (x * x + z * z), -c1 * x + c2 * y * z],
-        [-c1 * y + c2 * x * z, c1 * x + c2 * y * z, 1.0 - c2 * (x * x + y * y)]])
+    R = np.empty((3, 3))
+    R[0, 0] = 1.0 - c2 * (y * y + z * z)
+    R[0, 1] = -c1 * z + c2 * x * y
+    R[0, 2] = c1 * y + c2 * x * z
+    R[1, 0] = c1 * z + c2 * x * y
+    R[1, 1] = 1.0 - c2 * (x * x + z * z)
+    R[1, 2] = -c1 * x + c2 * y * z
+    R[2, 0] = -c1 * y + c2 * x * z
+    R[2, 1] = c1 * x + c2 * y * z
+    R[2, 2] = 1.0 - c2 * (x * x + y * y)
+    return R
 
 
 def skew(v: Array) -> Array:

@@ -21,7 +21,7 @@ import numpy as np
 from numba import njit
 from numpy.typing import NDArray
 
-from ibsolver.rotations import cross, rodrigues1
+from ibsolver.rotations import rodrigues1
 
 Array = NDArray[np.float64]
 Load = Callable[[Array, Array], tuple[Array, Array]]
@@ -85,15 +85,58 @@ def _gauss_inverse(A):
     return M[:, n:].copy()
 
 
-def _residual(XB: Array, Z: Array, alpha: float, load: Load, C: Array, R: Array
-              ) -> tuple[Array, Array, Array, Array]:
-    f_ext, n_ext = load(C, R)
-    RZ = Z @ R.T
-    dev = XB - C - RZ
+@njit(cache=True)
+def _spring_residual(XB, Z, alpha, C, R, f_ext, n_ext):
+    """Residual (6,) [f^B + sum F^B ; n^B + sum (R Z) x F^B], summed from the deviations
+    X^B - Y^B (so its round-off is that of the spring forces), and sum |X^B - Y^B|."""
+    sf0 = sf1 = sf2 = st0 = st1 = st2 = 0.0
+    sdev = 0.0
+    for i in range(Z.shape[0]):
+        y0 = R[0, 0] * Z[i, 0] + R[0, 1] * Z[i, 1] + R[0, 2] * Z[i, 2]
+        y1 = R[1, 0] * Z[i, 0] + R[1, 1] * Z[i, 1] + R[1, 2] * Z[i, 2]
+        y2 = R[2, 0] * Z[i, 0] + R[2, 1] * Z[i, 1] + R[2, 2] * Z[i, 2]
+        d0 = XB[i, 0] - C[0] - y0
+        d1 = XB[i, 1] - C[1] - y1
+        d2 = XB[i, 2] - C[2] - y2
+        sf0 += d0
+        sf1 += d1
+        sf2 += d2
+        st0 += y1 * d2 - y2 * d1
+        st1 += y2 * d0 - y0 * d2
+        st2 += y0 * d1 - y1 * d0
+        sdev += abs(d0) + abs(d1) + abs(d2)
     r = np.empty(6)
-    r[:3] = f_ext + alpha * dev.sum(axis=0)
-    r[3:] = n_ext + alpha * cross(RZ, dev).sum(axis=0)
-    return r, f_ext, n_ext, dev
+    r[0] = f_ext[0] + alpha * sf0
+    r[1] = f_ext[1] + alpha * sf1
+    r[2] = f_ext[2] + alpha * sf2
+    r[3] = n_ext[0] + alpha * st0
+    r[4] = n_ext[1] + alpha * st1
+    r[5] = n_ext[2] + alpha * st2
+    return r, sdev
+
+
+@njit(cache=True)
+def _spring_jacobian(XB, Z, alpha, R):
+    """d(residual)/d(C, theta) (6, 6) of the spring terms alone: -alpha n_B I for C and
+    alpha (R S - tr(R S) I) for theta, S = Z^T X^B."""
+    n_b = Z.shape[0]
+    S = np.zeros((3, 3))
+    for i in range(n_b):
+        for a in range(3):
+            for b in range(3):
+                S[a, b] += Z[i, a] * XB[i, b]
+    P = np.zeros((3, 3))
+    for i in range(3):
+        for j in range(3):
+            P[i, j] = R[i, 0] * S[0, j] + R[i, 1] * S[1, j] + R[i, 2] * S[2, j]
+    tr = P[0, 0] + P[1, 1] + P[2, 2]
+    J = np.zeros((6, 6))
+    for k in range(3):
+        J[k, k] = -alpha * n_b
+    for i in range(3):
+        for j in range(3):
+            J[3 + i, 3 + j] = alpha * (P[i, j] - (tr if i == j else 0.0))
+    return J
 
 
 def solve_rigid(XB: Array, Z: Array, alpha: float, load: Load, C0: Array, R0: Array, *,
@@ -115,7 +158,6 @@ def solve_rigid(XB: Array, Z: Array, alpha: float, load: Load, C0: Array, R0: Ar
     the deviations X^B - Y^B, so its round-off is that of the spring forces, not the positions.
     """
     n_b = Z.shape[0]
-    S = Z.T @ XB
     ell = float(np.sqrt((Z * Z).sum() / n_b))
     floor = 8 * np.finfo(float).eps * alpha * np.sqrt(n_b) * float(np.abs(XB).max())
     C = np.array(C0, dtype=np.float64)
@@ -124,18 +166,17 @@ def solve_rigid(XB: Array, Z: Array, alpha: float, load: Load, C0: Array, R0: Ar
     Jinv = None
     it = 0
     for it in range(1, max_iter + 1):
-        r, f_ext, n_ext, dev = _residual(XB, Z, alpha, load, C, R)
+        f_ext, n_ext = load(C, R)
+        f_ext = np.asarray(f_ext, dtype=np.float64)
+        n_ext = np.asarray(n_ext, dtype=np.float64)
+        r, sdev = _spring_residual(XB, Z, alpha, C, R, f_ext, n_ext)
         res = float(np.abs(r[:3]).max() + np.abs(r[3:]).max() / ell)
-        scale = (np.abs(f_ext).max() + np.abs(n_ext).max() / ell + alpha * np.abs(dev).sum())
+        scale = np.abs(f_ext).max() + np.abs(n_ext).max() / ell + alpha * sdev
         if res <= rtol * scale + floor or (res >= 0.5 * res_prev and res <= 1e-10 * scale):
             break
         res_prev = res
         if Jinv is None:
-            J = np.zeros((6, 6))
-            J[:3, :3] = -alpha * n_b * np.eye(3)
-            P = R @ S
-            J[3:, 3:] = alpha * (P - np.trace(P) * np.eye(3))
-            f0, n0 = f_ext, n_ext
+            J = _spring_jacobian(XB, Z, alpha, R)
             for k in range(6):
                 h = 1e-7 * ell if k < 3 else 1e-7
                 dC = np.zeros(3)
@@ -145,12 +186,12 @@ def solve_rigid(XB: Array, Z: Array, alpha: float, load: Load, C0: Array, R0: Ar
                 else:
                     dth[k - 3] = h
                 f1, n1 = load(C + dC, rodrigues1(dth) @ R)
-                J[:3, k] += (f1 - f0) / h
-                J[3:, k] += (n1 - n0) / h
+                J[:3, k] += (f1 - f_ext) / h
+                J[3:, k] += (n1 - n_ext) / h
             Jinv = _gauss_inverse(J)
         step = -Jinv @ r
         C = C + step[:3]
-        R = rodrigues1(step[3:]) @ R
+        R = rodrigues1(step[3:].copy()) @ R
     else:
         raise RuntimeError(f"solve_rigid: no convergence in {max_iter} iterations "
                            f"(residual {res:.3e}, scale {scale:.3e})")

@@ -26,7 +26,7 @@ from numpy.typing import NDArray
 
 from ibsolver import geometry
 from ibsolver.params import SwimmerParams
-from ibsolver.rotations import cross
+from ibsolver.rotations import cross, rodrigues1
 from ibsolver.structures import body, contact, motor, rod
 
 Array = NDArray[np.float64]
@@ -218,30 +218,6 @@ def _cross3(a, b):
 
 
 @njit(cache=True)
-def _rodrigues3(th):
-    x, y, z = th[0], th[1], th[2]
-    a2 = x * x + y * y + z * z
-    if a2 < 1e-8:
-        c1 = 1.0 - a2 / 6.0 + a2 * a2 / 120.0
-        c2 = 0.5 - a2 / 24.0 + a2 * a2 / 720.0
-    else:
-        a = np.sqrt(a2)
-        c1 = np.sin(a) / a
-        c2 = (1.0 - np.cos(a)) / a2
-    R = np.empty((3, 3))
-    R[0, 0] = 1.0 - c2 * (y * y + z * z)
-    R[0, 1] = -c1 * z + c2 * x * y
-    R[0, 2] = c1 * y + c2 * x * z
-    R[1, 0] = c1 * z + c2 * x * y
-    R[1, 1] = 1.0 - c2 * (x * x + z * z)
-    R[1, 2] = -c1 * x + c2 * y * z
-    R[2, 0] = -c1 * y + c2 * x * z
-    R[2, 1] = c1 * x + c2 * y * z
-    R[2, 2] = 1.0 - c2 * (x * x + y * y)
-    return R
-
-
-@njit(cache=True)
 def _mv(R, v):
     """R @ v for a 3x3 matrix and a 3-vector (numba's @ calls BLAS: slow for tiny sizes)."""
     return np.array([R[0, 0] * v[0] + R[0, 1] * v[1] + R[0, 2] * v[2],
@@ -274,41 +250,8 @@ def _load_kernel(C, R, ZF, E_ref, X0, D3, tau, beta, gamma):
 
 
 @njit(cache=True)
-def _residual_kernel(XB, Z, alpha, C, R, f_ext, n_ext):
-    sf0 = sf1 = sf2 = st0 = st1 = st2 = 0.0
-    sdev = 0.0
-    for i in range(Z.shape[0]):
-        y0 = R[0, 0] * Z[i, 0] + R[0, 1] * Z[i, 1] + R[0, 2] * Z[i, 2]
-        y1 = R[1, 0] * Z[i, 0] + R[1, 1] * Z[i, 1] + R[1, 2] * Z[i, 2]
-        y2 = R[2, 0] * Z[i, 0] + R[2, 1] * Z[i, 1] + R[2, 2] * Z[i, 2]
-        d0 = XB[i, 0] - C[0] - y0
-        d1 = XB[i, 1] - C[1] - y1
-        d2 = XB[i, 2] - C[2] - y2
-        sf0 += d0
-        sf1 += d1
-        sf2 += d2
-        st0 += y1 * d2 - y2 * d1
-        st1 += y2 * d0 - y0 * d2
-        st2 += y0 * d1 - y1 * d0
-        sdev += abs(d0) + abs(d1) + abs(d2)
-    r = np.empty(6)
-    r[0] = f_ext[0] + alpha * sf0
-    r[1] = f_ext[1] + alpha * sf1
-    r[2] = f_ext[2] + alpha * sf2
-    r[3] = n_ext[0] + alpha * st0
-    r[4] = n_ext[1] + alpha * st1
-    r[5] = n_ext[2] + alpha * st2
-    return r, sdev
-
-
-@njit(cache=True)
 def _solve_attached_kernel(XB, Z, alpha, ZF, E_ref, X0, D3, tau, beta, gamma, C0, R0):
     n_b = Z.shape[0]
-    S = np.zeros((3, 3))
-    for i in range(n_b):
-        for a in range(3):
-            for b in range(3):
-                S[a, b] += Z[i, a] * XB[i, b]
     ell = np.sqrt((Z * Z).sum() / n_b)
     floor = 8 * 2.220446049250313e-16 * alpha * np.sqrt(n_b) * np.abs(XB).max()
     C = C0.copy()
@@ -318,21 +261,14 @@ def _solve_attached_kernel(XB, Z, alpha, ZF, E_ref, X0, D3, tau, beta, gamma, C0
     have_J = False
     for it in range(1, 61):
         f_ext, n_ext = _load_kernel(C, R, ZF, E_ref, X0, D3, tau, beta, gamma)
-        r, sdev = _residual_kernel(XB, Z, alpha, C, R, f_ext, n_ext)
+        r, sdev = body._spring_residual(XB, Z, alpha, C, R, f_ext, n_ext)
         res = np.abs(r[:3]).max() + np.abs(r[3:]).max() / ell
         scale = np.abs(f_ext).max() + np.abs(n_ext).max() / ell + alpha * sdev
         if res <= 1e-15 * scale + floor or (res >= 0.5 * res_prev and res <= 1e-10 * scale):
             return C, R, it
         res_prev = res
         if not have_J:
-            J = np.zeros((6, 6))
-            for k in range(3):
-                J[k, k] = -alpha * n_b
-            P = _mm(R, S)
-            tr = P[0, 0] + P[1, 1] + P[2, 2]
-            for i in range(3):
-                for j in range(3):
-                    J[3 + i, 3 + j] = alpha * (P[i, j] - (tr if i == j else 0.0))
+            J = body._spring_jacobian(XB, Z, alpha, R)
             for k in range(6):
                 h = 1e-7 * ell if k < 3 else 1e-7
                 dC = np.zeros(3)
@@ -341,7 +277,7 @@ def _solve_attached_kernel(XB, Z, alpha, ZF, E_ref, X0, D3, tau, beta, gamma, C0
                     dC[k] = h
                 else:
                     dth[k - 3] = h
-                f1, n1 = _load_kernel(C + dC, _mm(_rodrigues3(dth), R), ZF, E_ref, X0, D3, tau, beta, gamma)
+                f1, n1 = _load_kernel(C + dC, _mm(rodrigues1(dth), R), ZF, E_ref, X0, D3, tau, beta, gamma)
                 J[:3, k] += (f1 - f_ext) / h
                 J[3:, k] += (n1 - n_ext) / h
             Jinv = body._gauss_inverse(J)
@@ -351,7 +287,7 @@ def _solve_attached_kernel(XB, Z, alpha, ZF, E_ref, X0, D3, tau, beta, gamma, C0
             for j in range(6):
                 step[i] -= Jinv[i, j] * r[j]
         C = C + step[:3]
-        R = _mm(_rodrigues3(step[3:].copy()), R)
+        R = _mm(rodrigues1(step[3:].copy()), R)
     return C, R, -1
 
 
