@@ -23,13 +23,13 @@ import numpy as np
 from numba import njit
 from numpy.typing import NDArray
 
-from ibsolver.rotations import rotate_frames, sqrt_rotation
+from ibsolver.rotations import sqrt_rotation
 
 Array = NDArray[np.float64]
 
 __all__ = [
     "RodParams", "RodEnergy", "half_point_frames", "strains", "internal_stresses",
-    "forces_and_torques", "elastic_energy", "equilibrium_helix", "advance",
+    "forces_and_torques", "elastic_energy", "equilibrium_helix",
     "curvature_torsion",
 ]
 
@@ -306,9 +306,3 @@ def curvature_torsion(X: Array, ds: float) -> tuple[Array, Array]:
     kappa = nc / n1 ** 3
     tors = np.einsum("ij,ij->i", c, d3) / np.maximum(nc ** 2, 1e-300)
     return kappa, tors
-
-
-def advance(X: Array, D: Array, u: Array, w: Array, dt: float) -> tuple[Array, Array]:
-    """Forward-Euler move: X + dt u; each triad rotated by |w| dt about w/|w| (Rodrigues), so the
-    triads stay orthonormal to round-off. Returns new arrays."""
-    return X + dt * u, rotate_frames(D, dt * w)
