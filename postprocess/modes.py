@@ -43,11 +43,11 @@ MIN_STALL_S = 0.01           # s: how long all motors must have run before "stal
 STALL_RATE_HZ = 10.0         # Hz: a motor slower than this (relative to the body) is stalled
 BUNDLE_SEPARATION = 3.0      # helix radii: filaments closer than this are bundled
 BUNDLED_FRACTION = 0.6       # of the window's frames
-ALIGN_TILT_DEG = 30.0        # bundle within 30 deg of -e_z: standing behind the body
+ALIGN_TILT_DEG = 40.0        # bundle within 40 deg of -e_z: standing behind the body
 BUCKLE_TILT_DEG = 60.0       # flagellum/bundle more than 60 deg off -e_z: buckled
 WRAPPED_FRACTION = 0.3       # of a flagellum's filament beside/ahead of the pole
 WEAK_TORQUE_RATIO = 0.25     # |tau|_min / |tau|_max below this: "one torque very small"
-IRREGULAR_TILT_STD_DEG = 15.0  # deg: tilt fluctuation of an erratic flagellum
+IRREGULAR_TILT_STD_DEG = 20.0  # deg: tilt fluctuation of an erratic flagellum
 ALIAS_TURNS_PER_FRAME = 0.25  # measured turns per frame above which rates may be aliased
 TORQUE_OFF = 1e-9            # g um^2 s^-2: a motor with |tau| below this is off
 
