@@ -15,8 +15,8 @@ from typing import Callable
 
 import ibsolver
 from ibsolver.casefile import CaseError
-from ibsolver.runner import (OutputExists, check_resumable, execute, load_case, prepare_output,
-                             to_json)
+from ibsolver.runner import (OutputExists, check_resumable, execute, load_case, preflight,
+                             prepare_output, to_json)
 
 
 # ----------------------------------------------------------------------------------------- info
@@ -112,6 +112,7 @@ def cmd_run(args: argparse.Namespace) -> int:
             if not (0 < args.t_end < float("inf")):
                 raise CaseError(f"--t-end {args.t_end}: must be positive and finite")
             cfg["run"]["t_end"] = args.t_end
+        preflight(mod, cfg)
     except CaseError as exc:
         print(f"ibsolver run: invalid case: {exc}", file=sys.stderr)
         return 2

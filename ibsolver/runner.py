@@ -17,7 +17,7 @@ from typing import Any, Callable
 import ibsolver
 from ibsolver.casefile import CaseError, Field, check_table, read_case
 
-__all__ = ["CASE_TYPES", "OutputExists", "load_case", "load_case_data", "prepare_output",
+__all__ = ["CASE_TYPES", "OutputExists", "load_case", "load_case_data", "preflight", "prepare_output",
            "check_resumable", "execute", "to_json"]
 
 # case type -> module implementing load(data) -> cfg and run(cfg, out, log) -> summary
@@ -60,6 +60,13 @@ def load_case_data(data: dict[str, Any]) -> tuple[Any, dict[str, Any]]:
     cfg = mod.load(data)
     cfg["case"] = head
     return mod, cfg
+
+
+def preflight(mod: Any, cfg: dict[str, Any]) -> None:
+    """Checks a case type makes on the built model before anything is written (CaseError);
+    what they find is kept in ``cfg["preflight"]`` for the run's provenance."""
+    check = getattr(mod, "preflight", None)
+    cfg["preflight"] = check(cfg) if check is not None else {}
 
 
 def load_case(case_dir: Path) -> tuple[Any, dict[str, Any], str]:

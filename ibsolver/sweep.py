@@ -35,7 +35,8 @@ from typing import Any
 import numpy as np
 
 from ibsolver.casefile import CaseError, Field, check_table, read_case
-from ibsolver.runner import check_resumable, execute, load_case_data, prepare_output, to_json
+from ibsolver.runner import (check_resumable, execute, load_case_data, preflight, prepare_output,
+                             to_json)
 
 __all__ = ["SweepCase", "plan_sweep", "run_sweep", "set_path"]
 
@@ -260,6 +261,7 @@ def run_sweep(sweep_file: Path, comm: Any = None, *, echo: bool = True) -> dict[
         else:
             try:
                 mod, cfg = load_case_data(copy.deepcopy(case.data))
+                preflight(mod, cfg)
                 try:  # an unfinished run continues from its checkpoint when it can
                     check_resumable(mod, case.text, case.out)
                     resume = True

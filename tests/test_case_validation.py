@@ -112,3 +112,36 @@ def test_loader_fuzz_raises_only_case_errors(data):
         load_case_data(data)
     except CaseError as exc:
         assert str(exc)
+
+
+def test_time_step_above_estimated_stability_limit_is_refused(tmp_path, capsys):
+    """Forward Euler at 1e-4 s is far above this swimmer's limit: exit 2, no output; with
+    check_stability = false it runs (and the health check stops the blow-up)."""
+    from test_driver import TINY
+    case = tmp_path / "case"
+    case.mkdir()
+    text = TINY.format(t_end=1.0e-3, ckpt=10, extra="").replace("dt = 1.0e-6", "dt = 1.0e-4") \
+        .replace("trajectory_every = 2.0e-6", "trajectory_every = 1.0e-4")
+    (case / "case.toml").write_text(text)
+    assert main(["run", str(case)]) == 2
+    err = capsys.readouterr().err
+    assert "[integrator] dt = 0.0001 s exceeds the estimated stability limit of forward Euler" in err, err
+    assert not (case / "output").exists()
+    (case / "case.toml").write_text(text.replace("[run]\n", "[run]\ncheck_stability = false\n"))
+    assert main(["run", str(case)]) == 1
+    err = capsys.readouterr().err
+    assert "runaway stretch" in err or "non-finite" in err, err
+
+
+def test_stability_estimate_matches_measured_forward_euler_limits():
+    """|λ|max by power iteration vs the measured forward-Euler limits of docs/stability.md
+    (rod, ds = 0.05 µm: ε = 2ds stable at 1.14e−7, unstable at 1.71e−7; ε = 4ds: 8.6e−7 / 1.3e−6)."""
+    from ibsolver.params import IntegratorParams, SimulationParams
+    from ibsolver.simulation import Simulation
+    from ibsolver.stability import stable_dt
+    fe = IntegratorParams(method="euler", dt=1e-7)
+    for eps, lo, hi in ((0.1, 1.14e-7, 1.71e-7), (0.2, 8.6e-7, 1.30e-6)):
+        sim = Simulation(SimulationParams.from_dict({"swimmer": {"flagellum": {"eps": eps}}}))
+        est = stable_dt(sim, fe)
+        assert lo * 0.9 < est.dt_max < hi * 1.1, (eps, est)
+        assert est.spread < 0.02, est

@@ -23,6 +23,8 @@ SUPPORTS_RESUME = True
 RUN_FIELDS = {
     "t_end": Field(0.01, (float,), positive, "simulated time [s]"),
     "summary_turns": Field(5.0, (float,), positive, "motor turns averaged by the summary"),
+    "check_stability": Field(True, (bool,), None,
+                             "refuse a dt above the integrator's estimated stability limit"),
 }
 OUTPUT_FIELDS = {
     "trajectory_every": Field(1.0e-4, (float,), positive, "HDF5 frame interval [s]"),
@@ -124,6 +126,32 @@ def _spec(cls: type, where: str, d: dict[str, Any]) -> Any:
                       and isinstance(getattr(cls, k), float) else v) for k, v in d.items()})
 
 
+def preflight(cfg: dict[str, Any]) -> dict[str, Any]:
+    """Checks that need the built swimmer, before any output exists: the time step against
+    the integrator's stability limit estimated for this swimmer (ibsolver.stability)."""
+    if not cfg["run"]["check_stability"]:
+        return {}
+    from ibsolver.simulation import Simulation
+    from ibsolver.stability import stable_dt
+
+    params = cfg["params"]
+    try:
+        sim = Simulation(params)
+    except (ValueError, TypeError) as exc:
+        raise CaseError(_toml_names(str(exc))) from None
+    est = stable_dt(sim)
+    sim.solver.close()
+    ip = params.integrator
+    name = "forward Euler" if ip.method == "euler" else f"RKC1 (s = {ip.stages}, damping {ip.damping})"
+    if ip.dt > est.dt_max:
+        raise CaseError(
+            f"[integrator] dt = {ip.dt:.3g} s exceeds the estimated stability limit of {name} for "
+            f"this swimmer, {est.dt_max:.3g} s (|λ|max = {est.spectral_radius:.3g} 1/s; "
+            "docs/stability.md); lower dt, use method = 'rkc' or more stages, or set "
+            "[run] check_stability = false to run anyway")
+    return {"dt_max_estimate_s": est.dt_max, "spectral_radius_per_s": est.spectral_radius}
+
+
 def run(cfg: dict[str, Any], out: Path, log, *, resume: bool = False,
         provenance: dict[str, Any] | None = None) -> dict[str, Any]:
     """Run (or resume) to t_end; ``run.h5``/``run.xdmf``, ``checkpoint.h5``, ``summary.json``."""
@@ -132,6 +160,9 @@ def run(cfg: dict[str, Any], out: Path, log, *, resume: bool = False,
     n_steps = int(math.ceil(t_end / params.integrator.dt - 1e-9))
     log(f"swimmer: {params.swimmer.n_flagella} flagella, solver {params.fluid.solver}, "
         f"{params.integrator.method} dt = {params.integrator.dt:.2e} s, {n_steps} steps to {t_end} s")
+    if "dt_max_estimate_s" in cfg.get("preflight", {}):
+        log(f"estimated stability limit of the integrator: dt_max = "
+            f"{cfg['preflight']['dt_max_estimate_s']:.3g} s")
     s = drive(params, out, t_end, cfg["output"], resume=resume, log=log, provenance=provenance)
     (out / "summary.json").write_text(json.dumps(s, indent=2) + "\n")
     log(f"speed {s['speed_um_per_s']:+.3f} µm/s, motor rates "
