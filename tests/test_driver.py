@@ -134,6 +134,7 @@ def test_runaway_stretch_aborts_with_diagnostic_and_keeps_checkpoint(tmp_path, c
     case = tiny_case(tmp_path, t_end=1.0e-3, ckpt=1)
     (case / "case.toml").write_text((case / "case.toml").read_text()
                                     .replace("dt = 1.0e-6", "dt = 2.0e-4")
+                                    .replace("[run]\n", "[run]\ncheck_stability = false\n")
                                     .replace("trajectory_every = 2.0e-6", "trajectory_every = 2.0e-4"))
     assert main(["run", str(case)]) == 1
     err = capsys.readouterr().err
