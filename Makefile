@@ -11,7 +11,8 @@ export OMPI_ALLOW_RUN_AS_ROOT := 1
 export OMPI_ALLOW_RUN_AS_ROOT_CONFIRM := 1
 export OMPI_MCA_rmaps_base_oversubscribe := 1
 
-DEMO_CASE ?= cases/helix
+DEMO_CASE ?= cases/push
+DEMO_T_END ?= 0.02
 PYTEST_ARGS ?=
 
 .PHONY: setup demo test test-slow bench info clean-venv
@@ -26,7 +27,7 @@ info: $(STAMP)
 	$(VENV)/bin/ibsolver info
 
 demo: $(STAMP)
-	$(VENV)/bin/ibsolver run $(DEMO_CASE) --overwrite
+	$(VENV)/bin/ibsolver run $(DEMO_CASE) --overwrite --t-end $(DEMO_T_END)
 
 test: $(STAMP)
 	$(PY) -m pytest $(PYTEST_ARGS)

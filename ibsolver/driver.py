@@ -358,4 +358,6 @@ def summary_from_run(h5: Path, params: SimulationParams, turns: float = 5.0) -> 
         hist.net_torque = r.series("net_torque")
         hist.n_steps = int(r.steps[-1]) if r.n_frames else 0
         hist.wall = float(r.wall_times[-1]) if r.n_frames else 0.0
-    return summary(hist, turns=turns)
+    s = summary(hist, turns=turns)
+    s.pop("n_evals", None)  # not recorded in the file (a resumed run restarts the count)
+    return s

@@ -125,7 +125,7 @@ class AttachmentParams(_FromDict):
     azimuth0_deg: azimuth of flagellum 0 (the others at equal steps); beta [g s^-2], gamma
     [g um^2 s^-2]: position and orientation penalties."""
 
-    polar_angle_deg: float = 20.0
+    polar_angle_deg: float = 10.0
     azimuth0_deg: float = 0.0
     beta: float = 1.0
     gamma: float = 0.05
