@@ -16,41 +16,18 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
-import subprocess
-import time
 
 import numpy as np
 import scipy.fft as sfft
 
+from _machine import best_time, cpu_name, git_commit
 from ibsolver.fluids import make_solver, spreading
 
 
-def best(f, repeat):
-    ts, out = [], None
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        out = f()
-        ts.append(time.perf_counter() - t0)
-    return min(ts), out
 
 
-def cpu_name():
-    try:
-        for line in open("/proc/cpuinfo"):
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor()
 
 
-def git_commit():
-    try:
-        return subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True,
-                              text=True, cwd=os.path.dirname(__file__)).stdout.strip() or None
-    except OSError:
-        return None
 
 
 def main():
@@ -66,9 +43,9 @@ def main():
     for n in args.grids:
         h = L / n
         a = rng.standard_normal((6, n, n, n))
-        t_r, _ = best(lambda: sfft.irfftn(sfft.rfftn(a, axes=(1, 2, 3)), s=(n, n, n),
+        t_r, _ = best_time(lambda: sfft.irfftn(sfft.rfftn(a, axes=(1, 2, 3)), s=(n, n, n),
                                           axes=(1, 2, 3)), args.repeat)
-        t_c, _ = best(lambda: sfft.ifftn(sfft.fftn(a, axes=(1, 2, 3)), axes=(1, 2, 3)),
+        t_c, _ = best_time(lambda: sfft.ifftn(sfft.fftn(a, axes=(1, 2, 3)), axes=(1, 2, 3)),
                       args.repeat)
         variants = [(k, {}) for k in args.kernels]
         if "blob" in args.kernels:
@@ -88,7 +65,7 @@ def main():
                     out = s.velocities(X, G, M)
                     phases.append(dict(s.timings))
                     return out
-                t, _ = best(run, args.repeat)
+                t, _ = best_time(run, args.repeat)
                 ph = min(phases, key=lambda p: sum(p.values()))
                 base = t_c if kernel == "blob" else t_r
                 rows.append({"kernel": kernel, "settings": extra, "n": n, "markers": N,

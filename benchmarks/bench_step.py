@@ -18,7 +18,6 @@ import subprocess
 import sys
 import time
 
-import numpy as np
 
 from ibsolver.params import IntegratorParams, SimulationParams
 from ibsolver.simulation import Simulation

@@ -144,7 +144,7 @@ class OutputParams:
 
 def _health(sim: Simulation, max_stretch: float, step: int) -> None:
     """Raise RunAborted naming the first sign of a blow-up in the current state."""
-    X, D, lay = sim.X, sim.D, sim.model.layout
+    X, lay = sim.X, sim.model.layout
     if not np.all(np.isfinite(X)):
         i = int(np.argwhere(~np.isfinite(X))[0, 0])
         raise RunAborted(f"non-finite position at marker {i} at step {step}, t = {sim.t:.6e} s")

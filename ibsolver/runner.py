@@ -12,7 +12,7 @@ import shutil
 import sys
 import time
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 import ibsolver
 from ibsolver.casefile import CaseError, Field, check_table, read_case
