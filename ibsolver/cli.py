@@ -106,12 +106,17 @@ def cmd_run(args: argparse.Namespace) -> int:
     case_dir = Path(args.case_dir)
     try:
         mod, cfg, text = load_case(case_dir)
-        if args.t_end is not None:
+        if args.t_end is not None or args.steps is not None:
             if "run" not in cfg or "t_end" not in cfg["run"]:
-                raise CaseError(f"--t-end: case type {cfg['case']['type']!r} has no duration")
-            if not (0 < args.t_end < float("inf")):
-                raise CaseError(f"--t-end {args.t_end}: must be positive and finite")
-            cfg["run"]["t_end"] = args.t_end
+                raise CaseError(f"--t-end/--steps: case type {cfg['case']['type']!r} has no duration")
+            if args.steps is not None:
+                if args.steps < 1:
+                    raise CaseError(f"--steps {args.steps}: must be at least 1")
+                cfg["run"]["t_end"] = args.steps * cfg["params"].integrator.dt
+            else:
+                if not (0 < args.t_end < float("inf")):
+                    raise CaseError(f"--t-end {args.t_end}: must be positive and finite")
+                cfg["run"]["t_end"] = args.t_end
         preflight(mod, cfg)
     except CaseError as exc:
         print(f"ibsolver run: invalid case: {exc}", file=sys.stderr)
@@ -173,7 +178,9 @@ def build_parser() -> argparse.ArgumentParser:
                                "e.g. -mac_ksp_type gmres -mac_ksp_monitor (prefix mac_).")
     pr.add_argument("case_dir", help="directory holding case.toml")
     pr.add_argument("--out", help="output directory (default CASE_DIR/output)")
-    pr.add_argument("--t-end", type=float, help="simulated time [s] (overrides [run] t_end)")
+    dur = pr.add_mutually_exclusive_group()
+    dur.add_argument("--t-end", type=float, help="simulated time [s] (overrides [run] t_end)")
+    dur.add_argument("--steps", type=int, help="number of time steps (t_end = steps × dt)")
     pr.add_argument("--overwrite", action="store_true", help="replace an existing run in the output directory")
     pr.add_argument("--resume", action="store_true", help="continue the run in the output directory from its last checkpoint")
     pr.set_defaults(func=cmd_run)

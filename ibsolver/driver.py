@@ -241,7 +241,9 @@ def drive(params: SimulationParams, out: Path, t_end: float, output: OutputParam
 
     def write_frame(t: float, step: int, X: np.ndarray, D: np.ndarray, G, T, rep) -> None:
         nonlocal speed, rates, last_frame
-        extra = {"motor_torque": np.asarray(rep.tau, dtype=float), **_rod_observables(sim, X, D)}
+        angle = _base_angles(rep.R[None], D[None, :, 0], sim.model.E_ref)[0]
+        extra = {"motor_torque": np.asarray(rep.tau, dtype=float), "motor_angle": angle,
+                 **_rod_observables(sim, X, D)}
         if tracers is not None:
             extra["tracers"] = tracers
         f, q = _net(X, G, T)

@@ -87,3 +87,11 @@ def test_petsc_options_pass_through_and_bad_arguments(tmp_path, capsys):
         main(["info", "-mac_ksp_type", "gmres"])
     assert e.value.code == 2
     assert "unrecognized arguments" in capsys.readouterr().err
+
+
+def test_steps_sets_the_duration(tmp_path):
+    from test_driver import tiny_case
+    case = tiny_case(tmp_path, t_end=1.0e-3)
+    assert main(["run", str(case), "--steps", "3"]) == 0
+    assert json.loads((case / "output" / "summary.json").read_text())["t"] == pytest.approx(3.0e-6)
+    assert main(["run", str(case), "--steps", "0", "--overwrite"]) == 2

@@ -71,6 +71,9 @@ def test_tiny_run_writes_trajectory_checkpoint_and_summary(tmp_path):
         E = r.series("energy")
         assert E.shape == (11, 2, 4) and np.all(E >= 0) and E[-1].sum() > 0
         assert r.series("torsion").shape == (11, 2, r.layout["n_points"] - 1)
+        ang = np.unwrap(r.series("motor_angle"), axis=0)         # base triad vs body [rad]
+        rate = -(ang[-1] - ang[0]) / (2 * np.pi * (r.times[-1] - r.times[0]))
+        assert np.all(rate < 0)                                   # CCW motors (τ < 0) turn CCW
         assert r.case_text is not None and "tiny" in r.case_text
     assert (out / "run.xdmf").is_file() and (out / "checkpoint.h5").is_file()
     assert len(list((out / "vtk").glob("*.vtu"))) >= 11
