@@ -81,6 +81,9 @@ def main(argv: list[str] | None = None) -> int:
     b.add_argument("--no-snapshot", action="store_true", help="skip the pyvista snapshot")
     b.add_argument("--movie", type=int, default=0, metavar="N",
                    help="also write movie.gif of N frames (pyvista, off-screen)")
+    d = sub.add_parser("sweep", help="speed/rates vs torque fits and the (τ1, τ2) mode map of a sweep")
+    d.add_argument("sweep_dir", help="the sweep's output directory (holding case_NNNN/)")
+    d.add_argument("--out", default=None, help="where to write sweep_report.json and mode_map.png")
     c = sub.add_parser("modes", help="classify many runs (e.g. a sweep): one line per run")
     c.add_argument("runs", nargs="+", help="run directories (those without run.h5 are skipped)")
     c.add_argument("--csv", default=None, help="also write the table as CSV")
@@ -110,6 +113,12 @@ def main(argv: list[str] | None = None) -> int:
                 _print_text(s)
         elif args.cmd == "modes":
             return _modes(args.runs, args.csv)
+        elif args.cmd == "sweep":
+            from postprocess.sweeps import report
+            res = report(args.sweep_dir, args.out)
+            print(json.dumps({k: v for k, v in res.items() if k != "runs"}, indent=2))
+            for r in res["runs"]:
+                print(f"{r['dir']}\t{r.get('tau')}\t{r['mode']}\t{r.get('speed_um_per_s')}")
         else:
             from postprocess.figures import write_figures
             written, notes = write_figures(args.run, args.out, snapshot=not args.no_snapshot,

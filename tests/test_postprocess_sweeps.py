@@ -1,0 +1,33 @@
+"""Sweep analysis: linear fits recover a known slope; the mode map is drawn mirrored."""
+import numpy as np
+import pytest
+
+from postprocess.sweeps import draw_mode_map, linear_fits
+
+
+def rows_linear(slope=-8000.0, noise=0.0):
+    rng = np.random.default_rng(0)
+    rows = []
+    for tau in (-0.004, -0.003, -0.002, -0.001, 0.001, 0.002, 0.003, 0.004):
+        v = slope * abs(tau) * (1 if tau < 0 else -0.5) + noise * rng.normal()
+        rows.append({"tau": [tau, tau], "speed_um_per_s": v, "motor_rate_hz": [7e4 * tau, 7e4 * tau],
+                     "body_rate_hz": -2e4 * tau, "mode": "push" if tau < 0 else "pull"})
+    rows.append({"tau": [-0.002, 0.002], "speed_um_per_s": 0.0, "motor_rate_hz": [1, 1],
+                 "body_rate_hz": 0.0, "mode": "repelling"})   # not an equal-torque run: ignored
+    return rows
+
+
+def test_fits_recover_slopes_and_r2():
+    f = linear_fits(rows_linear())
+    assert f["push"]["speed_um_per_s"]["slope"] == pytest.approx(-8000.0, rel=1e-12)
+    assert f["pull"]["speed_um_per_s"]["slope"] == pytest.approx(4000.0, rel=1e-12)
+    assert f["push"]["motor_rate_hz"]["slope"] == pytest.approx(7e4, rel=1e-12)
+    assert f["push"]["speed_um_per_s"]["r2"] == pytest.approx(1.0, abs=1e-12)
+    assert f["push"]["speed_um_per_s"]["n"] == 4
+    noisy = linear_fits(rows_linear(noise=3.0))
+    assert 0.5 < noisy["push"]["speed_um_per_s"]["r2"] < 1.0
+
+
+def test_mode_map_png(tmp_path):
+    p = draw_mode_map(rows_linear(), tmp_path / "map.png")
+    assert p.is_file() and p.stat().st_size > 10_000
