@@ -11,43 +11,14 @@ import pytest
 from ibsolver.cli import main as ibsolver_main
 from postprocess import synthetic as sy
 from postprocess.__main__ import main
+from test_driver import TINY as TINY_DRIVER
 
 ROOT = Path(__file__).resolve().parent.parent
 
-TINY = """
-[case]
-type = "swimmer"
-name = "tiny"
-
-[swimmer]
-n_flagella = 2
-motors = [0.0025, 0.002]
-
-[swimmer.body]
-length = 1.6
-radius = 0.4
-spacing = 0.25
-eps = 0.2
-
-[swimmer.flagellum]
-hook_length = 0.2
-filament_length = 1.4
-ds = 0.1
-eps = 0.2
-
-[integrator]
-method = "euler"
-dt = 1.0e-6
-
-[run]
-t_end = 2.4e-5
-
-[output]
-trajectory_every = 2.0e-6
-checkpoint_every = 100
-[output.tracers]
-counts = [2, 2]
-"""
+# the tiny swimmer of the driver tests, with CW motors and tracers
+TINY = (TINY_DRIVER.format(t_end=2.4e-5, ckpt=100, extra="[output.tracers]\ncounts = [2, 2]")
+        .replace("motors = [-0.0025, -0.002]", "motors = [0.0025, 0.002]"))
+assert "motors = [0.0025, 0.002]" in TINY
 
 
 @pytest.fixture(scope="module")
