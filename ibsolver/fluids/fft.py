@@ -27,6 +27,12 @@ truncation error of the self-mobility is 1.4e−5 at ε/h = 4, 3e−8 at 6, 7e�
 from ε/h ≈ 12 on (GRID.md §1). ``n`` is then only the size of the mode set; no real-space grid
 is formed.
 
+``ewald_xi`` (blob only): split the blob's Stokes symbol with the screening φ_ξ (ewald.py):
+the modes carry ψ̂_ε φ_ξ (so they need to resolve ξ, not ε) and the short-ranged rest is summed
+over marker pairs closer than r_c in real space. ``"auto"`` picks the smallest ξ the modes
+resolve to ``ewald_tol``; the result is the same periodic sum to that tolerance, at a mode count
+set by ξ instead of ε (a box of many swimmer lengths at the filament's ε).
+
 IB kernels (``peskin4``, ``bkp6``, ``gaussian``): forces and torques are spread to the nodes
 x_i = i h, the torque density becomes ½∇×(m δ_h) spectrally, and u, w = ½∇×u are interpolated
 back with the same kernel (adjoint pair, so the mobility is symmetric).
@@ -42,6 +48,7 @@ import numpy as np
 import scipy.fft as sfft
 from numba import njit
 
+from ibsolver.fluids import ewald as _ew
 from ibsolver.fluids import kernels as _k
 from ibsolver.fluids import spreading as _s
 from ibsolver.fluids.base import Array, FluidSolver, as_points, register
@@ -106,6 +113,8 @@ class FFTOptions:
     nufft : "auto" | "finufft" | "direct", Fourier-side summation for the blob.
     nufft_tol : float, FINUFFT relative accuracy.
     nufft_opts : dict, further FINUFFT options (``upsampfac``, ``nthreads``, …).
+    ewald_xi : None (no split), "auto" or a float ξ [µm], the Ewald split (blob only).
+    ewald_tol : float, tolerance of the split (near cutoff, and mode resolution of the far part).
     """
 
     box: tuple[float, float, float]
@@ -116,6 +125,8 @@ class FFTOptions:
     nufft: str = "auto"
     nufft_tol: float = 1e-13
     nufft_opts: Mapping[str, Any] | None = None
+    ewald_xi: float | str | None = None
+    ewald_tol: float = 1e-10
 
     def __post_init__(self) -> None:
         if self.kernel not in KERNELS:
@@ -132,6 +143,17 @@ class FFTOptions:
             raise ValueError(f"nufft_opts: expected a mapping, got {self.nufft_opts!r}")
         if self.sigma is not None and not self.sigma > 0:
             raise ValueError(f"sigma: must be positive, got {self.sigma!r}")
+        if self.ewald_xi is not None:
+            if self.kernel != "blob":
+                raise ValueError("ewald_xi: the Ewald split is for kernel 'blob' only, got "
+                                 f"kernel {self.kernel!r}")
+            if self.ewald_xi != "auto" and not (isinstance(self.ewald_xi, (int, float))
+                                                and np.isfinite(self.ewald_xi)
+                                                and self.ewald_xi > 0):
+                raise ValueError(f"ewald_xi: expected 'auto' or a positive width [µm], got "
+                                 f"{self.ewald_xi!r}")
+        if not (0.0 < self.ewald_tol < 1e-2):
+            raise ValueError(f"ewald_tol: expected a value in (0, 1e-2), got {self.ewald_tol!r}")
 
     @property
     def h(self) -> tuple[float, float, float]:
@@ -164,13 +186,20 @@ class FFTStokes(FluidSolver):
     nufft_opts : dict, optional
         Further FINUFFT options, e.g. ``{"upsampfac": 1.25, "nthreads": 1}`` (about 3× faster
         at 64³ on the development machine; upsampfac 1.25 limits the accuracy to ~1e−9).
+    ewald_xi : None, "auto" or float
+        Ewald split of the blob sum (module docstring): None (default) resolves ψ̂_ε on the
+        modes; "auto" the smallest ξ [µm] the modes resolve to ``ewald_tol``; a float that ξ
+        (a ValueError if the modes do not resolve it).
+    ewald_tol : float
+        Relative tolerance of the split, default 1e−10.
     """
 
     domain = "periodic"
 
     def __init__(self, mu: float, box: Any, n: Any, eps: Any = None, kernel: str = "blob",
                  sigma: float | None = None, nufft: str = "auto",
-                 nufft_tol: float = 1e-13, nufft_opts: Mapping[str, Any] | None = None) -> None:
+                 nufft_tol: float = 1e-13, nufft_opts: Mapping[str, Any] | None = None,
+                 ewald_xi: float | str | None = None, ewald_tol: float = 1e-10) -> None:
         super().__init__(mu)
         self.opts = FFTOptions(box=as_triple("box", box, float), n=as_triple("n", n, int),
                                kernel=str(kernel),
@@ -178,8 +207,10 @@ class FFTStokes(FluidSolver):
                                if str(kernel) == "blob" else recorded_eps(eps),
                                sigma=None if sigma is None else float(sigma), nufft=str(nufft),
                                nufft_tol=float(nufft_tol),
-                               nufft_opts=None if nufft_opts is None else dict(nufft_opts))
+                               nufft_opts=None if nufft_opts is None else dict(nufft_opts),
+                               ewald_xi=ewald_xi, ewald_tol=float(ewald_tol))
         o = self.opts
+        self._near = self._ewald_split() if o.ewald_xi is not None else None
         self._method = ("finufft" if _s.have_finufft() else "direct") if o.nufft == "auto" \
             else o.nufft
         self._vol = float(np.prod(o.box))
@@ -200,6 +231,8 @@ class FFTStokes(FluidSolver):
             inv = np.where(k2 > 0, 1.0 / (self.mu * k2), 0.0)
         if o.kernel == "blob":
             inv = inv * _k.blob_hat(np.sqrt(k2), o.eps) * mask / self._vol
+            if self._near is not None:
+                inv = inv * _ew.screen_hat(np.sqrt(k2), self._near.xi)
         self._inv = inv * mask
         # odd-derivative symbols (curl) with the Nyquist planes zeroed
         kn = []
@@ -218,10 +251,33 @@ class FFTStokes(FluidSolver):
         #: wall times [s] of the phases of the last call: spread, solve, interpolate
         self.timings: dict[str, float] = {}
 
+    def _ewald_split(self) -> "_ew.NearTable | None":
+        """ξ (resolved from "auto"), its near table and r_c; None when no split is needed."""
+        o = self.opts
+        xi_modes = _ew.auto_xi(o.box, o.n, o.eps, o.ewald_tol)
+        xi = xi_modes if o.ewald_xi == "auto" else float(o.ewald_xi)
+        if xi == 0.0:
+            return None   # the modes resolve ψ̂_ε itself
+        if xi < xi_modes * (1.0 - 1e-9):
+            raise ValueError(f"ewald_xi: {xi:.4g} µm is not resolved by n = {o.n} over the box "
+                             f"{o.box} to ewald_tol {o.ewald_tol:g}; use ewald_xi ≥ "
+                             f"{xi_modes:.4g} µm, 'auto', or more modes")
+        tab = _ew.near_table(o.eps, xi, self.mu, o.ewald_tol)
+        if tab.rc >= 0.5 * min(o.box):
+            raise ValueError(f"ewald_xi: the near cutoff r_c = {tab.rc:.4g} µm for ξ = {xi:.4g} "
+                             f"µm must be below half the smallest box edge, {0.5 * min(o.box):.4g} µm; "
+                             "use more modes n (a smaller ξ) or no split")
+        return tab
+
     def _options(self) -> Mapping[str, Any]:
         o = self.opts
-        return {"box": o.box, "n": o.n, "kernel": o.kernel, "eps": o.eps, "sigma": o.sigma,
-                "nufft": self._method, "nufft_tol": o.nufft_tol, "nufft_opts": o.nufft_opts}
+        d = {"box": o.box, "n": o.n, "kernel": o.kernel, "eps": o.eps, "sigma": o.sigma,
+             "nufft": self._method, "nufft_tol": o.nufft_tol, "nufft_opts": o.nufft_opts}
+        if o.ewald_xi is not None:
+            d.update(ewald_xi=None if self._near is None else self._near.xi,
+                     ewald_rc=None if self._near is None else self._near.rc,
+                     ewald_tol=o.ewald_tol)
+        return d
 
     # the Fourier-space Stokes solve shared by both spreading routes
     def _solve_hat(self, Fg: Array, Fm: Array | None) -> Array:
@@ -252,6 +308,13 @@ class FFTStokes(FluidSolver):
             t2 = time.perf_counter()
             out = _s.fourier_eval_real(uw, T, o.box, method=self._method,
                                        tol=o.nufft_tol, nufft_opts=o.nufft_opts)
+            if self._near is not None:
+                t3 = time.perf_counter()
+                U, W = np.ascontiguousarray(out[:, :3]), np.ascontiguousarray(out[:, 3:])
+                _ew.near_field(self._near, o.box, T, X, G, M, U, W)
+                self.timings = {"spread": t1 - t0, "solve": t2 - t1, "interpolate": t3 - t2,
+                                "near": time.perf_counter() - t3}
+                return U, W
         else:
             f = _s.spread(X, C, h=o.h, n=o.n, kernel=o.kernel, sigma=self._sigma_grid)
             t1 = time.perf_counter()

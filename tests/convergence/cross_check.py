@@ -97,8 +97,9 @@ def grid_uw(X, G, M, eps, L, n, fast=True):
     return U, W, time.perf_counter() - t0
 
 
-def swimmer_state(steps: int = 20):
-    """(X, G, M, eps) of the default push swimmer after ``steps`` steps (stokeslet solver)."""
+def swimmer_state(steps: int = 20, with_flagella: bool = False):
+    """(X, G, M, eps) of the default push swimmer after ``steps`` steps (stokeslet solver);
+    with_flagella adds a mask of the flagellum markers."""
     from ibsolver.params import SimulationParams
     from ibsolver.simulation import Simulation
     p = SimulationParams.from_dict({"swimmer": {"n_flagella": 2, "motors": -0.0025},
@@ -110,6 +111,10 @@ def swimmer_state(steps: int = 20):
     eps = np.unique(sim.model.eps)
     if eps.size != 1:
         raise ValueError(f"the grid solvers take one blob width; the swimmer has {eps}")
+    if with_flagella:
+        flag = np.zeros(len(sim.X), dtype=bool)
+        flag[sim.model.layout.flagella] = True
+        return sim.X, G, M, float(eps[0]), flag
     return sim.X, G, M, float(eps[0])
 
 
@@ -135,6 +140,125 @@ def swimmer_study(scales, eps_over_h):
             "net_torque": float(np.abs(np.cross(X, G).sum(0) + M.sum(0)).max()), "rows": rows}
 
 
+def _modes_for(L: float, xi: float, eps: float, tol: float) -> int:
+    """Smallest even mode count per side whose first dropped mode has ψ̂φ_ξ ≤ tol."""
+    from ibsolver.fluids import ewald as ew
+    n = 8
+    while ew.auto_xi((L,) * 3, (n,) * 3, eps, tol) > xi:
+        n += 2
+    return n
+
+
+def swimmer_ewald_study(boxes, xi, xis, tols, tol):
+    """The default swimmer in cubic boxes of many swimmer lengths: fft with the Ewald split at
+    fixed ξ (so the near part is the same in every box and n ∝ L), against free space."""
+    from ibsolver.fluids import ewald as ew
+    X, G, M, eps, flag = swimmer_state(with_flagella=True)
+    mu = 1e-6
+    Uf, Wf = free_velocities(X, G, M, eps, mu)
+    c = 0.5 * (X.max(0) + X.min(0))
+    D = float(np.ptp(X, axis=0).max())
+
+    def run(L, x, t, Xs=X, Gs=G, Ms=M):
+        n = _modes_for(L, x, eps, t)
+        sol = make_solver("fft", mu=mu, eps=eps, box=L, n=n, ewald_xi=x, ewald_tol=t)
+        t0 = time.perf_counter()
+        U, W = sol.velocities(Xs - c + L / 2, Gs, Ms)
+        dt = time.perf_counter() - t0
+        info = sol.info().options
+        kc = ew.mode_cutoff((L,) * 3, (n,) * 3)
+        return U, W, {"L": L, "n": n, "h": L / n, "xi": info["ewald_xi"],
+                      "rc": info["ewald_rc"], "tol": t,
+                      "s_at_cutoff": float(ew.far_symbol(np.array([kc]), eps, x)[0]),
+                      "time_s": dt, "timings": dict(sol.timings)}
+
+    res = {"markers": len(X), "flagella_markers": int(flag.sum()), "eps": eps,
+           "extent": np.ptp(X, axis=0).tolist(), "D": D, "mu": mu, "tol": tol,
+           "net_force": float(np.abs(G.sum(0)).max()),
+           "net_torque": float(np.abs(np.cross(X, G).sum(0) + M.sum(0)).max()),
+           "scale_u": float(np.abs(Uf).max()), "scale_w": float(np.abs(Wf).max())}
+    # 1. box size at fixed ξ (the near part is the same in every box), modes resolving it
+    rows = []
+    for L in boxes:
+        U, W, row = run(L, xi, tol)
+        row.update(err_u=rel(U, Uf), err_w=rel(W, Wf))
+        rows.append(row)
+        print(json.dumps(rows[-1]), flush=True)
+    res["box_study"] = rows
+    Ls = np.log([r["L"] for r in rows])
+    for q in ("u", "w"):
+        e = np.log([r["err_" + q] for r in rows])
+        res[f"box_slope_{q}"] = float(np.polyfit(Ls, e, 1)[0])
+        res[f"box_slope_{q}_last3"] = float(np.polyfit(Ls[-3:], e[-3:], 1)[0])
+    Lm = boxes[len(boxes) // 2]
+    # 2. the split itself: one box, several ξ (each with the modes it needs)
+    rows = []
+    for x in xis:
+        U, W, row = run(Lm, x, tol)
+        if not rows:
+            ref = (U, W)
+        row.update(diff_u=rel(U, ref[0]), diff_w=rel(W, ref[1]), err_u=rel(U, Uf),
+                   err_w=rel(W, Wf))
+        rows.append(row)
+        print(json.dumps(rows[-1]), flush=True)
+    res["xi_study"] = {"L": Lm, "rows": rows}
+    # 3. grid spacing: looser tolerances at fixed ξ give coarser modes (and shorter r_c);
+    # the error against the converged run should follow s(k_c) = ψ̂φ_ξ at the first dropped mode
+    Ur, Wr, _ = run(Lm, xi, min(tols))
+    rows = []
+    for t in sorted(tols, reverse=True)[:-1]:
+        U, W, row = run(Lm, xi, t)
+        row.update(diff_u=rel(U, Ur), diff_w=rel(W, Wr))
+        rows.append(row)
+        print(json.dumps(rows[-1]), flush=True)
+    res["mode_study"] = {"L": Lm, "xi": xi, "reference_tol": min(tols), "rows": rows}
+    # 4. the flagella alone carry a net force: raw O(1/L), Hasimoto-corrected O(1/L³)
+    Xf, Gf, Mf = X[flag], G[flag], M[flag]
+    Uff, Wff = free_velocities(Xf, Gf, Mf, eps, mu)
+    rows = []
+    for L in boxes:
+        U, W, row = run(L, xi, tol, Xf, Gf, Mf)
+        corr = Uff - HASIMOTO / (6 * np.pi * mu * L) * Gf.sum(0)[None, :]
+        row.update(err_u_raw=rel(U, Uff), err_u_hasimoto=rel(U, corr), err_w=rel(W, Wff))
+        rows.append(row)
+        print(json.dumps(rows[-1]), flush=True)
+    res["net_force_study"] = {"net_force": Gf.sum(0).tolist(), "rows": rows}
+    for k in ("err_u_raw", "err_u_hasimoto"):
+        res["net_force_study"]["slope_" + k] = float(np.polyfit(
+            Ls, np.log([r[k] for r in rows]), 1)[0])
+    return res
+
+
+def plot_swimmer_ewald(res, path):
+    """Box study (with L⁻³ guide) and mode study (against the predicted s(k_c))."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    fig, ax = plt.subplots(1, 2, figsize=(10, 4))
+    b = res["box_study"]
+    Ls = np.array([r["L"] for r in b])
+    ax[0].loglog(Ls, [r["err_u"] for r in b], "o-", label="swimmer: U")
+    ax[0].loglog(Ls, [r["err_w"] for r in b], "s-", label="swimmer: W")
+    nf = res["net_force_study"]["rows"]
+    ax[0].loglog(Ls, [r["err_u_raw"] for r in nf], "^--", label="flagella alone: U raw")
+    ax[0].loglog(Ls, [r["err_u_hasimoto"] for r in nf], "v--",
+                 label="flagella alone: U Hasimoto-corrected")
+    ax[0].loglog(Ls, b[-1]["err_u"] * (Ls / Ls[-1]) ** -3.0, "k:", label="∝ L⁻³")
+    ax[0].set_xlabel(f"cubic box edge L [µm] (swimmer extent D = {res['D']:.1f} µm)")
+    ax[0].set_ylabel("max |grid − free| / max |free|")
+    ax[0].legend(fontsize=7)
+    m = res["mode_study"]["rows"]
+    h = [r["h"] for r in m]
+    ax[1].semilogy(h, [r["diff_u"] for r in m], "o-", label="U vs converged")
+    ax[1].semilogy(h, [r["diff_w"] for r in m], "s-", label="W vs converged")
+    ax[1].semilogy(h, [r["s_at_cutoff"] for r in m], "k:", label="ψ̂φ_ξ at the first dropped mode")
+    ax[1].set_xlabel(f"grid spacing h = L/n [µm] (L = {res['mode_study']['L']:g}, "
+                     f"ξ = {res['mode_study']['xi']:g} µm)")
+    ax[1].legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out")
@@ -143,7 +267,27 @@ def main():
     ap.add_argument("--boxes", type=float, nargs="+", default=[2.0, 2.5, 3.0, 4.0])
     ap.add_argument("--swimmer", action="store_true")
     ap.add_argument("--scales", type=float, nargs="+", default=[1.0, 1.2, 1.4])
+    ap.add_argument("--swimmer-ewald", action="store_true",
+                    help="the default swimmer in cubic boxes --ewald-boxes with the Ewald split")
+    ap.add_argument("--ewald-boxes", type=float, nargs="+", default=[10, 14, 20, 28, 40])
+    ap.add_argument("--xi", type=float, default=0.6)
+    ap.add_argument("--xis", type=float, nargs="+", default=[0.6, 0.45, 0.8])
+    ap.add_argument("--tols", type=float, nargs="+", default=[1e-3, 1e-4, 1e-6, 1e-8, 1e-10])
+    ap.add_argument("--tol", type=float, default=1e-10)
+    ap.add_argument("--from-json", help="with --swimmer-ewald: only plot a recorded result")
     args = ap.parse_args()
+    if args.swimmer_ewald:
+        if args.from_json:
+            res = json.load(open(args.from_json))
+        else:
+            res = swimmer_ewald_study(args.ewald_boxes, args.xi, args.xis, args.tols, args.tol)
+            txt = json.dumps(res, indent=2)
+            if args.out:
+                open(args.out, "w").write(txt)
+            print(txt)
+        if args.plot:
+            plot_swimmer_ewald(res, args.plot)
+        return
     if args.swimmer:
         res = swimmer_study(args.scales, args.eps_over_h)
         txt = json.dumps(res, indent=2)

@@ -1,0 +1,288 @@
+"""Ewald split of the periodic regularized Stokeslet + rotlet sum (the ``fft`` blob route).
+
+Why: the periodic blob sum resolved on the Fourier side needs modes up to εk ≈ 25 (GRID.md §1),
+so a box of many swimmer lengths at the filament's ε (0.1 µm) would need ~1000 modes per side.
+Splitting the blob's Stokes symbol with the Hasimoto–Beenakker screening
+
+    φ_ξ(k) = (1 + (kξ)²/4) e^{−(kξ)²/4}        (1 − φ_ξ = O(k⁴): the rest is short-ranged)
+
+    ψ̂_ε(k)/(μk²) = ψ̂_ε φ_ξ/(μk²)  [far part: smooth, on the modes]
+                  + ψ̂_ε (1 − φ_ξ)/(μk²)  [near part: decays like e^{−r²/ξ²}, summed over pairs]
+
+makes the modes resolve ξ instead of ε. The near part is evaluated as (closed-form blob kernel of
+stokeslet.py, exact) − (free-space far kernel, smooth on the scale ξ, tabulated once from 1-D
+Hankel transforms of s(k) = ψ̂_ε φ_ξ), for pairs closer than r_c (minimum image, r_c < L/2).
+The near part decays like e^{−r²/ξ²} and then algebraically (~r⁻⁹, from the blob's own algebraic
+tail): r_c ≈ 4.5ξ for a tolerance 1e−8, 7.8ξ for 1e−10 (ε = 0.1, ξ = 0.5). The sum is
+independent of ξ to the tolerance: that is the test of the split.
+
+Radial form of a kernel with symbol s(k)/(μk²) and its curls (point force g, torque m at the
+origin, r the displacement to the target; compare stokeslet.py's H1, H2, Q, D1, D2):
+
+    u = a g + b (g·r) r + c (m × r),     w = c (g × r) + d m + e (m·r) r,
+
+    a = 1/(2π²μ) ∫ s [j0(kr) − j1(kr)/(kr)] dk        b = 1/(2π²μ) ∫ s k² j2(kr)/(kr)² dk
+    c = 1/(4π²μ) ∫ s k² j1(kr)/(kr) dk
+    d = 1/(8π²μ) ∫ s k² [j0(kr) − j1(kr)/(kr)] dk     e = 1/(8π²μ) ∫ s k⁴ j2(kr)/(kr)² dk
+
+(with s = ψ̂_ε these reproduce the closed-form blob kernels: a test). All five are smooth even
+functions of r; the far part's are tabulated on a uniform grid (spacing ξ/400) and read with
+4-point Lagrange interpolation.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Callable, Sequence
+
+import numpy as np
+from numba import njit, prange
+from scipy.spatial import cKDTree
+
+from ibsolver.fluids.kernels import blob_hat
+
+__all__ = ["screen_hat", "far_symbol", "radial_coefficients", "closed_form_coefficients",
+           "NearTable", "near_table", "auto_xi", "near_field"]
+
+_NCOEF = 5
+
+
+def screen_hat(k: np.ndarray, xi: float) -> np.ndarray:
+    """Hasimoto–Beenakker screening φ_ξ(k) = (1 + (kξ)²/4) e^{−(kξ)²/4} (dimensionless)."""
+    q = 0.25 * (np.asarray(k, dtype=np.float64) * xi) ** 2
+    return (1.0 + q) * np.exp(-q)
+
+
+def far_symbol(k: np.ndarray, eps: float, xi: float) -> np.ndarray:
+    """s(k) = ψ̂_ε(k) φ_ξ(k), the factor the modes carry in the split."""
+    return blob_hat(k, eps) * screen_hat(k, xi)
+
+
+def _jn_over_xn(n: int, x: np.ndarray) -> np.ndarray:
+    """j_n(x)/x^n for n = 0, 1, 2 (smooth, even); Taylor series below x = 0.5."""
+    x = np.asarray(x, dtype=np.float64)
+    out = np.empty_like(x)
+    small = x < 0.5
+    xs = x[small]
+    # j_n(x)/x^n = Σ_m (−x²/2)^m / (m! (2n+2m+1)!!)
+    acc = np.zeros_like(xs)
+    term = np.full_like(xs, 1.0 / float(np.prod(np.arange(1, 2 * n + 2, 2))))
+    for m in range(9):
+        acc += term
+        term = term * (-0.5 * xs * xs) / ((m + 1) * (2 * n + 2 * m + 3))
+    out[small] = acc
+    xl = x[~small]
+    s, c = np.sin(xl), np.cos(xl)
+    if n == 0:
+        out[~small] = s / xl
+    elif n == 1:
+        out[~small] = (s - xl * c) / xl**3
+    else:
+        out[~small] = (3.0 * s - 3.0 * xl * c - xl * xl * s) / xl**5
+    return out
+
+
+def radial_coefficients(r: np.ndarray, symbol: Callable[[np.ndarray], np.ndarray], kmax: float,
+                        mu: float, *, panels: int = 200, order: int = 24) -> np.ndarray:
+    """(5, len(r)) coefficients (a, b, c, d, e) of the free-space kernel with symbol
+    s(k)/(μk²), by composite Gauss–Legendre quadrature of the 1-D transforms on [0, kmax]
+    (s must be negligible beyond kmax)."""
+    r = np.abs(np.asarray(r, dtype=np.float64))
+    t, w = np.polynomial.legendre.leggauss(order)
+    edges = np.linspace(0.0, kmax, panels + 1)
+    half = 0.5 * np.diff(edges)
+    k = (edges[:-1, None] + half[:, None] * (t[None, :] + 1.0)).ravel()
+    wk = (half[:, None] * w[None, :]).ravel() * symbol(k)
+    out = np.zeros((_NCOEF, r.size))
+    for lo in range(0, r.size, 256):   # chunks keep the (r, k) arrays small
+        rr = r[lo:lo + 256, None]
+        x = rr * k[None, :]
+        j0 = _jn_over_xn(0, x)
+        j1x = _jn_over_xn(1, x)
+        j2x2 = _jn_over_xn(2, x)
+        out[0, lo:lo + 256] = (j0 - j1x) @ wk
+        out[1, lo:lo + 256] = (j2x2 * k**2) @ wk
+        out[2, lo:lo + 256] = (j1x * k**2) @ wk
+        out[3, lo:lo + 256] = ((j0 - j1x) * k**2) @ wk
+        out[4, lo:lo + 256] = (j2x2 * k**4) @ wk
+    return out * (np.array([2.0, 2.0, 4.0, 8.0, 8.0]) * np.pi**2 * mu)[:, None] ** -1.0
+
+
+def closed_form_coefficients(r: np.ndarray, eps: float, mu: float) -> np.ndarray:
+    """(5, len(r)) coefficients (a, b, c, d, e) of the blob kernel in closed form (stokeslet.py:
+    a = H1, b = H2, c = ½Q, d = ¼D1, e = ¼D2, over μ)."""
+    r2 = np.asarray(r, dtype=np.float64) ** 2
+    e2 = eps * eps
+    R2 = r2 + e2
+    c8 = 1.0 / (8.0 * np.pi * mu)
+    return c8 * np.stack([(r2 + 2 * e2) * R2**-1.5, R2**-1.5, 0.5 * (2 * r2 + 5 * e2) * R2**-2.5,
+                          0.25 * (10 * e2 * e2 - 7 * e2 * r2 - 2 * r2 * r2) * R2**-3.5,
+                          0.25 * (21 * e2 + 6 * r2) * R2**-3.5])
+
+
+def _scales(eps: float, mu: float) -> np.ndarray:
+    """Per-coefficient scales turning (a, b r², c r, d, e r²) into relative sizes: the blob's
+    self-mobilities a(0) = 1/(4πμε), d(0) = 5/(64πμε³) and their geometric mean for c."""
+    a0 = 1.0 / (4 * np.pi * mu * eps)
+    d0 = 5.0 / (64 * np.pi * mu * eps**3)
+    return np.array([a0, np.sqrt(a0 * d0), d0])
+
+
+def _kmax(xi: float) -> float:
+    """Wavenumber beyond which φ_ξ < 1e−18 (so s is negligible in every quadrature)."""
+    return 13.5 / xi
+
+
+@dataclass(frozen=True)
+class NearTable:
+    """What the near sum needs: the split, the cutoff and the far part tabulated.
+
+    Attributes
+    ----------
+    eps, xi, mu : the split it belongs to. rc : cutoff [µm]. dr : table spacing [µm].
+    table : (5, nt) far-part coefficients (a, b, c, d, e) at r_j = (j − 1) dr; index 0 is
+        r = −dr (the even extension), so a 4-point stencil is available at r = 0.
+    """
+
+    eps: float
+    xi: float
+    mu: float
+    rc: float
+    dr: float
+    table: np.ndarray
+
+
+def _near_magnitude(r: np.ndarray, coef: np.ndarray, eps: float, mu: float) -> np.ndarray:
+    """Largest relative size of the near kernel at each r (see _scales)."""
+    s = _scales(eps, mu)
+    u = (np.abs(coef[0]) + np.abs(coef[1]) * r**2) / s[0]
+    c = np.abs(coef[2]) * r / s[1]
+    w = (np.abs(coef[3]) + np.abs(coef[4]) * r**2) / s[2]
+    return np.maximum(np.maximum(u, c), w)
+
+
+def near_table(eps: float, xi: float, mu: float, tol: float = 1e-10,
+               points_per_xi: int = 400) -> NearTable:
+    """Tabulate the near kernel for (ε, ξ, μ) and choose r_c: the smallest radius beyond which
+    every coefficient is below ``tol`` relative to the blob's self-mobilities."""
+    dr = xi / points_per_xi
+    # e^{−r²/ξ²} first, then the algebraic tail: probe well past both scales
+    rprobe = np.arange(0.0, 25.0 * max(xi, eps) + dr, 0.05 * min(xi, eps))
+    sym = lambda k: far_symbol(k, eps, xi)   # noqa: E731
+    near = closed_form_coefficients(rprobe, eps, mu) - \
+        radial_coefficients(rprobe, sym, _kmax(xi), mu)
+    big = np.nonzero(_near_magnitude(rprobe, near, eps, mu) >= tol)[0]
+    if big.size and big[-1] == rprobe.size - 1:
+        raise ValueError(f"ewald: the near part for eps = {eps:g}, xi = {xi:g} µm does not fall "
+                         f"below ewald_tol = {tol:g} within {rprobe[-1]:.3g} µm; use a larger "
+                         "tolerance or a larger xi")
+    rc = float(rprobe[big[-1] + 1]) if big.size else float(rprobe[1])
+    r = (np.arange(int(np.ceil(rc / dr)) + 4) - 1) * dr
+    table = radial_coefficients(r, sym, _kmax(xi), mu)
+    return NearTable(eps=float(eps), xi=float(xi), mu=float(mu), rc=rc, dr=dr,
+                     table=np.ascontiguousarray(table))
+
+
+def mode_cutoff(box: Sequence[float], n: Sequence[int]) -> float:
+    """Smallest |k| along an axis that the mode set drops (|m_d| < n_d/2 kept) [µm⁻¹]."""
+    return min(2.0 * np.pi * ((int(m) + 1) // 2) / float(L) for L, m in zip(box, n))
+
+
+def auto_xi(box: Sequence[float], n: Sequence[int], eps: float, tol: float = 1e-10) -> float:
+    """Smallest ξ whose far symbol s = ψ̂_ε φ_ξ is below ``tol`` at the first dropped mode
+    (so the modes resolve the far part); φ_ξ(k) is decreasing in kξ."""
+    kc = mode_cutoff(box, n)
+    target = tol / max(float(blob_hat(np.array([kc]), eps)[0]), 1e-300)
+    if target >= 1.0:
+        return 0.0   # ψ̂ alone is below tol: no split needed
+    lo, hi = 0.0, 60.0   # bisection on x = kc ξ
+    for _ in range(200):
+        mid = 0.5 * (lo + hi)
+        if screen_hat(np.array([mid]), 1.0)[0] > target:
+            lo = mid
+        else:
+            hi = mid
+    return hi / kc
+
+
+@njit(cache=True, inline="always")
+def _lagrange4(tab, q, x):
+    """4-point Lagrange interpolation of row q at fractional table index x (≥ 1)."""
+    j = int(x)
+    t = x - j
+    f0, f1, f2, f3 = tab[q, j - 1], tab[q, j], tab[q, j + 1], tab[q, j + 2]
+    return (-t * (t - 1.0) * (t - 2.0) / 6.0 * f0 + (t + 1.0) * (t - 1.0) * (t - 2.0) / 2.0 * f1
+            - (t + 1.0) * t * (t - 2.0) / 2.0 * f2 + (t + 1.0) * t * (t - 1.0) / 6.0 * f3)
+
+
+@njit(parallel=True, cache=True)
+def _near_sum(start, src, dx, dy, dz, G, M, tab, dr, e2, inv_mu, U, W):
+    """U, W at each target i += near kernel (closed-form blob − tabulated far part) of its
+    pairs start[i]:start[i+1] (sources src, displacements target − source)."""
+    K = start.shape[0] - 1
+    c8 = inv_mu / (8.0 * np.pi)
+    for i in prange(K):
+        ux = uy = uz = wx = wy = wz = 0.0
+        for p in range(start[i], start[i + 1]):
+            j = src[p]
+            rx, ry, rz = dx[p], dy[p], dz[p]
+            r2 = rx * rx + ry * ry + rz * rz
+            iR = 1.0 / np.sqrt(r2 + e2)
+            iR2 = iR * iR
+            iR3 = iR * iR2
+            iR5 = iR3 * iR2
+            iR7 = iR5 * iR2
+            x = np.sqrt(r2) / dr + 1.0
+            a = c8 * (r2 + 2.0 * e2) * iR3 - _lagrange4(tab, 0, x)
+            b = c8 * iR3 - _lagrange4(tab, 1, x)
+            c = c8 * 0.5 * (2.0 * r2 + 5.0 * e2) * iR5 - _lagrange4(tab, 2, x)
+            d = c8 * 0.25 * (10.0 * e2 * e2 - 7.0 * e2 * r2 - 2.0 * r2 * r2) * iR7 \
+                - _lagrange4(tab, 3, x)
+            e = c8 * 0.25 * (21.0 * e2 + 6.0 * r2) * iR7 - _lagrange4(tab, 4, x)
+            gx, gy, gz = G[j, 0], G[j, 1], G[j, 2]
+            mx, my, mz = M[j, 0], M[j, 1], M[j, 2]
+            gr = gx * rx + gy * ry + gz * rz
+            mr = mx * rx + my * ry + mz * rz
+            ux += a * gx + b * gr * rx + c * (my * rz - mz * ry)
+            uy += a * gy + b * gr * ry + c * (mz * rx - mx * rz)
+            uz += a * gz + b * gr * rz + c * (mx * ry - my * rx)
+            wx += c * (gy * rz - gz * ry) + d * mx + e * mr * rx
+            wy += c * (gz * rx - gx * rz) + d * my + e * mr * ry
+            wz += c * (gx * ry - gy * rx) + d * mz + e * mr * rz
+        U[i, 0] += ux
+        U[i, 1] += uy
+        U[i, 2] += uz
+        W[i, 0] += wx
+        W[i, 1] += wy
+        W[i, 2] += wz
+
+
+def _wrap(P: np.ndarray, box: np.ndarray) -> np.ndarray:
+    Q = np.mod(P, box)
+    return np.where(Q >= box, 0.0, Q)   # mod can round up to the edge itself
+
+
+def near_field(tab: NearTable, box: Sequence[float], targets: np.ndarray, X: np.ndarray,
+               G: np.ndarray, M: np.ndarray | None, U: np.ndarray, W: np.ndarray) -> int:
+    """Add the near part of the split to U, W (K, 3) in place: every (target, source) pair
+    within r_c (a marker with itself included), nearest periodic image. Returns the number of
+    pairs."""
+    L = np.asarray(box, dtype=np.float64)
+    if tab.rc >= 0.5 * L.min():
+        raise ValueError(f"ewald: the near-field cutoff r_c = {tab.rc:.4g} µm (5–6 ξ, ξ = "
+                         f"{tab.xi:.4g} µm) must be below half the smallest box edge, "
+                         f"{0.5 * L.min():.4g} µm; use more modes n (a smaller ξ) or a larger box")
+    Mz = np.zeros_like(G) if M is None else M
+    tt = cKDTree(_wrap(targets, L), boxsize=L)
+    ts = cKDTree(_wrap(X, L), boxsize=L)
+    pairs = tt.sparse_distance_matrix(ts, tab.rc, output_type="ndarray")
+    i = pairs["i"].astype(np.int64)
+    j = pairs["j"].astype(np.int64)
+    order = np.argsort(i, kind="stable")
+    i, j = i[order], j[order]
+    D = targets[i] - X[j]
+    D -= L * np.round(D / L)
+    start = np.searchsorted(i, np.arange(targets.shape[0] + 1)).astype(np.int64)
+    _near_sum(start, j, np.ascontiguousarray(D[:, 0]), np.ascontiguousarray(D[:, 1]),
+              np.ascontiguousarray(D[:, 2]), G, np.ascontiguousarray(Mz), tab.table, tab.dr,
+              tab.eps**2, 1.0 / tab.mu, U, W)
+    return int(i.size)

@@ -1,0 +1,127 @@
+"""The Ewald split of the periodic blob sum (ibsolver.fluids.ewald, ``fft`` with ``ewald_xi``).
+
+References that do not come from the split: the closed-form blob kernels (stokeslet.py), the
+unsplit Fourier-side blob sum resolved to ε/h = 7 (GRID.md §1: truncation ~1e−9), and the
+split's own invariance under ξ (near and far parts change by O(1), their sum must not).
+"""
+import numpy as np
+import pytest
+
+from ibsolver.fluids import ewald as ew
+from ibsolver.fluids import make_solver
+from ibsolver.fluids.kernels import blob_hat
+
+MU = 1e-6
+FAST = {"nufft_opts": {"upsampfac": 1.25}, "nufft_tol": 1e-11}
+
+
+@pytest.fixture(scope="module")
+def unsplit_ref():
+    """The unsplit blob sum at ε/h = 7 in the 8 µm box, ε = 0.25 (shared: it is the slow part)."""
+    return make_solver("fft", mu=MU, eps=0.25, box=8.0, n=224, **FAST)
+
+
+def rel(a, b):
+    return float(np.abs(a - b).max() / np.abs(b).max())
+
+
+def cloud(n, L, width, seed=0):
+    rng = np.random.default_rng(seed)
+    X = L / 2 + rng.uniform(-width / 2, width / 2, (n, 3))
+    G = rng.standard_normal((n, 3))
+    return X, G - G.mean(0), 0.2 * rng.standard_normal((n, 3))
+
+
+@pytest.mark.parametrize("eps", [0.1, 0.25])
+def test_hankel_transforms_reproduce_the_closed_form_blob(eps):
+    """With s = ψ̂ alone the tabulated transforms are the stokeslet.py kernels H1, H2, ½Q, ¼D1,
+    ¼D2 (an independent check of the formulas for a…e and of the quadrature)."""
+    r = np.linspace(0.0, 8 * eps, 60)
+    num = ew.radial_coefficients(r, lambda k: blob_hat(k, eps), 45 / eps, MU, panels=400)
+    ref = ew.closed_form_coefficients(r, eps, MU)
+    assert ew._near_magnitude(r, num - ref, eps, MU).max() < 1e-12
+
+
+def test_screening_and_cutoff():
+    k = np.linspace(0, 20, 11)
+    assert ew.screen_hat(np.array([0.0]), 0.7)[0] == 1.0
+    assert np.all(np.diff(ew.screen_hat(k, 0.7)) < 0)
+    tab = ew.near_table(0.1, 0.5, MU, 1e-8)
+    # e^{−r²/ξ²} first, then the blob's algebraic tail: r_c ≈ 4.9ξ at 1e−8 (module docstring)
+    assert 4.0 < tab.rc / 0.5 < 6.0
+    r = np.linspace(tab.rc, 3 * tab.rc, 50)
+    near = ew.closed_form_coefficients(r, 0.1, MU) - ew.radial_coefficients(
+        r, lambda q: ew.far_symbol(q, 0.1, 0.5), ew._kmax(0.5), MU)
+    assert ew._near_magnitude(r, near, 0.1, MU).max() < 1e-8
+
+
+def test_split_is_independent_of_xi():
+    """Two ξ a factor 1.6 apart (different modes, different near parts): the same sum."""
+    L, eps, tol = 8.0, 0.1, 1e-8
+    X, G, M = cloud(60, L, 2.0)
+    out = []
+    for xi, n in ((0.32, 74), (0.5, 48)):
+        s = make_solver("fft", mu=MU, eps=eps, box=L, n=n, ewald_xi=xi, ewald_tol=tol)
+        assert s.info().options["ewald_xi"] == xi
+        out.append(s.velocities(X, G, M))
+    assert rel(out[0][0], out[1][0]) < 2e-7
+    assert rel(out[0][1], out[1][1]) < 2e-7
+
+
+def test_split_matches_the_resolved_unsplit_sum(unsplit_ref):
+    """Against the unsplit blob at ε/h = 7 (truncation ~1e−8 in U, ~1e−7 in W: GRID.md §1),
+    markers and passive targets."""
+    L, eps = 8.0, 0.25
+    X, G, M = cloud(25, L, 2.5, seed=1)
+    T = L / 2 + np.random.default_rng(2).uniform(-2, 2, (15, 3))
+    ref = unsplit_ref
+    sp = make_solver("fft", mu=MU, eps=eps, box=L, n=56, ewald_xi="auto", ewald_tol=1e-8)
+    xi = sp.info().options["ewald_xi"]
+    assert 0.3 < xi < 0.5
+    for a, b in ((ref.velocities(X, G, M), sp.velocities(X, G, M)),
+                 (ref.velocities_at(T, X, G, M), sp.velocities_at(T, X, G, M))):
+        assert rel(b[0], a[0]) < 5e-8
+        assert rel(b[1], a[1]) < 5e-7
+    assert set(sp.timings) == {"spread", "solve", "interpolate", "near"}
+
+
+def test_split_mobility_is_symmetric():
+    L = 8.0
+    s = make_solver("fft", mu=MU, eps=0.1, box=L, n=64, ewald_xi="auto", ewald_tol=1e-8)
+    X, G1, M1 = cloud(40, L, 3.0, seed=3)
+    _, G2, M2 = cloud(40, L, 3.0, seed=4)
+    U1, W1 = s.velocities(X, G1, M1)
+    U2, W2 = s.velocities(X, G2, M2)
+    a = np.sum(G2 * U1) + np.sum(M2 * W1)
+    b = np.sum(G1 * U2) + np.sum(M1 * W2)
+    assert abs(a - b) < 1e-12 * (abs(a) + abs(b))
+
+
+def test_markers_across_the_periodic_boundary(unsplit_ref):
+    """A pair straddling the box edge sees its nearest images (the near sum wraps)."""
+    L, eps = 8.0, 0.25
+    X = np.array([[0.05, 4.0, 4.0], [7.9, 4.1, 3.95]])
+    G = np.array([[1.0, 0.2, -0.3], [-1.0, -0.2, 0.3]])
+    M = np.array([[0.1, 0.0, 0.0], [0.0, -0.2, 0.1]])
+    ref = unsplit_ref.velocities(X, G, M)
+    sp = make_solver("fft", mu=MU, eps=eps, box=L, n=56, ewald_xi="auto", ewald_tol=1e-8)
+    U, W = sp.velocities(X, G, M)
+    assert rel(U, ref[0]) < 5e-8 and rel(W, ref[1]) < 5e-7
+    U2, W2 = sp.velocities(X + np.array([L, -L, 2 * L]), G, M)   # shifted by whole boxes
+    assert rel(U2, U) < 1e-12 and rel(W2, W) < 1e-12
+
+
+@pytest.mark.parametrize("settings, match", [
+    (dict(kernel="peskin4", ewald_xi=0.5), "ewald_xi: the Ewald split is for kernel 'blob'"),
+    (dict(ewald_xi=-1.0), "ewald_xi: expected 'auto' or a positive width"),
+    (dict(ewald_xi="big"), "ewald_xi: expected 'auto' or a positive width"),
+    (dict(ewald_xi=0.05), "ewald_xi: 0.05 µm is not resolved by n"),
+    (dict(ewald_xi="auto", ewald_tol=0.5), "ewald_tol"),
+    (dict(ewald_xi=1.0), "must be below half the smallest box edge"),
+    (dict(ewald_xi="auto", n=24), "must be below half the smallest box edge"),
+])
+def test_bad_split_settings_are_named(settings, match):
+    kw = dict(mu=MU, eps=0.1, box=8.0, n=48)
+    kw.update(settings)
+    with pytest.raises(ValueError, match=match):
+        make_solver("fft", **kw)
