@@ -125,3 +125,57 @@ def test_bad_split_settings_are_named(settings, match):
     kw.update(settings)
     with pytest.raises(ValueError, match=match):
         make_solver("fft", **kw)
+
+
+# ------------------------------------------------------------------ the blob on the MAC grid
+def test_mac_blob_converges_to_the_spectral_split_at_second_order():
+    """Same ξ, same near part: only the MAC discretisation of the smooth far part differs,
+    O((h/ξ)²). Measured (80 markers): U 7.27e−3 / 1.79e−3 at h = L/48 / L/96 (ratio 4.06)."""
+    pytest.importorskip("petsc4py")
+    L, eps = 8.0, 0.2
+    X, G, M = cloud(50, L, 3.0, seed=5)
+    ref = make_solver("fft", mu=MU, eps=eps, box=L, n=64, ewald_xi=0.5, ewald_tol=1e-8)
+    Ur, Wr = ref.velocities(X, G, M)
+    err = []
+    for n in (48, 96):
+        s = make_solver("mac", mu=MU, eps=eps, box=L, n=n, kernel="blob", ewald_xi=0.5,
+                        ewald_tol=1e-8, linear_solver="fft")
+        U, W = s.velocities(X, G, M)
+        err.append((rel(U, Ur), rel(W, Wr)))
+    for q in range(2):
+        assert err[0][q] < 2e-2
+        assert 3.5 < err[0][q] / err[1][q] < 4.6, err
+
+
+def test_mac_blob_krylov_equals_fft_and_is_symmetric():
+    pytest.importorskip("petsc4py")
+    L = 8.0
+    X, G, M = cloud(30, L, 3.0, seed=6)
+    _, G2, M2 = cloud(30, L, 3.0, seed=7)
+    kw = dict(mu=MU, eps=0.2, box=L, n=48, kernel="blob", ewald_tol=1e-8)
+    ks = make_solver("mac", **kw)   # default options: FGMRES rtol 1e−10
+    U, W = ks.velocities(X, G, M)
+    Uf, Wf = make_solver("mac", **kw, linear_solver="fft").velocities(X, G, M)
+    assert rel(U, Uf) < 1e-9 and rel(W, Wf) < 1e-9
+    assert 0 < ks.last_iterations <= 15
+    U2, W2 = ks.velocities(X, G2, M2)
+    a = np.sum(G2 * U) + np.sum(M2 * W)
+    b = np.sum(G * U2) + np.sum(M * W2)
+    assert abs(a - b) < 1e-9 * abs(a)
+    ks.close()
+
+
+@pytest.mark.parametrize("settings, match", [
+    (dict(walls="z"), "periodic box only"),
+    (dict(eps=None), "eps: kernel 'blob' needs"),
+    (dict(ewald_xi=None), "the MAC blob route always splits"),
+    (dict(eps=[0.2, 0.3]), "single blob width"),
+])
+def test_mac_blob_bad_settings(settings, match):
+    pytest.importorskip("petsc4py")
+    kw = dict(mu=MU, eps=0.2, box=8.0, n=48, kernel="blob", linear_solver="fft")
+    kw.update(settings)
+    if kw.get("walls"):
+        kw["linear_solver"] = "krylov"
+    with pytest.raises(ValueError, match=match):
+        make_solver("mac", **kw)

@@ -1,5 +1,6 @@
 """MAC solver distributed over MPI ranks: 2 and 3 ranks (3: uneven slabs 5, 5, 6) give the
-velocities of 1 rank to 1e−10 (measured 2e−13 periodic, 6e−13 / 1.8e−12 walls).
+velocities of 1 rank to 1e−10 (measured 2e−13 periodic, 6e−13 / 1.8e−12 walls), with an IB
+kernel and with the blob route.
 
 The grid is split into slabs of z-planes; markers are replicated and each rank spreads and
 interpolates on its own planes (mac.py). Launches ``mpirun -n 2`` (as root it needs the
@@ -36,6 +37,12 @@ def run(comm):
         U, W = s.velocities(X, G, M)
         out.append(np.concatenate([U, W], 1))
         s.close()
+    # the blob route: global transforms on every rank, the Krylov solve distributed
+    s = make_solver("mac", mu=0.8, eps=0.3, box=8.0, n=(24, 24, 24), kernel="blob",
+                    ewald_tol=1e-6, petsc={"ksp_rtol": 1e-12}, comm=comm)
+    U, W = s.velocities(X, G, M)
+    out.append(np.concatenate([U, W], 1))
+    s.close()
     return np.stack(out)
 
 if __name__ == "__main__":
@@ -67,6 +74,6 @@ def test_ranks_equal_one_rank(tmp_path, ranks):
     exec(compile(SCRIPT, "mac_mpi", "exec"), ns)
     from mpi4py import MPI
     one = ns["run"](MPI.COMM_SELF)
-    for i, walls in enumerate(("periodic", "walls")):
+    for i, walls in enumerate(("periodic", "walls", "blob")):
         err = np.abs(two[i] - one[i]).max() / np.abs(one[i]).max()
         assert err < 1e-10, (walls, err)

@@ -32,7 +32,7 @@ functions of r; the far part's are tabulated on a uniform grid (spacing ξ/400) 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Callable, Sequence
+from typing import Any, Callable, Sequence
 
 import numpy as np
 from numba import njit, prange
@@ -41,7 +41,8 @@ from scipy.spatial import cKDTree
 from ibsolver.fluids.kernels import blob_hat
 
 __all__ = ["screen_hat", "far_symbol", "radial_coefficients", "closed_form_coefficients",
-           "NearTable", "near_table", "auto_xi", "near_field"]
+           "NearTable", "near_table", "auto_xi", "make_split", "check_xi_setting",
+           "near_field"]
 
 _NCOEF = 5
 
@@ -202,6 +203,36 @@ def auto_xi(box: Sequence[float], n: Sequence[int], eps: float, tol: float = 1e-
         else:
             hi = mid
     return hi / kc
+
+
+def check_xi_setting(xi: Any) -> None:
+    """ValueError unless ξ is None, "auto" or a positive finite width."""
+    if xi is None or xi == "auto":
+        return
+    if not (isinstance(xi, (int, float)) and not isinstance(xi, bool) and np.isfinite(xi)
+            and xi > 0):
+        raise ValueError(f"ewald_xi: expected 'auto' or a positive width [µm], got {xi!r}")
+
+
+def make_split(box: Sequence[float], n: Sequence[int], eps: float, mu: float,
+               xi: float | str, tol: float) -> NearTable | None:
+    """The split for a mode set: ξ ("auto": the smallest the modes resolve to tol), its near
+    table and r_c; None when the modes resolve ψ̂_ε itself. ValueError naming the setting when
+    the modes do not resolve the given ξ or r_c is not below half the smallest box edge."""
+    xi_modes = auto_xi(box, n, eps, tol)
+    x = xi_modes if xi == "auto" else float(xi)
+    if x == 0.0:
+        return None
+    if x < xi_modes * (1.0 - 1e-9):
+        raise ValueError(f"ewald_xi: {x:.4g} µm is not resolved by n = {tuple(n)} over the box "
+                         f"{tuple(box)} to ewald_tol {tol:g}; use ewald_xi ≥ {xi_modes:.4g} µm, "
+                         "'auto', or more modes")
+    tab = near_table(eps, x, mu, tol)
+    if tab.rc >= 0.5 * min(box):
+        raise ValueError(f"ewald_xi: the near cutoff r_c = {tab.rc:.4g} µm for ξ = {x:.4g} µm "
+                         f"must be below half the smallest box edge, {0.5 * min(box):.4g} µm; "
+                         "use more modes n (a smaller ξ) or no split")
+    return tab
 
 
 @njit(cache=True, inline="always")

@@ -147,11 +147,7 @@ class FFTOptions:
             if self.kernel != "blob":
                 raise ValueError("ewald_xi: the Ewald split is for kernel 'blob' only, got "
                                  f"kernel {self.kernel!r}")
-            if self.ewald_xi != "auto" and not (isinstance(self.ewald_xi, (int, float))
-                                                and np.isfinite(self.ewald_xi)
-                                                and self.ewald_xi > 0):
-                raise ValueError(f"ewald_xi: expected 'auto' or a positive width [µm], got "
-                                 f"{self.ewald_xi!r}")
+            _ew.check_xi_setting(self.ewald_xi)
         if not (0.0 < self.ewald_tol < 1e-2):
             raise ValueError(f"ewald_tol: expected a value in (0, 1e-2), got {self.ewald_tol!r}")
 
@@ -210,7 +206,8 @@ class FFTStokes(FluidSolver):
                                nufft_opts=None if nufft_opts is None else dict(nufft_opts),
                                ewald_xi=ewald_xi, ewald_tol=float(ewald_tol))
         o = self.opts
-        self._near = self._ewald_split() if o.ewald_xi is not None else None
+        self._near = None if o.ewald_xi is None else \
+            _ew.make_split(o.box, o.n, o.eps, self.mu, o.ewald_xi, o.ewald_tol)
         self._method = ("finufft" if _s.have_finufft() else "direct") if o.nufft == "auto" \
             else o.nufft
         self._vol = float(np.prod(o.box))
@@ -250,24 +247,6 @@ class FFTStokes(FluidSolver):
         self._sigma_grid = tuple(o.sigma / hd for hd in o.h) if o.sigma is not None else 1.0
         #: wall times [s] of the phases of the last call: spread, solve, interpolate
         self.timings: dict[str, float] = {}
-
-    def _ewald_split(self) -> "_ew.NearTable | None":
-        """ξ (resolved from "auto"), its near table and r_c; None when no split is needed."""
-        o = self.opts
-        xi_modes = _ew.auto_xi(o.box, o.n, o.eps, o.ewald_tol)
-        xi = xi_modes if o.ewald_xi == "auto" else float(o.ewald_xi)
-        if xi == 0.0:
-            return None   # the modes resolve ψ̂_ε itself
-        if xi < xi_modes * (1.0 - 1e-9):
-            raise ValueError(f"ewald_xi: {xi:.4g} µm is not resolved by n = {o.n} over the box "
-                             f"{o.box} to ewald_tol {o.ewald_tol:g}; use ewald_xi ≥ "
-                             f"{xi_modes:.4g} µm, 'auto', or more modes")
-        tab = _ew.near_table(o.eps, xi, self.mu, o.ewald_tol)
-        if tab.rc >= 0.5 * min(o.box):
-            raise ValueError(f"ewald_xi: the near cutoff r_c = {tab.rc:.4g} µm for ξ = {xi:.4g} "
-                             f"µm must be below half the smallest box edge, {0.5 * min(o.box):.4g} µm; "
-                             "use more modes n (a smaller ξ) or no split")
-        return tab
 
     def _options(self) -> Mapping[str, Any]:
         o = self.opts

@@ -31,6 +31,17 @@ the velocity block and the user Schur preconditioner Sp = −I/μ with Jacobi. T
 options already in the database (the command line) win. ``linear_solver="fft"`` instead solves
 the periodic MAC system exactly by FFT diagonalisation (serial; the reference for the Krylov solve).
 
+Blob route (``kernel="blob"``, periodic box): the regularized Stokeslet itself on the staggered
+grid, through the Ewald split of ewald.py. The modes of the n-cell grid carry the far part
+s(k) = ψ̂_ε φ_ξ: the force density Σ_j s (g_j + ½ i k × m_j) e^{−ik·X_j} (a type-1 NUFFT) is
+sampled on each component's own faces (an inverse FFT with the half-cell phase), the MAC system
+is solved for it (Krylov or FFT), the face velocities are transformed back (the adjoint phase)
+and evaluated at the markers with ω = ½ i k × û (a type-2 NUFFT); the near part (closed-form blob
+minus the free-space far kernel, pairs within r_c) is added exactly. Only the MAC
+discretisation of the smooth far part differs from the ``fft`` solver, an O((h/ξ)²) error; the
+periodic MAC operator is diagonal in k, so the mobility stays symmetric. The transforms are
+global and replicated on every rank (only the linear solve is distributed).
+
 Parallel: the grid is split into slabs of z-planes over the communicator's ranks (PETSc's row
 ownership equals the natural ordering then). Markers are replicated: each rank spreads onto its
 own planes (plus the one extra edge plane the torque curl needs), interpolates partial sums from
@@ -46,10 +57,11 @@ from typing import Any, Mapping
 import numpy as np
 import scipy.sparse as sp
 
+from ibsolver.fluids import ewald as _ew
 from ibsolver.fluids import kernels as _k
 from ibsolver.fluids import spreading as _s
 from ibsolver.fluids.base import Array, FluidSolver, as_points, register
-from ibsolver.fluids.fft import as_triple, recorded_eps
+from ibsolver.fluids.fft import as_triple, recorded_eps, scalar_eps
 
 try:
     import petsc4py
@@ -274,12 +286,27 @@ class MACOptions:
     linear_solver: str = "krylov"
     petsc: Mapping[str, Any] = field(default_factory=dict)
     prefix: str = "mac_"
+    ewald_xi: float | str = "auto"
+    ewald_tol: float = 1e-10
 
     def __post_init__(self) -> None:
-        if self.kernel not in _k.IB_KERNELS:
-            raise ValueError(f"kernel: the MAC solver takes an IB kernel {_k.IB_KERNELS}, got "
-                             f"{self.kernel!r} (the blob cannot be sampled on a grid without "
-                             "aliasing; use the 'fft' solver for blob spreading)")
+        if self.kernel not in _k.IB_KERNELS + ("blob",):
+            raise ValueError(f"kernel: the MAC solver takes 'blob' or an IB kernel "
+                             f"{_k.IB_KERNELS}, got {self.kernel!r}")
+        if self.kernel == "blob":
+            if self.eps is None:
+                raise ValueError("eps: kernel 'blob' needs the blob width eps")
+            if self.walls is not None:
+                raise ValueError("kernel: 'blob' on the MAC grid is for the periodic box only "
+                                 "(its far part lives on the grid's Fourier modes); use an IB "
+                                 "kernel with walls")
+            if self.ewald_xi is None:
+                raise ValueError("ewald_xi: the MAC blob route always splits; give 'auto' or a "
+                                 "width [µm]")
+            _ew.check_xi_setting(self.ewald_xi)
+            if not (0.0 < self.ewald_tol < 1e-2):
+                raise ValueError(f"ewald_tol: expected a value in (0, 1e-2), got "
+                                 f"{self.ewald_tol!r}")
         if self.walls not in (None, "z"):
             raise ValueError(f"walls: expected None or 'z', got {self.walls!r}")
         if self.linear_solver not in ("krylov", "fft"):
@@ -292,8 +319,8 @@ class MACOptions:
         if not self.prefix or not self.prefix.endswith("_"):
             raise ValueError(f"prefix: expected a PETSc option prefix ending in '_', got "
                              f"{self.prefix!r}")
-        w = _k.stencil_width(self.kernel, 1.0 if self.sigma is None else
-                             self.sigma / min(self.h))
+        w = 3 if self.kernel == "blob" else _k.stencil_width(
+            self.kernel, 1.0 if self.sigma is None else self.sigma / min(self.h))
         if min(self.n) < w + 1:
             raise ValueError(f"n: the {self.kernel} kernel needs at least {w + 1} cells per "
                              f"dimension, got {self.n}")
@@ -325,8 +352,14 @@ class MACStokes(FluidSolver):
     n : int or 3 ints
         Cells per dimension.
     eps : float or array, optional
-        Blob width(s) of the Stokeslet model [µm]; recorded only (IB kernels set the width).
-    kernel : {"peskin4", "bkp6", "gaussian"}
+        Blob width(s) of the Stokeslet model [µm]; the blob's width with kernel "blob" (one
+        value), recorded only with an IB kernel (the kernel sets the width).
+    kernel : {"peskin4", "bkp6", "gaussian", "blob"}
+        IB kernel spread at each staggered location, or the regularized Stokeslet itself via
+        the Ewald split (module docstring; periodic box only).
+    ewald_xi, ewald_tol : "auto" or float, float
+        Kernel "blob" only: the split width ξ [µm] ("auto": the smallest the cells' modes
+        resolve to ewald_tol) and its tolerance (default 1e−10), as for the fft solver.
     sigma : float, optional
         Gaussian width [µm] (default one grid spacing).
     walls : None or "z"
@@ -351,10 +384,15 @@ class MACStokes(FluidSolver):
     def __init__(self, mu: float, box: Any, n: Any, eps: Any = None, kernel: str = "peskin4",
                  sigma: float | None = None, walls: str | None = None,
                  linear_solver: str = "krylov", petsc: Mapping[str, Any] | None = None,
-                 prefix: str = "mac_", pc_shift: float = 1e-3, comm: Any = None) -> None:
+                 prefix: str = "mac_", pc_shift: float = 1e-3, comm: Any = None,
+                 ewald_xi: float | str = "auto", ewald_tol: float = 1e-10) -> None:
         super().__init__(mu)
+        blob = str(kernel) == "blob"
         self.opts = MACOptions(box=as_triple("box", box, float), n=as_triple("n", n, int),
-                               kernel=str(kernel), eps=recorded_eps(eps),
+                               kernel=str(kernel),
+                               eps=(None if eps is None else scalar_eps(eps)) if blob
+                               else recorded_eps(eps), ewald_xi=ewald_xi,
+                               ewald_tol=float(ewald_tol),
                                sigma=None if sigma is None else float(sigma), walls=walls,
                                linear_solver=str(linear_solver), petsc=dict(petsc or {}),
                                prefix=str(prefix))
@@ -376,6 +414,9 @@ class MACStokes(FluidSolver):
         self.last_residual = 0.0
         self.timings: dict[str, float] = {}
         self.ksp = None
+        self._near = None
+        if o.kernel == "blob":
+            self._setup_blob()
         if o.linear_solver == "krylov":
             self._setup_petsc()
 
@@ -458,10 +499,71 @@ class MACStokes(FluidSolver):
         self.x, self.b = self.A.createVecs()
         self.timings["setup"] = time.perf_counter() - t0
 
+    def _setup_blob(self) -> None:
+        """Mode symbols of the blob route: the far filter s(k)/V (Nyquist and k = 0 dropped),
+        the half-cell phases of each face component, and the near table."""
+        o = self.opts
+        self._near = _ew.make_split(o.box, o.n, o.eps, self.mu, o.ewald_xi, o.ewald_tol)
+        k = _s.wavenumbers(o.box, o.n)
+        keep = [np.abs(np.fft.fftfreq(m) * m) < m / 2.0 for m in o.n]
+        k = [np.where(kp, kd, 0.0) for kd, kp in zip(k, keep)]
+        ks = np.meshgrid(*k, indexing="ij", sparse=True)
+        mask = keep[0][:, None, None] & keep[1][None, :, None] & keep[2][None, None, :]
+        kk = np.sqrt(ks[0] ** 2 + ks[1] ** 2 + ks[2] ** 2)
+        sym = _k.blob_hat(kk, o.eps) * mask / float(np.prod(o.box))
+        if self._near is not None:
+            sym = sym * _ew.screen_hat(kk, self._near.xi)
+        sym[0, 0, 0] = 0.0   # the mean force is removed, as by the null space
+        self._bk = ks
+        self._bsym = sym
+        self._bmask = mask
+        self._bphase = [np.exp(1j * (ks[0] * sh[0] * o.h[0] + ks[1] * sh[1] * o.h[1]
+                                     + ks[2] * sh[2] * o.h[2])) for sh in FACE_SHIFT]
+        self._nufft = "finufft" if _s.have_finufft() else "direct"
+
+    def _blob_velocities(self, T: Array, X: Array, G: Array, M: Array | None
+                         ) -> tuple[Array, Array]:
+        """(U, W) at T by the blob route (module docstring)."""
+        o = self.opts
+        kx, ky, kz = self._bk
+        t0 = time.perf_counter()
+        C = G if M is None else np.concatenate([G, M], axis=1)
+        S = _s.fourier_sums_real(X, C, o.box, o.n, method=self._nufft, tol=1e-13)
+        gh = S[:3]
+        if M is not None:
+            m = S[3:]
+            gh = gh + 0.5j * np.stack([ky * m[2] - kz * m[1], kz * m[0] - kx * m[2],
+                                       kx * m[1] - ky * m[0]])
+        N = float(np.prod(o.n))
+        g = np.stack([np.fft.ifftn(gh[c] * self._bsym * self._bphase[c]).real * N
+                      for c in range(3)])
+        t1 = time.perf_counter()
+        u = self.solve_grid(np.ascontiguousarray(g[:, :, :, self.z0:self.z1]))
+        if self.size > 1:
+            u = np.concatenate(self._mpi.allgather(u), axis=3)
+        t2 = time.perf_counter()
+        uh = np.stack([np.fft.fftn(u[c]) / N * np.conj(self._bphase[c]) * self._bmask
+                       for c in range(3)])
+        wh = 0.5j * np.stack([ky * uh[2] - kz * uh[1], kz * uh[0] - kx * uh[2],
+                              kx * uh[1] - ky * uh[0]])
+        out = _s.fourier_eval_real(np.concatenate([uh, wh]), T, o.box, method=self._nufft,
+                                   tol=1e-13)
+        U, W = np.ascontiguousarray(out[:, :3]), np.ascontiguousarray(out[:, 3:])
+        t3 = time.perf_counter()
+        if self._near is not None:
+            _ew.near_field(self._near, o.box, T, X, G, M, U, W)
+        self.timings.update(spread=t1 - t0, solve=t2 - t1, interpolate=t3 - t2,
+                            near=time.perf_counter() - t3)
+        return U, W
+
     def _options(self) -> Mapping[str, Any]:
         o = self.opts
         d = {"box": o.box, "n": o.n, "kernel": o.kernel, "eps": o.eps, "sigma": o.sigma,
              "walls": o.walls, "linear_solver": o.linear_solver, "ranks": self.size}
+        if o.kernel == "blob":
+            d.update(ewald_xi=None if self._near is None else self._near.xi,
+                     ewald_rc=None if self._near is None else self._near.rc,
+                     ewald_tol=o.ewald_tol)
         if self.ksp is not None:
             d["petsc"] = dict(self.resolved_options)
             d["ksp_type"] = self.ksp.getType()
@@ -562,6 +664,8 @@ class MACStokes(FluidSolver):
         M = as_points("M", M, X.shape[0], allow_none=True)
         T = as_points("targets", targets)
         o = self.opts
+        if o.kernel == "blob":
+            return self._blob_velocities(T, X, G, M)
         h, n, ker, sig = o.h, o.n, o.kernel, self._sig
         wall_lo = o.walls is not None and self.z0 == 0
         wall_hi = o.walls is not None and self.z1 == n[2]
