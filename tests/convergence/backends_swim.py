@@ -11,6 +11,8 @@ speeds and rates should show if the difference simply propagates:
 
 * ``fft``: blob kernel (spectral, exact transform), ε/h = 3, box ``--box`` (periodic images
   O((D/L)³) for a force-free swimmer, docs/cross-check.md);
+* ``fft-ewald``, ``mac-blob``, ``mac-blob-fine``: the blob itself through the Ewald split
+  (ewald.py), spectral and on the MAC grid at h = 1/6 and 1/12 µm with one ξ = 0.41 µm;
 * ``mac``: staggered grid, BKP6 kernel with h = ε/1.69 (its far field matches the blob,
   docs/cross-check.md §4; the near field does not). The swimming run solves the MAC system with
   the FFT-diagonalised solver (``linear_solver = "fft"``): same discretisation, ~30× cheaper
@@ -36,6 +38,7 @@ from ibsolver.structures.motor import TorqueSchedule
 
 EPS = 0.2
 MU = 1.0e-6
+XI_SPLIT = 0.41   # Ewald split width [µm]: resolved by 6 modes/µm at tol 1e−6, r_c = 1.96 µm
 
 
 def swimmer_params(dt: float, stages: int) -> SimulationParams:
@@ -57,11 +60,22 @@ def grid_solvers(box: tuple[float, float, float], mac_match: str = "far") -> dic
     """The grid backends for this swimmer (make_solver arguments)."""
     n_fft = tuple(int(round(3 * b / EPS)) for b in box)
     n_mac = tuple(int(round(MAC_EPS_OVER_H[mac_match] * b / EPS)) for b in box)
+    n_split = tuple(int(round(6 * b)) for b in box)   # 6 modes per µm resolve ξ = 0.41 µm
     return {"fft": dict(kernel="blob", eps=EPS, box=box, n=n_fft, nufft_tol=1e-8),
             "mac": dict(kernel="bkp6", eps=EPS, box=box, n=n_mac, linear_solver="fft"),
             # the MAC run's kernel and grid on the spectral solver: separates the kernel's
             # effect (fft-bkp6 vs stokeslet) from the staggered discretisation (mac vs fft-bkp6)
-            "fft-bkp6": dict(kernel="bkp6", eps=EPS, box=box, n=n_mac)}
+            "fft-bkp6": dict(kernel="bkp6", eps=EPS, box=box, n=n_mac),
+            # the blob through the Ewald split: spectral, and on the MAC grid at two spacings
+            # with the same ξ (so the near part is shared and only the MAC error O((h/ξ)²)
+            # of the far part differs)
+            "fft-ewald": dict(kernel="blob", eps=EPS, box=box, n=n_split, ewald_xi=XI_SPLIT,
+                              ewald_tol=1e-6),
+            "mac-blob": dict(kernel="blob", eps=EPS, box=box, n=n_split, ewald_xi=XI_SPLIT,
+                             ewald_tol=1e-6, linear_solver="fft"),
+            "mac-blob-fine": dict(kernel="blob", eps=EPS, box=box,
+                                  n=tuple(2 * m for m in n_split), ewald_xi=XI_SPLIT,
+                                  ewald_tol=1e-6, linear_solver="fft")}
 
 
 def relative_error(a, b) -> float:
@@ -113,7 +127,7 @@ def main(argv=None) -> int:
                 sl = getattr(lay, part)
                 row[f"one_eval_U_rms_{part}"] = rms_error(U[sl], U0[sl])
                 row[f"one_eval_W_rms_{part}"] = rms_error(W[sl], W0[sl])
-            if name == "mac":
+            if name.startswith("mac"):
                 kry = make_solver("mac", mu=MU, **{**opts, "linear_solver": "krylov"})
                 Uk, Wk = kry.velocities(X0, G0, T0)
                 row["krylov_vs_fft_mac_U"] = relative_error(Uk, U)
