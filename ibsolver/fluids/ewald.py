@@ -38,7 +38,7 @@ import numpy as np
 from numba import njit, prange
 from scipy.spatial import cKDTree
 
-from ibsolver.fluids.kernels import blob_hat
+from ibsolver.fluids.kernels import blob_hat, crossing
 
 __all__ = ["screen_hat", "far_symbol", "radial_coefficients", "closed_form_coefficients",
            "NearTable", "near_table", "auto_xi", "make_split", "check_xi_setting",
@@ -195,14 +195,7 @@ def auto_xi(box: Sequence[float], n: Sequence[int], eps: float, tol: float = 1e-
     target = tol / max(float(blob_hat(np.array([kc]), eps)[0]), 1e-300)
     if target >= 1.0:
         return 0.0   # ψ̂ alone is below tol: no split needed
-    lo, hi = 0.0, 60.0   # bisection on x = kc ξ
-    for _ in range(200):
-        mid = 0.5 * (lo + hi)
-        if screen_hat(np.array([mid]), 1.0)[0] > target:
-            lo = mid
-        else:
-            hi = mid
-    return hi / kc
+    return crossing(lambda x: screen_hat(np.array([x]), 1.0)[0], target, 60.0) / kc   # x = k_c ξ
 
 
 def check_xi_setting(xi: Any) -> None:

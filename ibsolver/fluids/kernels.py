@@ -235,13 +235,19 @@ def blob_hat(k: Array, eps: float) -> Array:
     return out
 
 
-def blob_hat_negligible(eps: float, tol: float = 1e-16) -> float:
-    """Smallest wavenumber [µm⁻¹] beyond which ψ̂ < tol (ψ̂ is monotone decreasing)."""
-    lo, hi = 0.0, 200.0
-    for _ in range(100):
+def crossing(f, level: float, hi: float, iters: int = 100) -> float:
+    """Where a decreasing scalar function f falls to ``level`` on [0, hi] (bisection; hi when
+    it never does)."""
+    lo = 0.0
+    for _ in range(iters):
         mid = 0.5 * (lo + hi)
-        if blob_hat(np.array([mid]), 1.0)[0] > tol:
+        if f(mid) > level:
             lo = mid
         else:
             hi = mid
-    return hi / float(eps)
+    return hi
+
+
+def blob_hat_negligible(eps: float, tol: float = 1e-16) -> float:
+    """Smallest wavenumber [µm⁻¹] beyond which ψ̂ < tol (ψ̂ is monotone decreasing)."""
+    return crossing(lambda z: blob_hat(np.array([z]), 1.0)[0], tol, 200.0) / float(eps)
