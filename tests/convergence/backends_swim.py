@@ -20,6 +20,10 @@ speeds and rates should show if the difference simply propagates:
   — the one-evaluation check below also runs the Krylov solve for the record.
 
     .venv/bin/python tests/convergence/backends_swim.py --out benchmarks/results/backends_swim.json
+    .venv/bin/python tests/convergence/backends_swim.py --t-end 0.02 \
+        --backends fft-ewald mac-blob mac-blob-fine stokeslet --out OUT.json
+    .venv/bin/python tests/convergence/backends_swim.py --backends mac-blob mac-blob-fine \
+        --one-eval-vs fft-ewald --out OUT.json
 """
 from __future__ import annotations
 
@@ -86,6 +90,26 @@ def rms_error(a, b) -> float:
     return float(np.sqrt(((a - b) ** 2).sum(1).mean() / (b ** 2).sum(1).mean()))
 
 
+def one_eval_versus(base: str, names, solvers: dict, layout, X, G, T) -> dict:
+    """Max-norm and per-part RMS differences of each backend's (U, W) to ``base``'s."""
+    def uw(name):
+        s = make_solver(name.split("-")[0], mu=MU, **solvers[name])
+        out = s.velocities(X, G, T)
+        s.close()
+        return out
+    Ub, Wb = uw(base)
+    res = {"reference": base, "rows": {}}
+    for name in names:
+        U, W = uw(name)
+        row = {"U_max": relative_error(U, Ub), "W_max": relative_error(W, Wb)}
+        for part in ("body", "flagella"):
+            sl = getattr(layout, part)
+            row[f"U_rms_{part}"] = rms_error(U[sl], Ub[sl])
+            row[f"W_rms_{part}"] = rms_error(W[sl], Wb[sl])
+        res["rows"][name] = row
+    return res
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--t-end", type=float, default=6e-3)
@@ -97,6 +121,9 @@ def main(argv=None) -> int:
                     help="stokeslet, fft, mac, fft-bkp6")
     ap.add_argument("--mac-match", choices=sorted(MAC_EPS_OVER_H), default="far",
                     help="MAC grid spacing: match the blob's far field or its self-mobility")
+    ap.add_argument("--one-eval-vs", metavar="BACKEND",
+                    help="only the one-evaluation differences of --backends to this grid "
+                         "backend (same periodic images), no runs")
     ap.add_argument("--out")
     a = ap.parse_args(argv)
     box = tuple(a.box)
@@ -105,6 +132,13 @@ def main(argv=None) -> int:
     X0 = ref.X.copy()                 # the grids are periodic: no need to centre the swimmer
     extent = (X0.max(0) - X0.min(0)).tolist()
     U0, W0, (G0, T0, _) = ref.velocities(X0, ref.D, 0.0)
+    if a.one_eval_vs:
+        res = one_eval_versus(a.one_eval_vs, a.backends, grid_solvers(box, a.mac_match),
+                              ref.model.layout, X0, G0, T0)
+        print(json.dumps(res, indent=1))
+        if a.out:
+            json.dump(res, open(a.out, "w"), indent=1)
+        return 0
     result = {"markers": int(X0.shape[0]), "extent_um": extent, "box_um": box, "eps": EPS,
               "dt": a.dt, "stages": a.stages, "t_end": a.t_end, "mac_match": a.mac_match,
               "net_force": float(np.abs(G0.sum(0)).max()), "runs": {}}
