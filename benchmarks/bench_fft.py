@@ -7,9 +7,12 @@ same run, the bare transforms of the same grid that any spectral solve needs:
 - blob: the same 12 transforms as complex FFTs of the n³ mode grid. The blob route replaces
   them by a type-1 and a type-2 NUFFT (FINUFFT, upsampled grid (2n)³), so its ratio also
   contains the NUFFT's spreading and larger grid.
+- blob-ewald: the blob (ε = 0.1 µm) with the Ewald split at tolerance 1e−8 (ξ from the modes);
+  its phases add the near-pair sum.
 Usage:
 
     .venv/bin/python benchmarks/bench_fft.py [--grids 64 128] [--markers 1000 4000] [--repeat 3]
+        [--kernels peskin4 bkp6 blob blob-ewald]
 """
 from __future__ import annotations
 
@@ -45,8 +48,13 @@ def main():
         if "blob" in args.kernels:
             variants.append(("blob", {"nufft_tol": 1e-9,
                                       "nufft_opts": {"upsampfac": 1.25, "nthreads": 1}}))
+        if "blob-ewald" in args.kernels:   # the split: ε = 0.1 µm whatever h, modes resolve ξ
+            variants = [v for v in variants if v[0] != "blob-ewald"] + [
+                ("blob-ewald", {"ewald_xi": "auto", "ewald_tol": 1e-8, "nufft_tol": 1e-9,
+                                "nufft_opts": {"upsampfac": 1.25, "nthreads": 1}})]
         for kernel, extra in variants:
-            eps = 4 * h
+            eps = 0.1 if kernel == "blob-ewald" else 4 * h
+            kernel = "blob" if kernel == "blob-ewald" else kernel
             s = make_solver("fft", mu=mu, eps=eps, box=L, n=n, kernel=kernel, **extra)
             for N in args.markers:
                 X = rng.uniform(0, L, (N, 3))
@@ -63,7 +71,9 @@ def main():
                 ph = min(phases, key=lambda p: sum(p.values()))
                 base = t_c if kernel == "blob" else t_r
                 rows.append({"kernel": kernel, "settings": extra, "n": n, "markers": N,
-                             "eps_over_h": 4.0,
+                             "eps_over_h": eps / h,
+                             "ewald": {k: s.info().options.get(k) for k in ("ewald_xi",
+                                                                           "ewald_rc")},
                              "total_s": t, "phases_s": ph, "bare_ffts_s": base,
                              "ratio_total_over_bare": t / base,
                              "method": s.info().options.get("nufft") if kernel == "blob"

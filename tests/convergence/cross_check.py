@@ -229,6 +229,47 @@ def swimmer_ewald_study(boxes, xi, xis, tols, tol):
     return res
 
 
+def swimmer_mac_study(L, xi, ns, krylov_n, tol):
+    """The default swimmer's one evaluation with the blob on the MAC grid (kernel "blob",
+    FFT-MAC solve; one Krylov solve at krylov_n) against fft with the same split."""
+    X, G, M, eps = swimmer_state()
+    mu = 1e-6
+    c = 0.5 * (X.max(0) + X.min(0))
+    Xb = X - c + L / 2
+    ref = make_solver("fft", mu=mu, eps=eps, box=L, n=_modes_for(L, xi, eps, tol), ewald_xi=xi,
+                      ewald_tol=tol)
+    Ur, Wr = ref.velocities(Xb, G, M)
+    Uf, Wf = free_velocities(X, G, M, eps, mu)
+    res = {"L": L, "xi": xi, "tol": tol, "n_fft": ref.opts.n[0],
+           "fft_vs_free_u": rel(Ur, Uf), "fft_vs_free_w": rel(Wr, Wf), "rows": []}
+    for n in ns:
+        for ls in (("fft", "krylov") if n == krylov_n else ("fft",)):
+            sol = make_solver("mac", mu=mu, eps=eps, box=L, n=n, kernel="blob", ewald_xi=xi,
+                              ewald_tol=tol, linear_solver=ls)
+            t0 = time.perf_counter()
+            U, W = sol.velocities(Xb, G, M)
+            row = {"n": n, "h": L / n, "linear_solver": ls, "time_s": time.perf_counter() - t0,
+                   "iterations": sol.last_iterations, "vs_fft_u": rel(U, Ur),
+                   "vs_fft_w": rel(W, Wr), "vs_free_u": rel(U, Uf), "vs_free_w": rel(W, Wf)}
+            if ls == "krylov":
+                row["krylov_vs_fft_mac_u"] = rel(U, res["rows"][-1]["_U"])
+                row["krylov_vs_fft_mac_w"] = rel(W, res["rows"][-1]["_W"])
+                row["setup_s"] = sol.timings.get("setup")
+            else:
+                row["_U"], row["_W"] = U, W
+            sol.close()
+            res["rows"].append(row)
+            print(json.dumps({k: v for k, v in row.items() if not k.startswith("_")}), flush=True)
+    for row in res["rows"]:
+        row.pop("_U", None)
+        row.pop("_W", None)
+    f = [r for r in res["rows"] if r["linear_solver"] == "fft"]
+    for q in ("u", "w"):
+        res[f"order_{q}"] = float(np.polyfit(np.log([r["h"] for r in f]),
+                                             np.log([r["vs_fft_" + q] for r in f]), 1)[0])
+    return res
+
+
 def plot_swimmer_ewald(res, path):
     """Box study (with L⁻³ guide) and mode study (against the predicted s(k_c))."""
     import matplotlib
@@ -275,7 +316,19 @@ def main():
     ap.add_argument("--tols", type=float, nargs="+", default=[1e-3, 1e-4, 1e-6, 1e-8, 1e-10])
     ap.add_argument("--tol", type=float, default=1e-10)
     ap.add_argument("--from-json", help="with --swimmer-ewald: only plot a recorded result")
+    ap.add_argument("--swimmer-mac", action="store_true",
+                    help="the default swimmer with the blob on the MAC grid vs fft (one box)")
+    ap.add_argument("--mac-box", type=float, default=20.0)
+    ap.add_argument("--mac-n", type=int, nargs="+", default=[108, 144, 216])
+    ap.add_argument("--krylov-n", type=int, default=108)
     args = ap.parse_args()
+    if args.swimmer_mac:
+        res = swimmer_mac_study(args.mac_box, args.xi, args.mac_n, args.krylov_n, args.tol)
+        txt = json.dumps(res, indent=2)
+        if args.out:
+            open(args.out, "w").write(txt)
+        print(txt)
+        return
     if args.swimmer_ewald:
         if args.from_json:
             res = json.load(open(args.from_json))
