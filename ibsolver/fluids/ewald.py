@@ -13,7 +13,7 @@ makes the modes resolve ξ instead of ε. The near part is evaluated as (closed-
 stokeslet.py, exact) − (free-space far kernel, smooth on the scale ξ, tabulated once from 1-D
 Hankel transforms of s(k) = ψ̂_ε φ_ξ), for pairs closer than r_c (minimum image, r_c < L/2).
 The near part decays like e^{−r²/ξ²} and then algebraically (~r⁻⁹, from the blob's own algebraic
-tail): r_c ≈ 4.5ξ for a tolerance 1e−8, 7.8ξ for 1e−10 (ε = 0.1, ξ = 0.5). The sum is
+tail): r_c ≈ 4.9ξ for a tolerance 1e−8, 7.8ξ for 1e−10 (ε = 0.1, ξ = 0.5). The sum is
 independent of ξ to the tolerance: that is the test of the split.
 
 Radial form of a kernel with symbol s(k)/(μk²) and its curls (point force g, torque m at the
