@@ -111,6 +111,18 @@ def test_markers_across_the_periodic_boundary(unsplit_ref):
     assert rel(U2, U) < 1e-12 and rel(W2, W) < 1e-12
 
 
+def test_near_sum_in_target_chunks_is_the_same(monkeypatch):
+    """Many passive targets (flow fields) go through the near sum in chunks: same result."""
+    L = 8.0
+    s = make_solver("fft", mu=MU, eps=0.1, box=L, n=64, ewald_xi="auto", ewald_tol=1e-8)
+    X, G, M = cloud(40, L, 3.0, seed=8)
+    T = L / 2 + np.random.default_rng(9).uniform(-3, 3, (500, 3))
+    U, W = s.velocities_at(T, X, G, M)
+    monkeypatch.setattr(ew, "_MAX_PAIRS", 40 * 7)   # chunks of 7 targets
+    Uc, Wc = s.velocities_at(T, X, G, M)
+    assert rel(Uc, U) < 1e-13 and rel(Wc, W) < 1e-13   # pair order differs: round-off only
+
+
 @pytest.mark.parametrize("settings, match", [
     (dict(kernel="peskin4", ewald_xi=0.5), "ewald_xi: the Ewald split is for kernel 'blob'"),
     (dict(ewald_xi=-1.0), "ewald_xi: expected 'auto' or a positive width"),

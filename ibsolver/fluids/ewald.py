@@ -45,6 +45,7 @@ __all__ = ["screen_hat", "far_symbol", "radial_coefficients", "closed_form_coeff
            "near_field"]
 
 _NCOEF = 5
+_MAX_PAIRS = 2e7   # pair-list bound per chunk of targets (~0.6 GB of pair data)
 
 
 def screen_hat(k: np.ndarray, xi: float) -> np.ndarray:
@@ -292,21 +293,28 @@ def near_field(tab: NearTable, box: Sequence[float], targets: np.ndarray, X: np.
     pairs."""
     L = np.asarray(box, dtype=np.float64)
     if tab.rc >= 0.5 * L.min():
-        raise ValueError(f"ewald: the near-field cutoff r_c = {tab.rc:.4g} µm (5–6 ξ, ξ = "
+        raise ValueError(f"ewald: the near-field cutoff r_c = {tab.rc:.4g} µm (ξ = "
                          f"{tab.xi:.4g} µm) must be below half the smallest box edge, "
                          f"{0.5 * L.min():.4g} µm; use more modes n (a smaller ξ) or a larger box")
-    Mz = np.zeros_like(G) if M is None else M
-    tt = cKDTree(_wrap(targets, L), boxsize=L)
+    Mz = np.ascontiguousarray(np.zeros_like(G) if M is None else M)
     ts = cKDTree(_wrap(X, L), boxsize=L)
-    pairs = tt.sparse_distance_matrix(ts, tab.rc, output_type="ndarray")
-    i = pairs["i"].astype(np.int64)
-    j = pairs["j"].astype(np.int64)
-    order = np.argsort(i, kind="stable")
-    i, j = i[order], j[order]
-    D = targets[i] - X[j]
-    D -= L * np.round(D / L)
-    start = np.searchsorted(i, np.arange(targets.shape[0] + 1)).astype(np.int64)
-    _near_sum(start, j, np.ascontiguousarray(D[:, 0]), np.ascontiguousarray(D[:, 1]),
-              np.ascontiguousarray(D[:, 2]), G, np.ascontiguousarray(Mz), tab.table, tab.dr,
-              tab.eps**2, 1.0 / tab.mu, U, W)
-    return int(i.size)
+    # targets in chunks so the pair list stays bounded (flow fields: ~1e5–1e6 passive targets)
+    chunk = max(1, int(_MAX_PAIRS // max(1, X.shape[0])))
+    total = 0
+    for lo in range(0, targets.shape[0], chunk):
+        Tc = targets[lo:lo + chunk]
+        pairs = cKDTree(_wrap(Tc, L), boxsize=L).sparse_distance_matrix(
+            ts, tab.rc, output_type="ndarray")
+        i = pairs["i"].astype(np.int64)
+        j = pairs["j"].astype(np.int64)
+        del pairs
+        order = np.argsort(i, kind="stable")
+        i, j = i[order], j[order]
+        D = Tc[i] - X[j]
+        D -= L * np.round(D / L)
+        start = np.searchsorted(i, np.arange(Tc.shape[0] + 1)).astype(np.int64)
+        _near_sum(start, j, np.ascontiguousarray(D[:, 0]), np.ascontiguousarray(D[:, 1]),
+                  np.ascontiguousarray(D[:, 2]), G, Mz, tab.table, tab.dr, tab.eps**2,
+                  1.0 / tab.mu, U[lo:lo + chunk], W[lo:lo + chunk])
+        total += int(i.size)
+    return total
