@@ -146,15 +146,18 @@ def test_mac_blob_converges_to_the_spectral_split_at_second_order():
     pytest.importorskip("petsc4py")
     L, eps = 8.0, 0.2
     X, G, M = cloud(50, L, 3.0, seed=5)
+    T = L / 2 + np.random.default_rng(10).uniform(-2.5, 2.5, (20, 3))   # passive targets
     ref = make_solver("fft", mu=MU, eps=eps, box=L, n=64, ewald_xi=0.5, ewald_tol=1e-8)
     Ur, Wr = ref.velocities(X, G, M)
+    Tr, _ = ref.velocities_at(T, X, G, M)
     err = []
     for n in (48, 96):
         s = make_solver("mac", mu=MU, eps=eps, box=L, n=n, kernel="blob", ewald_xi=0.5,
                         ewald_tol=1e-8, linear_solver="fft")
         U, W = s.velocities(X, G, M)
-        err.append((rel(U, Ur), rel(W, Wr)))
-    for q in range(2):
+        Ut, _ = s.velocities_at(T, X, G, M)
+        err.append((rel(U, Ur), rel(W, Wr), rel(Ut, Tr)))
+    for q in range(3):
         assert err[0][q] < 2e-2
         assert 3.5 < err[0][q] / err[1][q] < 4.6, err
 
