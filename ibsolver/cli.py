@@ -9,6 +9,7 @@ import argparse
 import importlib
 import json
 import platform
+import shutil
 import sys
 from pathlib import Path
 from typing import Callable
@@ -102,7 +103,66 @@ def cmd_info(args: argparse.Namespace) -> int:
 
 
 # ------------------------------------------------------------------------------------------ run
+_MPI_ENV = ("OMPI_COMM_WORLD_SIZE", "PMI_SIZE", "PMIX_RANK", "MPI_LOCALNRANKS")
+
+
+def _mpi_world():
+    """COMM_WORLD when launched by mpirun on several ranks, else None (mpi4py is not imported
+    for a plain launch)."""
+    import os
+    if not any(v in os.environ for v in _MPI_ENV):
+        return None
+    try:
+        from mpi4py import MPI
+    except ImportError:
+        return None
+    return MPI.COMM_WORLD if MPI.COMM_WORLD.Get_size() > 1 else None
+
+
 def cmd_run(args: argparse.Namespace) -> int:
+    comm = _mpi_world()
+    if comm is None:
+        return _run_one(args)
+    return _run_ranks(args, comm)
+
+
+def _run_ranks(args: argparse.Namespace, comm) -> int:
+    """One case on several ranks: every rank steps the same simulation (the fluid solver is
+    distributed over the ranks and returns the same velocities on each); rank 0 writes the
+    output, the others a scratch copy that is deleted. Only solvers that take a communicator
+    ('mac', 'stokeslet') can be shared; anything else is refused before anything is written."""
+    import tempfile
+
+    from ibsolver.fluids.base import accepts_comm, set_default_comm
+    rank, size = comm.Get_rank(), comm.Get_size()
+    try:
+        mod, cfg, _ = load_case(Path(args.case_dir))
+        params = cfg.get("params")
+        solver = getattr(getattr(params, "fluid", None), "solver", None)
+        if solver is None or not accepts_comm(solver):
+            what = f"the {solver!r} solver" if solver else f"case type {cfg['case']['type']!r}"
+            raise CaseError(f"launched on {size} MPI ranks, but {what} runs on one process; run it "
+                            "without mpirun (mpirun serves `ibsolver sweep` and cases on the "
+                            "'mac' or 'stokeslet' solvers)")
+    except CaseError as exc:
+        if rank == 0:
+            print(f"ibsolver run: invalid case: {exc}", file=sys.stderr)
+        return 2
+    set_default_comm(comm)
+    if rank == 0:
+        return _run_one(args, comm=comm)
+    scratch = Path(tempfile.mkdtemp(prefix=f"ibsolver-rank{rank}-"))
+    try:
+        return _run_one(args, comm=comm, scratch=scratch)
+    finally:
+        shutil.rmtree(scratch, ignore_errors=True)
+
+
+def _run_one(args: argparse.Namespace, comm=None, scratch: Path | None = None) -> int:
+    """``ibsolver run`` on this process. With ``comm`` (several ranks) rank 0 validates and
+    prepares the output and tells the others whether to go on; ``scratch`` (ranks > 0) is where
+    their copy of the output goes (a copy of the real one when resuming)."""
+    quiet = scratch is not None
     case_dir = Path(args.case_dir)
     try:
         mod, cfg, text = load_case(case_dir)
@@ -119,28 +179,41 @@ def cmd_run(args: argparse.Namespace) -> int:
                 cfg["run"]["t_end"] = args.t_end
         preflight(mod, cfg)
     except CaseError as exc:
-        print(f"ibsolver run: invalid case: {exc}", file=sys.stderr)
+        if not quiet:
+            print(f"ibsolver run: invalid case: {exc}", file=sys.stderr)
         return 2
     out = Path(args.out) if args.out else case_dir / "output"
-    try:
-        if args.resume:
-            if args.overwrite:
-                raise CaseError("--resume and --overwrite exclude each other")
-            check_resumable(mod, text, out)
-        else:
-            prepare_output(out, args.overwrite)
-    except CaseError as exc:
-        print(f"ibsolver run: {exc}", file=sys.stderr)
+    ok = True
+    if not quiet:
+        try:
+            if args.resume:
+                if args.overwrite:
+                    raise CaseError("--resume and --overwrite exclude each other")
+                check_resumable(mod, text, out)
+            else:
+                prepare_output(out, args.overwrite)
+        except (CaseError, OutputExists) as exc:
+            print(f"ibsolver run: {exc}", file=sys.stderr)
+            ok = False
+    if comm is not None:
+        ok = comm.bcast(ok, root=0)
+    if not ok:
         return 2
-    except OutputExists as exc:
-        print(f"ibsolver run: {exc}", file=sys.stderr)
-        return 2
+    if quiet:
+        if args.resume:   # the run to continue is rank 0's (checked there)
+            shutil.copytree(out, scratch, dirs_exist_ok=True)
+        out = scratch
+    if comm is not None:
+        cfg["mpi"] = {"ranks": comm.Get_size(), "shared": "fluid solver"}   # provenance
     try:
-        summary = execute(mod, cfg, text, out, source=str(case_dir), resume=args.resume)
+        summary = execute(mod, cfg, text, out, source=str(case_dir), resume=args.resume,
+                          echo=not quiet)
     except Exception as exc:
-        print(f"ibsolver run: failed: {type(exc).__name__}: {exc}", file=sys.stderr)
+        print(f"ibsolver run: failed{f' on rank {comm.Get_rank()}' if quiet else ''}: "
+              f"{type(exc).__name__}: {exc}", file=sys.stderr)
         return 1
-    print(to_json(summary), end="")
+    if not quiet:
+        print(to_json(summary), end="")
     return 0
 
 

@@ -32,7 +32,7 @@ Array = NDArray[np.float64]
 
 __all__ = [
     "Array", "FluidSolver", "SolverInfo", "register", "available", "registered",
-    "make_solver", "as_points",
+    "make_solver", "as_points", "set_default_comm", "accepts_comm",
 ]
 
 
@@ -169,6 +169,23 @@ def available() -> tuple[str, ...]:
     return tuple(names)
 
 
+# Set only by ``ibsolver run`` launched on several MPI ranks: solvers that take ``comm`` and
+# were given none get this one (a library user passes ``comm`` explicitly).
+_DEFAULT_COMM: Any = None
+
+
+def set_default_comm(comm: Any) -> None:
+    """Communicator that :func:`make_solver` hands to solvers taking ``comm`` (None: none)."""
+    global _DEFAULT_COMM
+    _DEFAULT_COMM = comm
+
+
+def accepts_comm(name: str) -> bool:
+    """Whether the registered solver ``name`` can be distributed over a communicator."""
+    import inspect
+    return "comm" in inspect.signature(_load(name).__init__).parameters
+
+
 def make_solver(name: str, **settings: Any) -> FluidSolver:
     """Build the registered solver ``name`` with its settings (mu, eps, and the backend's own).
 
@@ -176,6 +193,8 @@ def make_solver(name: str, **settings: Any) -> FluidSolver:
     turned into exactly this call.
     """
     cls = _load(name)
+    if _DEFAULT_COMM is not None and "comm" not in settings and accepts_comm(name):
+        settings = dict(settings, comm=_DEFAULT_COMM)
     try:
         return cls(**settings)
     except TypeError as exc:  # unknown or missing keyword: say which solver rejected it
