@@ -258,15 +258,14 @@ def write_mode_run(path: str | os.PathLike, mode: str, *, t_end: float = 0.08,
     """A run that shows ``mode`` (a key of SHAPES); energies 1.4e-3/1.5e-3 (+-10 %, 200 Hz)
     bending/twist on flagellum 0 and 0.8 x that on flagellum 1, torsion -1 + 0.2 sin(...)."""
     shape, tau, motor, body, speed = SHAPES[mode]
-    tr = None
-    if tracers:
-        p0 = np.stack(np.meshgrid(np.linspace(-2, 2, 3), [0.0], np.linspace(-6, -2, 3)),
-                      -1).reshape(-1, 3)
+    p0 = np.stack(np.meshgrid(np.linspace(-2, 2, 3), [0.0], np.linspace(-6, -2, 3)),
+                  -1).reshape(-1, 3)
 
-        def tr(t):
-            return p0 + np.array([np.sin(600 * t), 0.0, np.cos(600 * t)]) * 0.3
+    def orbit(t):
+        return p0 + np.array([np.sin(600 * t), 0.0, np.cos(600 * t)]) * 0.3
     return write_run(path, shape, t_end=t_end, n_frames=n_frames, tau=tau, motor_hz=motor,
-                     body_hz=body, speed=speed, energy=_energy, torsion=_torsion, tracers=tr)
+                     body_hz=body, speed=speed, energy=_energy, torsion=_torsion,
+                     tracers=orbit if tracers else None)
 
 
 def write_turn_run(path: str | os.PathLike, *, angle_deg: float = 90.0, t_end: float = 0.06,

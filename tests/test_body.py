@@ -1,6 +1,5 @@
 """Rigid capsule body with penalty coupling (ibsolver.structures.body, geometry.capsule_markers)."""
 import numpy as np
-import pytest
 
 from ibsolver.fluids import make_solver
 from ibsolver.fluids.stokeslet import mobility_matrix
