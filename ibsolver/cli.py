@@ -136,7 +136,7 @@ def _run_ranks(args: argparse.Namespace, comm) -> int:
     from ibsolver.fluids.base import accepts_comm, set_default_comm
     rank, size = comm.Get_rank(), comm.Get_size()
     try:
-        mod, cfg, _ = load_case(Path(args.case_dir))
+        _, cfg, _ = load_case(Path(args.case_dir))
         params = cfg.get("params")
         solver = getattr(getattr(params, "fluid", None), "solver", None)
         if solver is None or not accepts_comm(solver):

@@ -40,7 +40,7 @@ from scipy.spatial import cKDTree
 
 from ibsolver.fluids.kernels import blob_hat, crossing
 
-__all__ = ["screen_hat", "far_symbol", "radial_coefficients", "closed_form_coefficients",
+__all__ = ["screen_hat", "far_symbol", "mode_symbol", "radial_coefficients", "closed_form_coefficients",
            "NearTable", "near_table", "auto_xi", "make_split", "check_xi_setting",
            "near_field"]
 
@@ -57,6 +57,11 @@ def screen_hat(k: np.ndarray, xi: float) -> np.ndarray:
 def far_symbol(k: np.ndarray, eps: float, xi: float) -> np.ndarray:
     """s(k) = ψ̂_ε(k) φ_ξ(k), the factor the modes carry in the split."""
     return blob_hat(k, eps) * screen_hat(k, xi)
+
+
+def mode_symbol(k: np.ndarray, eps: float, split: "NearTable | None") -> np.ndarray:
+    """What the modes carry: ψ̂_ε unsplit, ψ̂_ε φ_ξ with the split."""
+    return blob_hat(k, eps) if split is None else far_symbol(k, eps, split.xi)
 
 
 def _jn_over_xn(n: int, x: np.ndarray) -> np.ndarray:

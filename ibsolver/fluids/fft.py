@@ -212,10 +212,8 @@ class FFTStokes(FluidSolver):
             else o.nufft
         self._vol = float(np.prod(o.box))
         if o.kernel == "blob":
-            k = _s.wavenumbers(o.box, o.n)
-            keep = [np.abs(np.fft.fftfreq(m) * m) < m / 2.0 for m in o.n]   # drop Nyquist
-            kx, ky, kz = np.meshgrid(*k, indexing="ij", sparse=True)
-            mask = keep[0][:, None, None] & keep[1][None, :, None] & keep[2][None, None, :]
+            kx, ky, kz = np.meshgrid(*_s.wavenumbers(o.box, o.n), indexing="ij", sparse=True)
+            _, mask = _s.kept_modes(o.n)
         else:
             k = [2 * np.pi * np.fft.fftfreq(o.n[0], o.h[0]),
                  2 * np.pi * np.fft.fftfreq(o.n[1], o.h[1]),
@@ -227,9 +225,7 @@ class FFTStokes(FluidSolver):
         with np.errstate(divide="ignore", invalid="ignore"):
             inv = np.where(k2 > 0, 1.0 / (self.mu * k2), 0.0)
         if o.kernel == "blob":
-            inv = inv * _k.blob_hat(np.sqrt(k2), o.eps) * mask / self._vol
-            if self._near is not None:
-                inv = inv * _ew.screen_hat(np.sqrt(k2), self._near.xi)
+            inv = inv * _ew.mode_symbol(np.sqrt(k2), o.eps, self._near) * mask / self._vol
         self._inv = inv * mask
         # odd-derivative symbols (curl) with the Nyquist planes zeroed
         kn = []
@@ -287,13 +283,6 @@ class FFTStokes(FluidSolver):
             t2 = time.perf_counter()
             out = _s.fourier_eval_real(uw, T, o.box, method=self._method,
                                        tol=o.nufft_tol, nufft_opts=o.nufft_opts)
-            if self._near is not None:
-                t3 = time.perf_counter()
-                U, W = np.ascontiguousarray(out[:, :3]), np.ascontiguousarray(out[:, 3:])
-                _ew.near_field(self._near, o.box, T, X, G, M, U, W)
-                self.timings = {"spread": t1 - t0, "solve": t2 - t1, "interpolate": t3 - t2,
-                                "near": time.perf_counter() - t3}
-                return U, W
         else:
             f = _s.spread(X, C, h=o.h, n=o.n, kernel=o.kernel, sigma=self._sigma_grid)
             t1 = time.perf_counter()
@@ -302,9 +291,13 @@ class FFTStokes(FluidSolver):
             grid = sfft.irfftn(uw, s=o.n, axes=(1, 2, 3))
             t2 = time.perf_counter()
             out = _s.interpolate(grid, T, h=o.h, kernel=o.kernel, sigma=self._sigma_grid)
-        self.timings = {"spread": t1 - t0, "solve": t2 - t1,
-                        "interpolate": time.perf_counter() - t2}
-        return np.ascontiguousarray(out[:, :3]), np.ascontiguousarray(out[:, 3:])
+        t3 = time.perf_counter()
+        self.timings = {"spread": t1 - t0, "solve": t2 - t1, "interpolate": t3 - t2}
+        U, W = np.ascontiguousarray(out[:, :3]), np.ascontiguousarray(out[:, 3:])
+        if self._near is not None:
+            _ew.near_field(self._near, o.box, T, X, G, M, U, W)
+            self.timings["near"] = time.perf_counter() - t3
+        return U, W
 
 
 @njit(cache=True)

@@ -504,15 +504,11 @@ class MACStokes(FluidSolver):
         the half-cell phases of each face component, and the near table."""
         o = self.opts
         self._near = _ew.make_split(o.box, o.n, o.eps, self.mu, o.ewald_xi, o.ewald_tol)
-        k = _s.wavenumbers(o.box, o.n)
-        keep = [np.abs(np.fft.fftfreq(m) * m) < m / 2.0 for m in o.n]
-        k = [np.where(kp, kd, 0.0) for kd, kp in zip(k, keep)]
+        keep, mask = _s.kept_modes(o.n)
+        k = [np.where(kp, kd, 0.0) for kd, kp in zip(_s.wavenumbers(o.box, o.n), keep)]
         ks = np.meshgrid(*k, indexing="ij", sparse=True)
-        mask = keep[0][:, None, None] & keep[1][None, :, None] & keep[2][None, None, :]
         kk = np.sqrt(ks[0] ** 2 + ks[1] ** 2 + ks[2] ** 2)
-        sym = _k.blob_hat(kk, o.eps) * mask / float(np.prod(o.box))
-        if self._near is not None:
-            sym = sym * _ew.screen_hat(kk, self._near.xi)
+        sym = _ew.mode_symbol(kk, o.eps, self._near) * mask / float(np.prod(o.box))
         sym[0, 0, 0] = 0.0   # the mean force is removed, as by the null space
         self._bk = ks
         self._bsym = sym
