@@ -216,23 +216,33 @@ class FluidParams(_FromDict):
 
 @dataclass(frozen=True)
 class IntegratorParams(_FromDict):
-    """method: "euler" (forward Euler, the reference) or "rkc" (damped first-order
-    Runge-Kutta-Chebyshev); dt [s]; stages s and damping eta of RKC (stability interval
-    ~ (2 - 4 eta / 3) s^2 times forward Euler's)."""
+    """method: "imex" (linearly implicit Euler, local stiffness implicit, one fluid solve per
+    step; ibsolver/implicit.py), "euler" (forward Euler, the reference) or "rkc" (damped
+    first-order Runge-Kutta-Chebyshev); dt [s]; stages s and damping eta of RKC (stability
+    interval ~ (2 - 4 eta / 3) s^2 times forward Euler's); krylov_rtol, krylov_maxiter: GMRES
+    of imex; refresh_tol [ds], refresh_every [steps]: when imex refactors a flagellum's block."""
 
     method: str = "rkc"
     dt: float = 5.0e-6
     stages: int = 10
     damping: float = 0.3
+    krylov_rtol: float = 1.0e-6
+    krylov_maxiter: int = 60
+    refresh_tol: float = 0.1
+    refresh_every: int = 20
 
     def __post_init__(self) -> None:
-        if self.method not in ("euler", "rkc"):
-            raise ValueError(f"IntegratorParams.method: 'euler' or 'rkc', got {self.method!r}")
-        _positive(self, "dt")
-        if not (isinstance(self.stages, int) and self.stages >= 1):
-            raise ValueError(f"IntegratorParams.stages: must be an integer >= 1, got {self.stages!r}")
+        if self.method not in ("euler", "rkc", "imex"):
+            raise ValueError(f"IntegratorParams.method: 'imex', 'euler' or 'rkc', got {self.method!r}")
+        _positive(self, "dt", "krylov_rtol", "refresh_tol")
+        for name in ("stages", "krylov_maxiter", "refresh_every"):
+            v = getattr(self, name)
+            if not (isinstance(v, int) and not isinstance(v, bool) and v >= 1):
+                raise ValueError(f"IntegratorParams.{name}: must be an integer >= 1, got {v!r}")
         if not (isinstance(self.damping, (int, float)) and 0 <= self.damping < 1):
             raise ValueError(f"IntegratorParams.damping: must lie in [0, 1), got {self.damping!r}")
+        if self.krylov_rtol >= 1:
+            raise ValueError(f"IntegratorParams.krylov_rtol: must be < 1, got {self.krylov_rtol!r}")
 
 
 @dataclass(frozen=True)

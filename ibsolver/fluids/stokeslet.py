@@ -183,45 +183,60 @@ def mobility_matrix(X: Array, eps: Any, mu: float, *, rotlets: bool = True) -> A
     """Dense (6N, 6N) mobility: [U; W] = 𝓜 [G; M] with U, W, G, M flattened marker by marker.
 
     Rows/columns 0…3N−1 are the translational components (x0, y0, z0, x1, …), 3N…6N−1 the
-    rotational ones. With ``rotlets=False`` only the (3N, 3N) force-to-velocity block. Built in
-    plain numpy from the formulas in the module docstring, for small N (memory ~300 N² bytes)
-    and for local blocks of an implicit integrator.
+    rotational ones. With ``rotlets=False`` only the (3N, 3N) force-to-velocity block. Filled
+    by a numba kernel from the formulas in the module docstring (the same pair rule ε_ik² =
+    (ε_i² + ε_k²)/2), for small N (memory 288 N² bytes) and for the local blocks of the
+    implicit integrator (ibsolver/implicit.py), which rebuilds them every step.
     """
     X = as_points("X", X)
     n = X.shape[0]
-    e = _eps_array(eps, n)
-    mu = _check_mu(mu)
-    r = X[:, None, :] - X[None, :, :]                       # (N, N, 3): target − source
-    e2 = 0.5 * (e[:, None] ** 2 + e[None, :] ** 2)
-    r2 = np.einsum("ijk,ijk->ij", r, r)
-    R2 = r2 + e2
-    iR = 1.0 / np.sqrt(R2)
-    iR3 = iR ** 3
-    iR5 = iR3 / R2
-    iR7 = iR5 / R2
-    c = _INV8PI / mu
-    H1 = c * (r2 + 2 * e2) * iR3
-    H2 = c * iR3
-    I3 = np.eye(3)
-    rr = r[..., :, None] * r[..., None, :]
-    UG = H1[..., None, None] * I3 + H2[..., None, None] * rr
-    if not rotlets:
-        return UG.transpose(0, 2, 1, 3).reshape(3 * n, 3 * n)
-    Q = c * 0.5 * (2 * r2 + 5 * e2) * iR5
-    D1 = c * 0.25 * (10 * e2 ** 2 - 7 * e2 * r2 - 2 * r2 ** 2) * iR7
-    D2 = c * 0.25 * (21 * e2 + 6 * r2) * iR7
-    cross = np.zeros((n, n, 3, 3))                          # [r]_x, so [r]_x v = r × v
-    cross[..., 0, 1], cross[..., 0, 2] = -r[..., 2], r[..., 1]
-    cross[..., 1, 0], cross[..., 1, 2] = r[..., 2], -r[..., 0]
-    cross[..., 2, 0], cross[..., 2, 1] = -r[..., 1], r[..., 0]
-    UM = -Q[..., None, None] * cross                        # ½Q (m × r) = −½Q [r]_x m
-    WG = UM                                                 # ½Q (g × r) = −½Q [r]_x g
-    WM = D1[..., None, None] * I3 + D2[..., None, None] * rr
-    blocks = np.block([[UG.transpose(0, 2, 1, 3).reshape(3 * n, 3 * n),
-                        UM.transpose(0, 2, 1, 3).reshape(3 * n, 3 * n)],
-                       [WG.transpose(0, 2, 1, 3).reshape(3 * n, 3 * n),
-                        WM.transpose(0, 2, 1, 3).reshape(3 * n, 3 * n)]])
-    return blocks
+    e2h = 0.5 * _eps_array(eps, n) ** 2
+    out = np.empty((6 * n, 6 * n) if rotlets else (3 * n, 3 * n))
+    _mobility_kernel(X=X, e2h=e2h, inv_mu=1.0 / _check_mu(mu), rotlets=rotlets, out=out)
+    return out
+
+
+@numba.njit(cache=True)
+def _mobility_kernel(X, e2h, inv_mu, rotlets, out):
+    """Fill out (6N, 6N) or (3N, 3N) with the pair blocks of the mobility (see mobility_matrix)."""
+    n = X.shape[0]
+    c = inv_mu * _INV8PI
+    r = np.empty(3)
+    for i in range(n):
+        for k in range(n):
+            for a in range(3):
+                r[a] = X[i, a] - X[k, a]
+            e2 = e2h[i] + e2h[k]
+            r2 = r[0] * r[0] + r[1] * r[1] + r[2] * r[2]
+            R2 = r2 + e2
+            iR = 1.0 / np.sqrt(R2)
+            iR3 = iR * iR * iR
+            iR5 = iR3 / R2
+            iR7 = iR5 / R2
+            h1 = c * (r2 + 2.0 * e2) * iR3
+            h2 = c * iR3
+            for a in range(3):
+                for b in range(3):
+                    out[3 * i + a, 3 * k + b] = h2 * r[a] * r[b] + (h1 if a == b else 0.0)
+            if not rotlets:
+                continue
+            q = c * 0.5 * (2.0 * r2 + 5.0 * e2) * iR5
+            d1 = c * 0.25 * (10.0 * e2 * e2 - 7.0 * e2 * r2 - 2.0 * r2 * r2) * iR7
+            d2 = c * 0.25 * (21.0 * e2 + 6.0 * r2) * iR7
+            o = 3 * n
+            for a in range(3):
+                for b in range(3):
+                    out[o + 3 * i + a, o + 3 * k + b] = d2 * r[a] * r[b] + (d1 if a == b else 0.0)
+            # ½Q (m × r) = −½Q [r]_x m, and the same block maps g to w
+            for a, b, s_ in ((0, 1, -1.0), (0, 2, 1.0), (1, 0, 1.0), (1, 2, -1.0), (2, 0, -1.0),
+                             (2, 1, 1.0)):
+                comp = 3 - a - b
+                v = -q * s_ * r[comp]
+                out[3 * i + a, o + 3 * k + b] = v
+                out[o + 3 * i + a, 3 * k + b] = v
+            for a in range(3):
+                out[3 * i + a, o + 3 * k + a] = 0.0
+                out[o + 3 * i + a, 3 * k + a] = 0.0
 
 
 def _split(n: int, size: int, rank: int) -> tuple[int, int]:
