@@ -213,6 +213,7 @@ def drive(params: SimulationParams, out: Path, t_end: float, output: OutputParam
         state, meta = io.load_checkpoint(ckpt)
         sim.X, sim.D, sim.C, sim.R = state["X"], state["D"], state["C"], state["R"]
         sim.t, sim.n_steps = float(state["t"]), int(state["n_steps"])
+        sim.n_evals = int(state.get("n_evals", 0))
         tracers = state.get("tracers") if tracers is not None else None
         clock = _Clock(float(state["next_traj"]), float(state["next_field"]))
         writer = io.TrajectoryWriter.open_for_resume(h5, int(meta["writer"]["n_frames"]),
@@ -261,7 +262,7 @@ def drive(params: SimulationParams, out: Path, t_end: float, output: OutputParam
 
     def save() -> None:
         io.save_checkpoint(ckpt, {"X": sim.X, "D": sim.D, "C": sim.C, "R": sim.R, "t": sim.t,
-                                  "n_steps": sim.n_steps, "next_traj": clock.traj,
+                                  "n_steps": sim.n_steps, "n_evals": sim.n_evals, "next_traj": clock.traj,
                                   "next_field": clock.field,
                                   **({"tracers": tracers} if tracers is not None else {})},
                            {"writer": writer.counts(), "step": sim.n_steps, "t": sim.t})
@@ -313,7 +314,14 @@ def drive(params: SimulationParams, out: Path, t_end: float, output: OutputParam
         if bar is not None:
             bar.close()
         writer.close()
-    return summary_from_run(h5, params)
+    s = summary_from_run(h5, params)
+    s["n_evals"] = sim.n_evals          # fluid solves of the whole run (kept across resumes)
+    s["evals_per_simulated_s"] = sim.n_evals / sim.t if sim.t > 0 else None
+    if sim.implicit is not None:
+        st = sim.implicit.stats         # this process's part of the run
+        s["imex"] = {"steps": st.steps, "linear_solves": st.solves,
+                     "block_refreshes": st.refreshes, "halvings": st.halvings}
+    return s
 
 
 def _net(X: np.ndarray, G: np.ndarray, T: np.ndarray) -> tuple[float, float]:

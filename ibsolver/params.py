@@ -216,33 +216,36 @@ class FluidParams(_FromDict):
 
 @dataclass(frozen=True)
 class IntegratorParams(_FromDict):
-    """method: "imex" (linearly implicit Euler, local stiffness implicit, one fluid solve per
-    step; ibsolver/implicit.py), "euler" (forward Euler, the reference) or "rkc" (damped
-    first-order Runge-Kutta-Chebyshev); dt [s]; stages s and damping eta of RKC (stability
-    interval ~ (2 - 4 eta / 3) s^2 times forward Euler's); krylov_rtol, krylov_maxiter: GMRES
-    of imex; refresh_tol [ds], refresh_every [steps]: when imex refactors a flagellum's block."""
+    """method: "imex" (Rosenbrock-W with the local stiffness implicit; ibsolver/implicit.py),
+    "euler" (forward Euler, the reference) or "rkc" (damped first-order Runge-Kutta-Chebyshev);
+    dt [s]; stages s and damping eta of RKC (stability interval ~ (2 - 4 eta / 3) s^2 times
+    forward Euler's). imex: order 2 = ROS2 (two fluid solves per step), 1 = linearly implicit
+    Euler (one); refresh_tol [ds], refresh_every [steps]: when a flagellum's factorized block is
+    rebuilt; max_displacement [ds], max_rotation [rad]: a step moving a flagellar point or
+    turning a triad further is halved."""
 
     method: str = "rkc"
     dt: float = 5.0e-6
     stages: int = 10
     damping: float = 0.3
-    krylov_rtol: float = 1.0e-6
-    krylov_maxiter: int = 60
+    order: int = 2
     refresh_tol: float = 0.1
     refresh_every: int = 20
+    max_displacement: float = 1.0
+    max_rotation: float = 0.3
 
     def __post_init__(self) -> None:
         if self.method not in ("euler", "rkc", "imex"):
             raise ValueError(f"IntegratorParams.method: 'imex', 'euler' or 'rkc', got {self.method!r}")
-        _positive(self, "dt", "krylov_rtol", "refresh_tol")
-        for name in ("stages", "krylov_maxiter", "refresh_every"):
+        _positive(self, "dt", "refresh_tol", "max_displacement", "max_rotation")
+        for name in ("stages", "refresh_every"):
             v = getattr(self, name)
             if not (isinstance(v, int) and not isinstance(v, bool) and v >= 1):
                 raise ValueError(f"IntegratorParams.{name}: must be an integer >= 1, got {v!r}")
         if not (isinstance(self.damping, (int, float)) and 0 <= self.damping < 1):
             raise ValueError(f"IntegratorParams.damping: must lie in [0, 1), got {self.damping!r}")
-        if self.krylov_rtol >= 1:
-            raise ValueError(f"IntegratorParams.krylov_rtol: must be < 1, got {self.krylov_rtol!r}")
+        if self.order not in (1, 2):
+            raise ValueError(f"IntegratorParams.order: 1 or 2 (imex), got {self.order!r}")
 
 
 @dataclass(frozen=True)

@@ -21,7 +21,7 @@ from numpy.typing import NDArray
 
 from ibsolver import integrators
 from ibsolver.fluids import make_solver
-from ibsolver.implicit import ImexEuler
+from ibsolver.implicit import RosenbrockW
 from ibsolver.params import SimulationParams
 from ibsolver.rotations import rotation_vector
 from ibsolver.structures.swimmer import (ForceReport, build_model, forces_on_fluid, initial_state,
@@ -67,18 +67,14 @@ class Simulation:
         if ip.method == "euler":
             self._step = lambda rhs, X, D, t, dt: integrators.euler_step(rhs, X, D, t, dt, frame_rows=rows)
         elif ip.method == "imex":
-            self.implicit = ImexEuler(self.model, params.fluid.mu, self._forces,
-                                      krylov_rtol=ip.krylov_rtol, krylov_maxiter=ip.krylov_maxiter,
-                                      refresh_tol=ip.refresh_tol, refresh_every=ip.refresh_every)
+            self.implicit = RosenbrockW(self.model, params.fluid.mu, order=ip.order,
+                                        refresh_tol=ip.refresh_tol, refresh_every=ip.refresh_every,
+                                        max_displacement=ip.max_displacement,
+                                        max_rotation=ip.max_rotation)
             self._step = self.implicit.step
         else:
             self._step = lambda rhs, X, D, t, dt: integrators.rkc_step(
                 rhs, X, D, t, dt, frame_rows=rows, stages=ip.stages, damping=ip.damping)
-
-    def _forces(self, X: Array, D: Array, t: float) -> tuple[Array, Array, ForceReport]:
-        """Force assembly at (X, D, t) from the current body-pose guess, leaving it unchanged
-        (the implicit integrator's directional differences)."""
-        return forces_on_fluid(self.model, X, D, t, self.C, self.R)
 
     def velocities(self, X: Array, D: Array, t: float) -> tuple[Array, Array, tuple]:
         """Right-hand side: (U, W) (N, 3) at all markers and aux = (G, T, ForceReport)."""

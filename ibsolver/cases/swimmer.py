@@ -131,6 +131,10 @@ def preflight(cfg: dict[str, Any]) -> dict[str, Any]:
     the integrator's stability limit estimated for this swimmer (ibsolver.stability)."""
     if not cfg["run"]["check_stability"]:
         return {}
+    if cfg["params"].integrator.method == "imex":
+        # no explicit limit from the stiff terms; too large a step is halved by the
+        # displacement guard (ibsolver/implicit.py), measured limits in docs/stability.md
+        return {}
     from ibsolver.simulation import Simulation
     from ibsolver.stability import stable_dt
 

@@ -1,0 +1,134 @@
+"""Large-step IMEX integrator (ibsolver.implicit): order in dt against a small-step reference,
+stability far beyond the explicit limits, force- and torque-free steps, the linear algebra."""
+import numpy as np
+import pytest
+
+from ibsolver.implicit import gmres, kabsch, rigid_projector
+from ibsolver.params import (BodyParams, FlagellumParams, IntegratorParams, SimulationParams,
+                             SwimmerParams)
+from ibsolver.rotations import rodrigues
+from ibsolver.simulation import Simulation
+from ibsolver.structures.motor import TorqueSchedule
+from ibsolver.structures.swimmer import net_force_torque, total_energy
+
+
+def _small(motors=(TorqueSchedule.constant(-0.0025),) * 2, **integ):
+    """A small swimmer (short filaments, coarse body): the default model and code path."""
+    sp = SwimmerParams(body=BodyParams(length=1.6, radius=0.35, spacing=0.25, eps=0.2),
+                       flagellum=FlagellumParams(ds=0.1, eps=0.2, filament_length=2.0),
+                       n_flagella=len(motors), motors=tuple(motors))
+    return SimulationParams(swimmer=sp, integrator=IntegratorParams(**integ))
+
+
+def _start(params, t0=4e-4):
+    """Simulation of ``params`` from the state an RKC1 run reached at t0 (past the start-up)."""
+    pre = Simulation(_small(method="rkc", dt=2e-6, stages=10, motors=params.swimmer.motors))
+    while pre.t < t0 - 1e-12:
+        pre.step()
+    sim = Simulation(params)
+    sim.X, sim.D, sim.t, sim.C, sim.R = pre.X.copy(), pre.D.copy(), pre.t, pre.C.copy(), pre.R.copy()
+    return sim
+
+
+def _advance(sim, t_end):
+    while sim.t < t_end - 1e-12:
+        sim.step()
+    return sim.X[sim.model.layout.flagella]
+
+
+@pytest.fixture(scope="module")
+def reference():
+    sim = _start(_small(method="rkc", dt=1e-6, stages=10))
+    return _advance(sim, 1.6e-3)
+
+
+@pytest.mark.parametrize("order", [2, 1])
+def test_imex_converges_at_its_order(reference, order):
+    """Flagellar points at 1.6 ms against RKC1 at dt = 1e-6 s: ROS2 shrinks the error ~4x when dt
+    halves; linearly implicit Euler converges at least at first order. A wrong Jacobian would
+    show as instability in the next test."""
+    errs = []
+    for dt in (1.2e-4, 6e-5, 3e-5):
+        sim = _start(_small(method="imex", dt=dt, order=order))
+        errs.append(np.abs(_advance(sim, 1.6e-3) - reference).max())
+        assert sim.implicit.stats.unconverged == 0
+    rates = np.log2(np.array(errs[:-1]) / np.array(errs[1:]))
+    lo = 1.6 if order == 2 else 0.6     # Euler is first order, but on this problem its O(dt)
+    assert np.all(rates > lo) and np.all(rates < 2.6), (errs, rates)   # term is small (~1.5-1.9)
+    if order == 2:
+        assert errs[-1] < 0.03, errs          # um (0.3 ds), at ~25 steps per motor turn
+
+
+def test_imex_stable_where_explicit_schemes_blow_up():
+    """dt = 1e-4 s: forward Euler and RKC1 (s = 10) diverge on this swimmer, IMEX runs with the
+    flagellar energy bounded and one GMRES solve of a few iterations per stage."""
+    for kw in ({"method": "euler"}, {"method": "rkc", "stages": 10}):
+        sim = _start(_small(dt=1e-4, **kw))
+        E0 = sum(e.total for e in total_energy(sim.model, sim.X, sim.D))
+        with pytest.raises((FloatingPointError, RuntimeError, ValueError)):
+            for _ in range(30):
+                sim.step()
+                E = sum(e.total for e in total_energy(sim.model, sim.X, sim.D))
+                if not np.isfinite(E) or E > 100 * E0:
+                    raise FloatingPointError(f"{kw}: energy {E:.3e} from {E0:.3e}")
+    sim = _start(_small(method="imex", dt=1e-4))
+    E0 = sum(e.total for e in total_energy(sim.model, sim.X, sim.D))
+    for _ in range(30):
+        sim.step()
+        E = sum(e.total for e in total_energy(sim.model, sim.X, sim.D))
+        assert np.isfinite(E) and E < 3 * E0, (E, E0)
+    st = sim.implicit.stats
+    assert sim.n_evals <= 2 * 30 + 2 * st.halvings + 1 and st.unconverged == 0
+    assert st.krylov_iterations / st.solves < 12
+
+
+def test_imex_force_and_torque_free_through_torque_reversal_and_relaxation():
+    """A reversing motor on one flagellum and a motor-less one relaxing to its helix: every
+    evaluation is force- and torque-free to round-off, the relaxing rod's energy falls."""
+    motors = (TorqueSchedule.reversal(-0.003, 6e-4, 1e-4), TorqueSchedule.constant(0.0))
+    sim = _start(_small(motors=motors, method="imex", dt=8e-5))
+    worst, E_prev = 0.0, None
+    for _ in range(12):
+        X = sim.X
+        G, T, rep = sim.step()
+        f, q = net_force_torque(X, G, T)
+        scale = np.abs(G).sum() + np.abs(T).sum()
+        worst = max(worst, np.abs(f).max() / scale, np.abs(q).max() / (scale * np.abs(X).max()))
+        E = total_energy(sim.model, sim.X, sim.D)[1].total
+        if E_prev is not None:
+            assert E <= E_prev * (1 + 1e-3), (E, E_prev)
+        E_prev = E
+    assert worst < 1e-12, worst
+    assert sim.t > 8e-4 and rep.tau[0] > 0          # the reversal happened inside the run
+
+
+def test_gmres_solves_a_preconditioned_nonsymmetric_system():
+    rng = np.random.default_rng(3)
+    n = 80
+    A = np.eye(n) * 4 + rng.normal(size=(n, n)) / np.sqrt(n)
+    b = rng.normal(size=n)
+    d = np.diag(A).copy()
+    x, its, res = gmres(lambda v: A @ v, lambda v: v / d, b, np.zeros(n), 1e-10, 80)
+    assert res < 1e-10 and its < 60
+    np.testing.assert_allclose(x, np.linalg.solve(A, b), rtol=0, atol=1e-8)
+
+
+def test_kabsch_and_rigid_projector():
+    rng = np.random.default_rng(4)
+    P = rng.normal(size=(30, 3))
+    Rm = rodrigues(np.array([0.3, -1.1, 0.7]))
+    Rfit, res = kabsch(P, P @ Rm.T + [1.0, 2.0, 3.0])
+    assert res < 1e-12 and np.abs(Rfit - Rm).max() < 1e-12
+    V = rigid_projector(P)
+    assert np.abs(V.T @ V - np.eye(6)).max() < 1e-12
+    rigid = (np.cross([0.2, 0.1, -0.4], P - P.mean(0)) + [0.5, 0, 0]).ravel()
+    assert np.abs(V @ (V.T @ rigid) - rigid).max() < 1e-12
+
+
+def test_integrator_params_validation():
+    with pytest.raises(ValueError, match="order"):
+        IntegratorParams(method="imex", order=3)
+    with pytest.raises(ValueError, match="krylov_rtol"):
+        IntegratorParams(method="imex", krylov_rtol=2.0)
+    with pytest.raises(ValueError, match="method"):
+        IntegratorParams(method="implicit")
