@@ -35,7 +35,7 @@ def parse_spec(spec: str) -> IntegratorParams:
     kw: dict = {"method": parts[0], "dt": float(parts[1])}
     for p in parts[2:]:
         k, v = p.split("=")
-        kw[k] = int(v) if v.lstrip("-").isdigit() else float(v)
+        kw[k] = int(v) if v.lstrip("-").isdigit() else (v if v.isalpha() else float(v))
     return IntegratorParams(**kw)
 
 

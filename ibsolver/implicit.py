@@ -72,7 +72,44 @@ from ibsolver.structures.swimmer import SwimmerModel
 Array = NDArray[np.float64]
 Rhs = Callable[[Array, Array, float], tuple[Array, Array, Any]]
 
-__all__ = ["RosenbrockW", "ImexStats", "kabsch", "rod_stiffness", "pose_coupling"]
+__all__ = ["RosenbrockW", "ImexStats", "gmres", "rigid_retract", "rod_stiffness", "rod_jacobian",
+           "pose_coupling"]
+
+
+def gmres(L: Callable[[Array], Array], Pinv: Callable[[Array], Array], b: Array, x0: Array,
+          rtol: float, maxiter: int) -> tuple[Array, int, float]:
+    """Right-preconditioned GMRES (Saad 2003, alg. 9.5) for L x = b from x0, without restarts.
+
+    Stops when the true residual ‖b − L x‖ falls below rtol ‖b‖ or after maxiter iterations.
+    Returns (x, iterations, relative residual)."""
+    nb = float(np.linalg.norm(b))
+    if nb == 0.0:
+        return np.zeros_like(b), 0, 0.0
+    r = b - L(x0)
+    beta = float(np.linalg.norm(r))
+    if beta <= rtol * nb:
+        return x0, 0, beta / nb
+    V, Zs = [r / beta], []
+    H = np.zeros((maxiter + 1, maxiter))
+    g = np.zeros(maxiter + 1)
+    g[0] = beta
+    y, res, k = np.zeros(0), beta, 0
+    for k in range(1, maxiter + 1):
+        z = Pinv(V[-1])
+        w = L(z)
+        Zs.append(z)
+        for _ in range(2):                       # modified Gram-Schmidt, twice
+            for i, v in enumerate(V):
+                c = float(v @ w)
+                H[i, k - 1] += c
+                w = w - c * v
+        H[k, k - 1] = float(np.linalg.norm(w))
+        y, *_ = np.linalg.lstsq(H[:k + 1, :k], g[:k + 1], rcond=None)
+        res = float(np.linalg.norm(g[:k + 1] - H[:k + 1, :k] @ y))
+        if res <= rtol * nb or H[k, k - 1] <= 1e-14 * beta:
+            break
+        V.append(w / H[k, k - 1])
+    return x0 + np.asarray(Zs).T @ y, k, res / nb
 
 
 @njit(cache=True)
@@ -88,14 +125,20 @@ def _add_mob_times_sparse(PT, Mob, indptr, indices, data, h):
                 PT[c, k] += v * Mob[r, k]
 
 
-def kabsch(P: Array, Q: Array) -> tuple[Array, float]:
-    """Rotation Rm (3, 3) minimizing Σ|(Q_i − q̄) − Rm (P_i − p̄)|², and the RMS residual."""
-    p, q = P - P.mean(axis=0), Q - Q.mean(axis=0)
-    U, _, Vt = np.linalg.svd(p.T @ q)
-    d = np.sign(np.linalg.det(Vt.T @ U.T))
-    Rm = Vt.T @ np.diag([1.0, 1.0, d]) @ U.T
-    res = q - p @ Rm.T
-    return Rm, float(np.sqrt((res * res).sum(axis=1).mean()))
+def rigid_retract(P: Array, d: Array) -> Array:
+    """P ⊕ d for points P (k, 3) and displacements d (k, 3): the least-squares rigid part of d,
+    v + w × (P − c), is applied as the finite motion c + v + exp([w]_x)(P − c) and the rest
+    linearly. Same first-order increment as P + d, but a rigidly turning structure keeps its
+    size: P + d alone pushes every point out by |w|²r/2 per step, which the soft modes of a
+    helix cannot take back within a step and which changed its pitch and radius, and the
+    swimming speed, at large steps."""
+    c = P.mean(axis=0)
+    r = P - c
+    v = d.mean(axis=0)
+    Ic = (r * r).sum() * np.eye(3) - r.T @ r
+    w = np.linalg.solve(Ic, np.cross(r, d - v).sum(axis=0))
+    Rw = rotate_frames(np.eye(3)[None], w[None])[0].T        # exp([w]_x)
+    return P + d + r @ (Rw - np.eye(3) - skew(w)).T
 
 
 def _rot3(v: Array, Rm: Array) -> Array:
@@ -151,6 +194,44 @@ def rod_stiffness(X: Array, D: Array, params: rod.RodParams, *, beta: float = 0.
     return K.tocsc()
 
 
+def rod_jacobian(X: Array, D: Array, params: rod.RodParams, YF: Array, E: Array, beta: float,
+                 gamma: float) -> sp.csc_matrix:
+    """J_n = −∂[g; m]/∂[x; θ] (6M, 6M) of the rod's own forces and torques plus its attachment
+    at a frozen body pose (YF, E): the exact local Jacobian, with the stress-dependent
+    (geometric) terms that the Gauss–Newton stiffness leaves out. Coloured central differences
+    (the force at point i depends on points i−1…i+1: every third point is perturbed at once)."""
+    M, h = X.shape[0], 1e-6
+
+    def force(Xp: Array, Dp: Array) -> Array:
+        g, m = rod.forces_and_torques(Xp, Dp, params)
+        g[0] += beta * (YF - Xp[0])
+        m[0] += gamma * np.cross(Dp[0, 2], E)
+        return np.concatenate([g.ravel(), m.ravel()])
+
+    i = np.arange(M)
+    rows, cols, vals = [], [], []
+    for c in range(3):
+        owner = np.full(M, -1)
+        for k in (i - 1, i, i + 1):
+            ok = (k >= 0) & (k < M) & (k % 3 == c)
+            owner[ok] = k[ok]
+        has = owner >= 0
+        r_pt = np.repeat(i[has], 3) * 3 + np.tile(np.arange(3), has.sum())
+        k_pt = np.repeat(owner[has], 3)
+        for d in range(6):
+            dX = np.zeros((M, 3))
+            dT = np.zeros((M, 3))
+            (dX if d < 3 else dT)[i % 3 == c, d % 3] = h
+            col = -(force(X + dX, rotate_frames(D, dT)) - force(X - dX, rotate_frames(D, -dT))) / (2 * h)
+            cidx = (0 if d < 3 else 3 * M) + 3 * k_pt + d % 3
+            for part in (0, 3 * M):
+                rows.append(part + r_pt)
+                cols.append(cidx)
+                vals.append(col[part + r_pt])
+    return sp.csc_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
+                         shape=(6 * M, 6 * M))
+
+
 def pose_coupling(model: SwimmerModel, R: Array, C: Array, D3: Array) -> tuple[Array, Array, Array]:
     """The Gauss–Newton terms that couple the body pose q = (C, φ) (φ a lab-frame rotation
     vector) to the markers: (U_B (n_B, 3, 6), U_F (n_F, 6, 6), H_qq (6, 6)) with U = H_yq the
@@ -178,15 +259,13 @@ def pose_coupling(model: SwimmerModel, R: Array, C: Array, D3: Array) -> tuple[A
 
 
 @dataclass
-class _RodBlock:
-    """A flagellum's factorized block of P at a reference configuration."""
+class _FlagellaBlock:
+    """All flagella's factorized block of the preconditioner, at the state of its last refresh."""
 
-    X_ref: Array          # (M, 3) points at the factorization
-    Mob: Array            # (6M, 6M) local mobility at X_ref, layout [x (3M); θ (3M)]
-    lu: Any               # LU of I + h Mob K at X_ref
-    Y: Array              # (6M, 6) (I + h Mob K)^-1 h Mob at the base point's x and θ columns
+    K: Any                # (6 n_F M, 6 n_F M) sparse stiffness, layout [x of all points; θ]
+    lu: Any               # LU of I + h A_F K
+    Y: Array              # (6 n_F M, 6 n_F) (I + h A_F K)^-1 h A_F at the base points' x, θ
     age: int = 0
-    Rm: Array = None      # best-fit rotation from X_ref to the current points
 
 
 @dataclass
@@ -197,6 +276,9 @@ class ImexStats:
     solves: int = 0
     refreshes: int = 0
     halvings: int = 0
+    krylov_iterations: int = 0
+    max_iterations: int = 0
+    unconverged: int = 0
 
 
 class RosenbrockW:
@@ -207,18 +289,23 @@ class RosenbrockW:
     model : SwimmerModel (layout, ε per marker, rod, body and attachment parameters).
     mu : viscosity [g µm⁻¹ s⁻¹] of the local blocks (the fluid solver's).
     order : 2 (ROS2, two fluid solves per step) or 1 (linearly implicit Euler, one).
-    refresh_tol [ds], refresh_every [steps] : when a flagellum's block is refactored.
+    refresh_every [steps], refresh_iterations : the flagella's factorized block is rebuilt
+        after that many steps, or when GMRES needed more than that many iterations.
     max_displacement [ds], max_rotation [rad], max_halvings : the step-halving guard.
     """
 
-    def __init__(self, model: SwimmerModel, mu: float, *, order: int = 2, refresh_tol: float = 0.1,
-                 refresh_every: int = 20, max_displacement: float = 1.0, max_rotation: float = 0.3,
-                 max_halvings: int = 10) -> None:
+    def __init__(self, model: SwimmerModel, mu: float, *, order: int = 2,
+                 refresh_iterations: int = 4, refresh_every: int = 20, max_displacement: float = 1.0, max_rotation: float = 0.3,
+                 max_halvings: int = 10, jacobian: str = "local", krylov_rtol: float = 1e-8,
+                 krylov_maxiter: int = 40) -> None:
         if order not in (1, 2):
             raise ValueError(f"imex order: 1 or 2, got {order!r}")
         self.model, self.mu, self.order = model, float(mu), int(order)
+        self.jacobian = jacobian
+        self.retract = True
+        self.krylov_rtol, self.krylov_maxiter = float(krylov_rtol), int(krylov_maxiter)
         self.gamma = 1.0 + 1.0 / np.sqrt(2.0) if order == 2 else 1.0
-        self.refresh_tol, self.refresh_every = float(refresh_tol), int(refresh_every)
+        self.refresh_iterations, self.refresh_every = int(refresh_iterations), int(refresh_every)
         self.max_dx = float(max_displacement) * model.rod.ds
         self.max_dtheta, self.max_halvings = float(max_rotation), int(max_halvings)
         lay = model.layout
@@ -229,7 +316,8 @@ class RosenbrockW:
         self._MZ = mobility_matrix(model.Z, model.params.body.eps, self.mu, rotlets=False) \
             if self.nB else None
         self._body: dict[float, tuple[Array, Array]] = {}
-        self._rods_by_h: dict[float, list] = {}
+        self._flag: dict[float, _FlagellaBlock] = {}
+        self._last_its = 0
 
     # ---- flat vectors: [X (3N); θ of the flagellar points (3 n_F M)] -------------------------
     def _rod_rows(self, n: int) -> tuple[slice, slice]:
@@ -258,71 +346,144 @@ class RosenbrockW:
             self._body[h] = (Pinv, Pinv @ (h * (self._MZ @ UBZ.reshape(-1, 6))))
         return self._body[h]
 
-    def _rod_blocks(self, X: Array, D: Array, h: float) -> list[_RodBlock]:
-        if h not in self._rods_by_h:
-            if len(self._rods_by_h) >= 6:
-                self._rods_by_h.pop(next(iter(self._rods_by_h)))
-            self._rods_by_h[h] = [None] * self.nF
-        blocks = self._rods_by_h[h]
-        lay = self.model.layout
-        for n in range(self.nF):
+    def _stiffness(self, X: Array, D: Array, rep: Any) -> sp.csc_matrix:
+        """K_F of all flagella, [x of all points; θ of all points]: each flagellum's own
+        (local Jacobian or Gauss–Newton stiffness, attachment at the frozen pose) and the
+        repulsion between different flagella (C/D n nᵀ per pair in contact)."""
+        lay, M, nF = self.model.layout, self.M, self.nF
+        ap, rp = self.model.params.attachment, self.model.repulsion
+        m = 3 * nF * M
+        blocks = []
+        for n in range(nF):
             Xr = X[lay.flagellum(n)]
-            blk = blocks[n]
-            if blk is not None:
-                blk.Rm, res = kabsch(blk.X_ref, Xr)
-                blk.age += 1
-                if res <= self.refresh_tol * self.model.rod.ds and blk.age < self.refresh_every:
-                    continue
-            ap = self.model.params.attachment
-            K = rod_stiffness(Xr, D[n], self.model.rod, beta=ap.beta, gamma=ap.gamma,
-                              repulsion=self.model.repulsion)
-            Mob = mobility_matrix(Xr, self.model.eps[lay.flagellum(n)], self.mu)
-            PT = np.eye(6 * self.M)
-            _add_mob_times_sparse(PT, Mob, K.indptr, K.indices, K.data, h)
-            lu = sla.lu_factor(PT.T, check_finite=False)     # PT.T is Fortran-ordered: no copy
-            base = [0, 1, 2, 3 * self.M, 3 * self.M + 1, 3 * self.M + 2]
-            Y = sla.lu_solve(lu, h * Mob[:, base], check_finite=False)
-            blocks[n] = _RodBlock(Xr.copy(), Mob, lu, Y, 0, np.eye(3))
-            self.stats.refreshes += 1
-        return blocks
+            if self.jacobian == "model":
+                Kn = rod_stiffness(Xr, D[n], self.model.rod, beta=ap.beta, gamma=ap.gamma,
+                                   repulsion=rp)
+            else:
+                Kn = rod_jacobian(Xr, D[n], self.model.rod, rep.C + rep.R @ self.model.ZF[n],
+                                  rep.R @ self.model.E_ref[n], ap.beta, ap.gamma)
+            blocks.append(Kn.tocoo())
+        rows, cols, vals = [], [], []
+        for n, Kn in enumerate(blocks):                 # rod dofs -> all-flagella dofs
+            def place(i):
+                part = i >= 3 * M
+                return np.where(part, m + 3 * n * M + i - 3 * M, 3 * n * M + i)
+            rows.append(place(Kn.row))
+            cols.append(place(Kn.col))
+            vals.append(Kn.data)
+        if rp.strength > 0 and nF > 1:
+            XF = X[lay.flagella]
+            a, b = np.triu_indices(nF * M, 1)
+            cross = a // M != b // M
+            a, b = a[cross], b[cross]
+            r = XF[a] - XF[b]
+            dist = np.linalg.norm(r, axis=1)
+            on = (dist < rp.range) & (dist > 0)
+            k = rp.strength / rp.range
+            nn = r[on] / dist[on, None]
+            blk = k * nn[:, :, None] * nn[:, None, :]               # (pairs, 3, 3)
+            for p_, q_, sgn in ((a[on], a[on], 1), (b[on], b[on], 1), (a[on], b[on], -1),
+                                (b[on], a[on], -1)):
+                rows.append((3 * p_[:, None, None] + np.arange(3)[None, :, None]
+                             + 0 * np.arange(3)[None, None, :]).ravel())
+                cols.append((3 * q_[:, None, None] + 0 * np.arange(3)[None, :, None]
+                             + np.arange(3)[None, None, :]).ravel())
+                vals.append((sgn * blk).ravel())
+        return sp.csc_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
+                             shape=(2 * m, 2 * m))
+
+    def _flagella_block(self, K: sp.csc_matrix, h: float, AF: Array) -> _FlagellaBlock:
+        """The factorized flagella block for step size h (preconditioner), rebuilt when stale."""
+        blk = self._flag.get(h)
+        if blk is not None:
+            blk.age += 1
+            if blk.age < self.refresh_every and self._last_its <= self.refresh_iterations:
+                return blk
+        if len(self._flag) >= 6 and h not in self._flag:
+            self._flag.pop(next(iter(self._flag)))
+        PT = np.eye(AF.shape[0])
+        _add_mob_times_sparse(PT, AF, K.indptr, K.indices, K.data, h)
+        lu = sla.lu_factor(PT.T, check_finite=False)     # PT.T is Fortran-ordered: no copy
+        Y = sla.lu_solve(lu, h * AF[:, self._base_cols], check_finite=False)
+        self._flag[h] = blk = _FlagellaBlock(K, lu, Y)
+        self._last_its = 0
+        self.stats.refreshes += 1
+        return blk
+
+    @property
+    def _base_cols(self) -> list[int]:
+        """Columns of the base points' [x; θ] (6 each) in the all-flagella layout."""
+        m = 3 * self.nF * self.M
+        return [c for n in range(self.nF) for c in
+                [3 * n * self.M + k for k in range(3)] + [m + 3 * n * self.M + k for k in range(3)]]
 
     # ---- W⁻¹ ---------------------------------------------------------------------------------
     def _solver(self, X: Array, D: Array, rep: Any, h: float) -> Callable[[Array], Array]:
-        """solve(b) = W⁻¹ b with W = I + h A K at (X, D) and the solved body pose of ``rep``."""
+        """solve(b) = W⁻¹ b, W = I + h A K at (X, D) and the solved body pose of ``rep``; GMRES
+        with the exact W (fresh A_F), preconditioned by the factorized blocks and the
+        rank-6 body-pose coupling (Woodbury)."""
         R = rep.R
-        rods = self._rod_blocks(X, D, h)
+        nB3, nX, nF = 3 * self.nB, self.nX, self.nF
+        fl = self.model.layout.flagella
+        AF = mobility_matrix(X[fl], self.model.eps[fl], self.mu) if nF else None
+        KF = self._stiffness(X, D, rep) if nF else None       # the current stiffness: W exact
+        flag = self._flagella_block(KF, h, AF) if nF else None
         UB, UF, Hqq = pose_coupling(self.model, R, rep.C, D[:, 0, 2])
         U = np.zeros((self.n, 6))
         Y = np.zeros((self.n, 6))
         Qt = np.kron(np.eye(2), R.T)                             # 6 x 6: lab q -> body-frame q
         if self.nB:
             PinvZ, YZ = self._body_blocks(h)
-            U[:3 * self.nB] = UB.reshape(-1, 6)
-            Y[:3 * self.nB] = _rot3(YZ, R) @ Qt
-        for n, blk in enumerate(rods):
-            sx, st = self._rod_rows(n)
-            U[sx.start:sx.start + 3] = UF[n, :3]
-            U[st.start:st.start + 3] = UF[n, 3:]
-            Yb = np.hstack([blk.Y[:, :3] @ blk.Rm.T, blk.Y[:, 3:] @ blk.Rm.T])   # lab base columns
-            Yn = _rot3(Yb, blk.Rm) @ UF[n]
-            sxr, str_ = slice(0, 3 * self.M), slice(3 * self.M, 6 * self.M)
-            Y[sx], Y[st] = Yn[sxr], Yn[str_]
+            U[:nB3] = UB.reshape(-1, 6)
+            Y[:nB3] = _rot3(YZ, R) @ Qt
+        if nF:
+            UFb = UF.reshape(-1, 6)                              # base rows [x_0; θ_0] per rod
+            Uf = np.zeros((6 * nF * self.M, 6))
+            Uf[self._base_cols] = UFb
+            U[nB3:nX], U[nX:] = Uf[:nX - nB3], Uf[nX - nB3:]
+            Yf = flag.Y @ UFb
+            Y[nB3:nX], Y[nX:] = Yf[:nX - nB3], Yf[nX - nB3:]
         S = sla.lu_factor(Hqq - U.T @ Y, check_finite=False)
+        alpha = self.model.params.body.alpha
+        Hinv_Ut = np.linalg.solve(Hqq, U.T)
 
-        def Pinv(v: Array) -> Array:
-            out = np.empty_like(v)
+        def split(v: Array) -> Array:
+            return np.concatenate([v[nB3:nX], v[nX:]])
+
+        def merge(out: Array, w: Array) -> None:
+            out[nB3:nX], out[nX:] = w[:nX - nB3], w[nX - nB3:]
+
+        def body_apply(Mat: Array, v: Array) -> Array:
+            vB = v[:nB3].reshape(-1, 3) @ R                          # to the body frame
+            return ((Mat @ vB.ravel()).reshape(-1, 3) @ R.T).ravel()
+
+        def direct(b: Array) -> Array:
+            z = np.empty_like(b)
             if self.nB:
-                vB = v[:3 * self.nB].reshape(-1, 3) @ R               # to the body frame
-                out[:3 * self.nB] = ((PinvZ @ vB.ravel()).reshape(-1, 3) @ R.T).ravel()
-            for n, blk in enumerate(rods):
-                w = sla.lu_solve(blk.lu, _rot3(self._rod_get(v, n), blk.Rm.T), check_finite=False)
-                self._rod_put(out, n, _rot3(w, blk.Rm))
+                z[:nB3] = body_apply(PinvZ, b)
+            if nF:
+                merge(z, sla.lu_solve(flag.lu, split(b), check_finite=False))
+            return z + Y @ sla.lu_solve(S, U.T @ z, check_finite=False)
+
+        def Wv(v: Array) -> Array:
+            f = -U @ (Hinv_Ut @ v)
+            f[:nB3] += alpha * v[:nB3]
+            out = v.copy()
+            if nF:
+                merge(f, split(f) + KF @ split(v))
+                merge(out, split(out) + h * (AF @ split(f)))
+            if self.nB:
+                out[:nB3] += h * body_apply(self._MZ, f)
             return out
 
         def solve(b: Array) -> Array:
-            z = Pinv(b)
+            y, its, res = gmres(Wv, direct, b, direct(b), self.krylov_rtol, self.krylov_maxiter)
             self.stats.solves += 1
-            return z + Y @ sla.lu_solve(S, U.T @ z, check_finite=False)
+            self.stats.krylov_iterations += its
+            self.stats.max_iterations = max(self.stats.max_iterations, its)
+            self.stats.unconverged += res > self.krylov_rtol
+            self._last_its = max(self._last_its, its)
+            return y
         return solve
 
     # ---- the step ------------------------------------------------------------------------------
@@ -342,7 +503,7 @@ class RosenbrockW:
             y = K1
         else:
             th1 = K1[self.nX:].reshape(-1, 3)
-            U2, W2, _ = rhs(X + K1[:self.nX].reshape(-1, 3), rotate_frames(D, th1.reshape(nF, M, 3)),
+            U2, W2, _ = rhs(self._retract(X, K1[:self.nX].reshape(-1, 3)), rotate_frames(D, th1.reshape(nF, M, 3)),
                             t + dt)
             w2 = W2[fl] - 0.5 * np.cross(th1, W2[fl])        # dexp⁻¹: rates of the increment
             K2 = solve(dt * np.concatenate([U2.ravel(), w2.ravel()]) - 2.0 * K1)
@@ -363,4 +524,14 @@ class RosenbrockW:
             Uh, Wh, fh = rhs(Xh, Dh, t + h)
             return self._advance(rhs, Xh, Dh, t + h, h, Uh, Wh, fh, depth + 1)
         self.stats.steps += 1
-        return X + y[:self.nX].reshape(-1, 3), rotate_frames(D, y[self.nX:].reshape(nF, M, 3))
+        return self._retract(X, y[:self.nX].reshape(-1, 3)), rotate_frames(D, y[self.nX:].reshape(nF, M, 3))
+
+    def _retract(self, X: Array, dX: Array) -> Array:
+        """X ⊕ dX, structure by structure (body markers, each flagellum): :func:`rigid_retract`."""
+        if not self.retract:
+            return X + dX
+        lay = self.model.layout
+        out = np.empty_like(X)
+        for sl in [lay.body] * bool(self.nB) + [lay.flagellum(n) for n in range(self.nF)]:
+            out[sl] = rigid_retract(X[sl], dX[sl])
+        return out

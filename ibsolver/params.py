@@ -229,21 +229,24 @@ class IntegratorParams(_FromDict):
     stages: int = 10
     damping: float = 0.3
     order: int = 2
-    refresh_tol: float = 0.1
+    refresh_iterations: int = 4
     refresh_every: int = 20
     max_displacement: float = 1.0
     max_rotation: float = 0.3
+    jacobian: str = "local"
 
     def __post_init__(self) -> None:
         if self.method not in ("euler", "rkc", "imex"):
             raise ValueError(f"IntegratorParams.method: 'imex', 'euler' or 'rkc', got {self.method!r}")
-        _positive(self, "dt", "refresh_tol", "max_displacement", "max_rotation")
-        for name in ("stages", "refresh_every"):
+        _positive(self, "dt", "max_displacement", "max_rotation")
+        for name in ("stages", "refresh_every", "refresh_iterations"):
             v = getattr(self, name)
             if not (isinstance(v, int) and not isinstance(v, bool) and v >= 1):
                 raise ValueError(f"IntegratorParams.{name}: must be an integer >= 1, got {v!r}")
         if not (isinstance(self.damping, (int, float)) and 0 <= self.damping < 1):
             raise ValueError(f"IntegratorParams.damping: must lie in [0, 1), got {self.damping!r}")
+        if self.jacobian not in ("local", "model"):
+            raise ValueError(f"IntegratorParams.jacobian: 'local' or 'model', got {self.jacobian!r}")
         if self.order not in (1, 2):
             raise ValueError(f"IntegratorParams.order: 1 or 2 (imex), got {self.order!r}")
 

@@ -68,9 +68,10 @@ class Simulation:
             self._step = lambda rhs, X, D, t, dt: integrators.euler_step(rhs, X, D, t, dt, frame_rows=rows)
         elif ip.method == "imex":
             self.implicit = RosenbrockW(self.model, params.fluid.mu, order=ip.order,
-                                        refresh_tol=ip.refresh_tol, refresh_every=ip.refresh_every,
+                                        refresh_iterations=ip.refresh_iterations,
+                                        refresh_every=ip.refresh_every,
                                         max_displacement=ip.max_displacement,
-                                        max_rotation=ip.max_rotation)
+                                        max_rotation=ip.max_rotation, jacobian=ip.jacobian)
             self._step = self.implicit.step
         else:
             self._step = lambda rhs, X, D, t, dt: integrators.rkc_step(

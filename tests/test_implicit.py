@@ -3,7 +3,7 @@ stability far beyond the explicit limits, force- and torque-free steps, the line
 import numpy as np
 import pytest
 
-from ibsolver.implicit import gmres, kabsch, rigid_projector
+from ibsolver.implicit import gmres, pose_coupling, rigid_retract, rod_jacobian, rod_stiffness
 from ibsolver.params import (BodyParams, FlagellumParams, IntegratorParams, SimulationParams,
                              SwimmerParams)
 from ibsolver.rotations import rodrigues
@@ -113,16 +113,58 @@ def test_gmres_solves_a_preconditioned_nonsymmetric_system():
     np.testing.assert_allclose(x, np.linalg.solve(A, b), rtol=0, atol=1e-8)
 
 
-def test_kabsch_and_rigid_projector():
+def test_rigid_retract_turns_a_rigid_motion_exactly():
     rng = np.random.default_rng(4)
     P = rng.normal(size=(30, 3))
-    Rm = rodrigues(np.array([0.3, -1.1, 0.7]))
-    Rfit, res = kabsch(P, P @ Rm.T + [1.0, 2.0, 3.0])
-    assert res < 1e-12 and np.abs(Rfit - Rm).max() < 1e-12
-    V = rigid_projector(P)
-    assert np.abs(V.T @ V - np.eye(6)).max() < 1e-12
-    rigid = (np.cross([0.2, 0.1, -0.4], P - P.mean(0)) + [0.5, 0, 0]).ravel()
-    assert np.abs(V @ (V.T @ rigid) - rigid).max() < 1e-12
+    w, v = np.array([0.3, -0.2, 0.1]), np.array([0.5, 0.0, -0.1])
+    r = P - P.mean(0)
+    Q = rigid_retract(P, v + np.cross(w, r))             # the first-order increment of (v, w)
+    np.testing.assert_allclose(Q, P.mean(0) + v + r @ rodrigues(w).T, rtol=0, atol=1e-14)
+    d = rng.normal(size=P.shape) * 1e-3                   # a non-rigid part is added linearly
+    Q2 = rigid_retract(P, v + np.cross(w, r) + d - d.mean(0) - np.cross(
+        np.linalg.solve((r * r).sum() * np.eye(3) - r.T @ r, np.cross(r, d - d.mean(0)).sum(0)), r))
+    assert np.abs(Q2 - Q).max() < 1e-2
+
+
+def test_stiffness_models_against_the_forces():
+    """The local Jacobian is −∂(forces)/∂(x, θ) of the rod (checked on random directions);
+    the Gauss–Newton stiffness is symmetric, positive semi-definite, and vanishes on a rigid
+    motion of the rod with its frames; the pose coupling reproduces α(I − Π) for the body."""
+    from ibsolver.rotations import rotate_frames
+    from ibsolver.structures import rod
+    sim = _start(_small(method="imex", dt=5e-5), t0=2e-4)
+    lay, model = sim.model.layout, sim.model
+    X, D = sim.X[lay.flagellum(0)], sim.D[0]
+    ap = model.params.attachment
+    YF, E = sim.C + sim.R @ model.ZF[0], sim.R @ model.E_ref[0]
+    J = rod_jacobian(X, D, model.rod, YF, E, ap.beta, ap.gamma)
+
+    def force(Xp, Dp):
+        g, m = rod.forces_and_torques(Xp, Dp, model.rod)
+        g[0] += ap.beta * (YF - Xp[0])
+        m[0] += ap.gamma * np.cross(Dp[0, 2], E)
+        return np.concatenate([g.ravel(), m.ravel()])
+    rng = np.random.default_rng(5)
+    M = X.shape[0]
+    for _ in range(3):
+        v = rng.normal(size=6 * M)
+        h = 1e-6
+        fd = -(force(X + h * v[:3 * M].reshape(-1, 3), rotate_frames(D, h * v[3 * M:].reshape(-1, 3)))
+               - force(X - h * v[:3 * M].reshape(-1, 3), rotate_frames(D, -h * v[3 * M:].reshape(-1, 3)))) / (2 * h)
+        assert np.abs(J @ v - fd).max() < 1e-5 * np.abs(fd).max()
+    K = rod_stiffness(X, D, model.rod).toarray()
+    assert np.abs(K - K.T).max() < 1e-6 * np.abs(K).max()
+    assert np.linalg.eigvalsh(0.5 * (K + K.T)).min() > -1e-6 * np.abs(K).max()
+    w = np.array([0.2, -0.1, 0.4])
+    rigid = np.concatenate([np.cross(w, X - X.mean(0)).ravel(), np.tile(w, M)])
+    assert np.abs(K @ rigid).max() < 1e-5 * np.abs(K).max() * np.abs(rigid).max()
+    UB, UF, Hqq = pose_coupling(model, sim.R, sim.C, sim.D[:, 0, 2])
+    U = UB.reshape(-1, 6)
+    alpha = model.params.body.alpha
+    KB = alpha * np.eye(U.shape[0]) - U @ np.linalg.solve(Hqq, U.T)
+    rigid_b = (np.cross(w, model.Z @ sim.R.T) + [0.1, 0.2, 0.3]).ravel()
+    assert np.abs(KB @ rigid_b).max() < 0.05 * alpha * np.abs(rigid_b).max()   # β, γ share q
+    assert np.linalg.eigvalsh(0.5 * (KB + KB.T)).min() > -1e-9
 
 
 def test_integrator_params_validation():
