@@ -65,14 +65,14 @@ from numba import njit
 from numpy.typing import NDArray
 
 from ibsolver.fluids.stokeslet import mobility_matrix
-from ibsolver.rotations import rotate_frames, skew
+from ibsolver.rotations import rodrigues1, rotate_frames, skew
 from ibsolver.structures import rod
 from ibsolver.structures.swimmer import SwimmerModel
 
 Array = NDArray[np.float64]
 Rhs = Callable[[Array, Array, float], tuple[Array, Array, Any]]
 
-__all__ = ["RosenbrockW", "ImexStats", "gmres", "rigid_retract", "rod_stiffness", "rod_jacobian",
+__all__ = ["RosenbrockW", "ImexStats", "rigid_retract", "rigid_chart_rate", "rod_stiffness", "rod_jacobian",
            "pose_coupling"]
 
 
@@ -132,13 +132,26 @@ def rigid_retract(P: Array, d: Array) -> Array:
     size: P + d alone pushes every point out by |w|²r/2 per step, which the soft modes of a
     helix cannot take back within a step and which changed its pitch and radius, and the
     swimming speed, at large steps."""
-    c = P.mean(axis=0)
-    r = P - c
-    v = d.mean(axis=0)
-    Ic = (r * r).sum() * np.eye(3) - r.T @ r
-    w = np.linalg.solve(Ic, np.cross(r, d - v).sum(axis=0))
+    r = P - P.mean(axis=0)
+    w = _rigid_rate(r, d)
     Rw = rotate_frames(np.eye(3)[None], w[None])[0].T        # exp([w]_x)
     return P + d + r @ (Rw - np.eye(3) - skew(w)).T
+
+
+def _rigid_rate(r: Array, d: Array) -> Array:
+    """w of the least-squares rigid part v + w × r of d (r about the centroid)."""
+    Ic = (r * r).sum() * np.eye(3) - r.T @ r
+    return np.linalg.solve(Ic, np.cross(r, d - d.mean(axis=0)).sum(axis=0))
+
+
+def rigid_chart_rate(P: Array, d: Array, U: Array) -> Array:
+    """Velocities U (k, 3) at P ⊕ d (:func:`rigid_retract`) as rates of d, to first order in d:
+    U − ½(ω × (w × r) + w × (ω × r)), w and ω the rigid rates of d and U (the chart's
+    second-order term ½[w]²r differentiated); second order needs it, like dexp⁻¹ for
+    rotations."""
+    r = P - P.mean(axis=0)
+    w, om = _rigid_rate(r, d), _rigid_rate(r, U)
+    return U - 0.5 * (np.cross(om, np.cross(w, r)) + np.cross(w, np.cross(om, r)))
 
 
 def _rot3(v: Array, Rm: Array) -> Array:
@@ -194,20 +207,71 @@ def rod_stiffness(X: Array, D: Array, params: rod.RodParams, *, beta: float = 0.
     return K.tocsc()
 
 
+@njit(cache=True)
+def _rotate_rows(D, th):
+    """exp([th_j]_x) applied to the rows (directors) of D_j, every point j."""
+    out = np.empty_like(D)
+    for j in range(D.shape[0]):
+        Rm = rodrigues1(th[j])
+        for i in range(3):
+            for k in range(3):
+                out[j, i, k] = Rm[k, 0] * D[j, i, 0] + Rm[k, 1] * D[j, i, 1] + Rm[k, 2] * D[j, i, 2]
+    return out
+
+
+@njit(cache=True)
+def _rod_force_attached(X, D, a, b, kappa, ds, YF, E, beta, gamma, out):
+    """out (6M,) = [g; m] of the rod plus its attachment at the frozen pose (YF, E)."""
+    M = X.shape[0]
+    g = np.zeros((M, 3))
+    m = np.zeros((M, 3))
+    rod._forces_kernel(X, D, a, b, kappa, ds, g, m)
+    d3 = D[0, 2]
+    g[0, 0] += beta * (YF[0] - X[0, 0])
+    g[0, 1] += beta * (YF[1] - X[0, 1])
+    g[0, 2] += beta * (YF[2] - X[0, 2])
+    m[0, 0] += gamma * (d3[1] * E[2] - d3[2] * E[1])
+    m[0, 1] += gamma * (d3[2] * E[0] - d3[0] * E[2])
+    m[0, 2] += gamma * (d3[0] * E[1] - d3[1] * E[0])
+    out[:3 * M] = g.ravel()
+    out[3 * M:] = m.ravel()
+
+
+@njit(cache=True)
+def _jacobian_columns(X, D, a, b, kappa, ds, YF, E, beta, gamma, h):
+    """(18, 6M): −(f(+h) − f(−h))/2h for every third point perturbed in one of 6 dofs."""
+    M = X.shape[0]
+    cols = np.empty((18, 6 * M))
+    fp = np.empty(6 * M)
+    fm = np.empty(6 * M)
+    for c in range(3):
+        for d in range(6):
+            dX = np.zeros((M, 3))
+            dT = np.zeros((M, 3))
+            for j in range(c, M, 3):
+                if d < 3:
+                    dX[j, d] = h
+                else:
+                    dT[j, d - 3] = h
+            _rod_force_attached(X + dX, _rotate_rows(D, dT), a, b, kappa, ds, YF, E, beta, gamma, fp)
+            _rod_force_attached(X - dX, _rotate_rows(D, -dT), a, b, kappa, ds, YF, E, beta, gamma, fm)
+            cols[6 * c + d] = -(fp - fm) / (2.0 * h)
+    return cols
+
+
 def rod_jacobian(X: Array, D: Array, params: rod.RodParams, YF: Array, E: Array, beta: float,
                  gamma: float) -> sp.csc_matrix:
     """J_n = −∂[g; m]/∂[x; θ] (6M, 6M) of the rod's own forces and torques plus its attachment
     at a frozen body pose (YF, E): the exact local Jacobian, with the stress-dependent
     (geometric) terms that the Gauss–Newton stiffness leaves out. Coloured central differences
-    (the force at point i depends on points i−1…i+1: every third point is perturbed at once)."""
-    M, h = X.shape[0], 1e-6
-
-    def force(Xp: Array, Dp: Array) -> Array:
-        g, m = rod.forces_and_torques(Xp, Dp, params)
-        g[0] += beta * (YF - Xp[0])
-        m[0] += gamma * np.cross(Dp[0, 2], E)
-        return np.concatenate([g.ravel(), m.ravel()])
-
+    (the force at point i depends on points i−1…i+1: every third point is perturbed at once),
+    in one compiled kernel."""
+    M = X.shape[0]
+    cols18 = _jacobian_columns(np.ascontiguousarray(X, dtype=np.float64),
+                               np.ascontiguousarray(D, dtype=np.float64), params.bend_twist,
+                               params.shear_stretch, params.intrinsic, float(params.ds),
+                               np.asarray(YF, dtype=np.float64), np.asarray(E, dtype=np.float64),
+                               float(beta), float(gamma), 1e-6)
     i = np.arange(M)
     rows, cols, vals = [], [], []
     for c in range(3):
@@ -219,10 +283,7 @@ def rod_jacobian(X: Array, D: Array, params: rod.RodParams, YF: Array, E: Array,
         r_pt = np.repeat(i[has], 3) * 3 + np.tile(np.arange(3), has.sum())
         k_pt = np.repeat(owner[has], 3)
         for d in range(6):
-            dX = np.zeros((M, 3))
-            dT = np.zeros((M, 3))
-            (dX if d < 3 else dT)[i % 3 == c, d % 3] = h
-            col = -(force(X + dX, rotate_frames(D, dT)) - force(X - dX, rotate_frames(D, -dT))) / (2 * h)
+            col = cols18[6 * c + d]
             cidx = (0 if d < 3 else 3 * M) + 3 * k_pt + d % 3
             for part in (0, 3 * M):
                 rows.append(part + r_pt)
@@ -260,12 +321,10 @@ def pose_coupling(model: SwimmerModel, R: Array, C: Array, D3: Array) -> tuple[A
 
 @dataclass
 class _FlagellaBlock:
-    """All flagella's factorized block of the preconditioner, at the state of its last refresh."""
+    """All flagella's factorized block of W."""
 
-    K: Any                # (6 n_F M, 6 n_F M) sparse stiffness, layout [x of all points; θ]
-    lu: Any               # LU of I + h A_F K
+    lu: Any               # LU of I + h A_F K, layout [x of all points; θ of all points]
     Y: Array              # (6 n_F M, 6 n_F) (I + h A_F K)^-1 h A_F at the base points' x, θ
-    age: int = 0
 
 
 @dataclass
@@ -276,9 +335,6 @@ class ImexStats:
     solves: int = 0
     refreshes: int = 0
     halvings: int = 0
-    krylov_iterations: int = 0
-    max_iterations: int = 0
-    unconverged: int = 0
 
 
 class RosenbrockW:
@@ -289,23 +345,17 @@ class RosenbrockW:
     model : SwimmerModel (layout, ε per marker, rod, body and attachment parameters).
     mu : viscosity [g µm⁻¹ s⁻¹] of the local blocks (the fluid solver's).
     order : 2 (ROS2, two fluid solves per step) or 1 (linearly implicit Euler, one).
-    refresh_every [steps], refresh_iterations : the flagella's factorized block is rebuilt
-        after that many steps, or when GMRES needed more than that many iterations.
     max_displacement [ds], max_rotation [rad], max_halvings : the step-halving guard.
     """
 
-    def __init__(self, model: SwimmerModel, mu: float, *, order: int = 2,
-                 refresh_iterations: int = 4, refresh_every: int = 20, max_displacement: float = 1.0, max_rotation: float = 0.3,
-                 max_halvings: int = 10, jacobian: str = "local", krylov_rtol: float = 1e-8,
-                 krylov_maxiter: int = 40) -> None:
+    def __init__(self, model: SwimmerModel, mu: float, *, order: int = 2, max_displacement: float = 1.0, max_rotation: float = 0.3, max_halvings: int = 10,
+                 jacobian: str = "local") -> None:
         if order not in (1, 2):
             raise ValueError(f"imex order: 1 or 2, got {order!r}")
         self.model, self.mu, self.order = model, float(mu), int(order)
         self.jacobian = jacobian
-        self.retract = True
-        self.krylov_rtol, self.krylov_maxiter = float(krylov_rtol), int(krylov_maxiter)
         self.gamma = 1.0 + 1.0 / np.sqrt(2.0) if order == 2 else 1.0
-        self.refresh_iterations, self.refresh_every = int(refresh_iterations), int(refresh_every)
+
         self.max_dx = float(max_displacement) * model.rod.ds
         self.max_dtheta, self.max_halvings = float(max_rotation), int(max_halvings)
         lay = model.layout
@@ -316,8 +366,7 @@ class RosenbrockW:
         self._MZ = mobility_matrix(model.Z, model.params.body.eps, self.mu, rotlets=False) \
             if self.nB else None
         self._body: dict[float, tuple[Array, Array]] = {}
-        self._flag: dict[float, _FlagellaBlock] = {}
-        self._last_its = 0
+
 
     # ---- flat vectors: [X (3N); θ of the flagellar points (3 n_F M)] -------------------------
     def _rod_rows(self, n: int) -> tuple[slice, slice]:
@@ -392,23 +441,22 @@ class RosenbrockW:
         return sp.csc_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
                              shape=(2 * m, 2 * m))
 
-    def _flagella_block(self, K: sp.csc_matrix, h: float, AF: Array) -> _FlagellaBlock:
-        """The factorized flagella block for step size h (preconditioner), rebuilt when stale."""
-        blk = self._flag.get(h)
-        if blk is not None:
-            blk.age += 1
-            if blk.age < self.refresh_every and self._last_its <= self.refresh_iterations:
-                return blk
-        if len(self._flag) >= 6 and h not in self._flag:
-            self._flag.pop(next(iter(self._flag)))
+    def _flagella_block(self, X: Array, D: Array, rep: Any, h: float) -> _FlagellaBlock:
+        """LU of I + h A_F K_F for all flagella (one dense block), at the current state.
+
+        Built every step: a block kept from earlier steps and turned with each flagellum's
+        best-fit rotation made the speed 24 % slower at 5e-5 s (docs/stability.md), i.e. the
+        W-method's error depends on W even if its order does not. Single precision: W only
+        has to be the same for both stages, and sgetrf is 2.6x faster here."""
+        fl = self.model.layout.flagella
+        AF = mobility_matrix(X[fl], self.model.eps[fl], self.mu)
+        K = self._stiffness(X, D, rep)
         PT = np.eye(AF.shape[0])
         _add_mob_times_sparse(PT, AF, K.indptr, K.indices, K.data, h)
-        lu = sla.lu_factor(PT.T, check_finite=False)     # PT.T is Fortran-ordered: no copy
-        Y = sla.lu_solve(lu, h * AF[:, self._base_cols], check_finite=False)
-        self._flag[h] = blk = _FlagellaBlock(K, lu, Y)
-        self._last_its = 0
+        lu = sla.lu_factor(np.asfortranarray(PT.T, dtype=np.float32), check_finite=False)
+        Y = sla.lu_solve(lu, (h * AF[:, self._base_cols]).astype(np.float32), check_finite=False)
         self.stats.refreshes += 1
-        return blk
+        return _FlagellaBlock(lu, Y.astype(np.float64))
 
     @property
     def _base_cols(self) -> list[int]:
@@ -419,15 +467,12 @@ class RosenbrockW:
 
     # ---- W⁻¹ ---------------------------------------------------------------------------------
     def _solver(self, X: Array, D: Array, rep: Any, h: float) -> Callable[[Array], Array]:
-        """solve(b) = W⁻¹ b, W = I + h A K at (X, D) and the solved body pose of ``rep``; GMRES
-        with the exact W (fresh A_F), preconditioned by the factorized blocks and the
-        rank-6 body-pose coupling (Woodbury)."""
+        """solve(b) = W⁻¹ b, W = I + h A K at (X, D) and the solved body pose of ``rep``: the
+        factorized body and flagella blocks and the rank-6 body-pose coupling (Woodbury)."""
         R = rep.R
         nB3, nX, nF = 3 * self.nB, self.nX, self.nF
         fl = self.model.layout.flagella
-        AF = mobility_matrix(X[fl], self.model.eps[fl], self.mu) if nF else None
-        KF = self._stiffness(X, D, rep) if nF else None       # the current stiffness: W exact
-        flag = self._flagella_block(KF, h, AF) if nF else None
+        flag = self._flagella_block(X, D, rep, h) if nF else None
         UB, UF, Hqq = pose_coupling(self.model, R, rep.C, D[:, 0, 2])
         U = np.zeros((self.n, 6))
         Y = np.zeros((self.n, 6))
@@ -444,46 +489,18 @@ class RosenbrockW:
             Yf = flag.Y @ UFb
             Y[nB3:nX], Y[nX:] = Yf[:nX - nB3], Yf[nX - nB3:]
         S = sla.lu_factor(Hqq - U.T @ Y, check_finite=False)
-        alpha = self.model.params.body.alpha
-        Hinv_Ut = np.linalg.solve(Hqq, U.T)
-
-        def split(v: Array) -> Array:
-            return np.concatenate([v[nB3:nX], v[nX:]])
-
-        def merge(out: Array, w: Array) -> None:
-            out[nB3:nX], out[nX:] = w[:nX - nB3], w[nX - nB3:]
-
-        def body_apply(Mat: Array, v: Array) -> Array:
-            vB = v[:nB3].reshape(-1, 3) @ R                          # to the body frame
-            return ((Mat @ vB.ravel()).reshape(-1, 3) @ R.T).ravel()
-
-        def direct(b: Array) -> Array:
-            z = np.empty_like(b)
-            if self.nB:
-                z[:nB3] = body_apply(PinvZ, b)
-            if nF:
-                merge(z, sla.lu_solve(flag.lu, split(b), check_finite=False))
-            return z + Y @ sla.lu_solve(S, U.T @ z, check_finite=False)
-
-        def Wv(v: Array) -> Array:
-            f = -U @ (Hinv_Ut @ v)
-            f[:nB3] += alpha * v[:nB3]
-            out = v.copy()
-            if nF:
-                merge(f, split(f) + KF @ split(v))
-                merge(out, split(out) + h * (AF @ split(f)))
-            if self.nB:
-                out[:nB3] += h * body_apply(self._MZ, f)
-            return out
 
         def solve(b: Array) -> Array:
-            y, its, res = gmres(Wv, direct, b, direct(b), self.krylov_rtol, self.krylov_maxiter)
+            z = np.empty_like(b)
+            if self.nB:
+                vB = b[:nB3].reshape(-1, 3) @ R                       # to the body frame
+                z[:nB3] = ((PinvZ @ vB.ravel()).reshape(-1, 3) @ R.T).ravel()
+            if nF:
+                bF = np.concatenate([b[nB3:nX], b[nX:]]).astype(np.float32)
+                w = sla.lu_solve(flag.lu, bF, check_finite=False).astype(np.float64)
+                z[nB3:nX], z[nX:] = w[:nX - nB3], w[nX - nB3:]
             self.stats.solves += 1
-            self.stats.krylov_iterations += its
-            self.stats.max_iterations = max(self.stats.max_iterations, its)
-            self.stats.unconverged += res > self.krylov_rtol
-            self._last_its = max(self._last_its, its)
-            return y
+            return z + Y @ sla.lu_solve(S, U.T @ z, check_finite=False)
         return solve
 
     # ---- the step ------------------------------------------------------------------------------
@@ -506,7 +523,8 @@ class RosenbrockW:
             U2, W2, _ = rhs(self._retract(X, K1[:self.nX].reshape(-1, 3)), rotate_frames(D, th1.reshape(nF, M, 3)),
                             t + dt)
             w2 = W2[fl] - 0.5 * np.cross(th1, W2[fl])        # dexp⁻¹: rates of the increment
-            K2 = solve(dt * np.concatenate([U2.ravel(), w2.ravel()]) - 2.0 * K1)
+            u2 = self._chart_rate(X, K1[:self.nX].reshape(-1, 3), U2)
+            K2 = solve(dt * np.concatenate([u2.ravel(), w2.ravel()]) - 2.0 * K1)
             y = 1.5 * K1 + 0.5 * K2
         if not np.all(np.isfinite(y)):
             raise FloatingPointError(f"imex: non-finite step at t = {t:.6e} s (dt = {dt:.3e} s)")
@@ -526,12 +544,20 @@ class RosenbrockW:
         self.stats.steps += 1
         return self._retract(X, y[:self.nX].reshape(-1, 3)), rotate_frames(D, y[self.nX:].reshape(nF, M, 3))
 
+    def _structures(self) -> list[slice]:
+        lay = self.model.layout
+        return [lay.body] * bool(self.nB) + [lay.flagellum(n) for n in range(self.nF)]
+
+    def _chart_rate(self, X: Array, dX: Array, U: Array) -> Array:
+        """:func:`rigid_chart_rate`, structure by structure."""
+        out = np.empty_like(U)
+        for sl in self._structures():
+            out[sl] = rigid_chart_rate(X[sl], dX[sl], U[sl])
+        return out
+
     def _retract(self, X: Array, dX: Array) -> Array:
         """X ⊕ dX, structure by structure (body markers, each flagellum): :func:`rigid_retract`."""
-        if not self.retract:
-            return X + dX
-        lay = self.model.layout
         out = np.empty_like(X)
-        for sl in [lay.body] * bool(self.nB) + [lay.flagellum(n) for n in range(self.nF)]:
+        for sl in self._structures():
             out[sl] = rigid_retract(X[sl], dX[sl])
         return out

@@ -220,8 +220,8 @@ class IntegratorParams(_FromDict):
     "euler" (forward Euler, the reference) or "rkc" (damped first-order Runge-Kutta-Chebyshev);
     dt [s]; stages s and damping eta of RKC (stability interval ~ (2 - 4 eta / 3) s^2 times
     forward Euler's). imex: order 2 = ROS2 (two fluid solves per step), 1 = linearly implicit
-    Euler (one); refresh_tol [ds], refresh_every [steps]: when a flagellum's factorized block is
-    rebuilt; max_displacement [ds], max_rotation [rad]: a step moving a flagellar point or
+    Euler (one); jacobian: "local" (the flagella's exact Jacobian) or "model" (Gauss-Newton
+    stiffness); max_displacement [ds], max_rotation [rad]: a step moving a flagellar point or
     turning a triad further is halved."""
 
     method: str = "rkc"
@@ -229,8 +229,6 @@ class IntegratorParams(_FromDict):
     stages: int = 10
     damping: float = 0.3
     order: int = 2
-    refresh_iterations: int = 4
-    refresh_every: int = 20
     max_displacement: float = 1.0
     max_rotation: float = 0.3
     jacobian: str = "local"
@@ -239,7 +237,7 @@ class IntegratorParams(_FromDict):
         if self.method not in ("euler", "rkc", "imex"):
             raise ValueError(f"IntegratorParams.method: 'imex', 'euler' or 'rkc', got {self.method!r}")
         _positive(self, "dt", "max_displacement", "max_rotation")
-        for name in ("stages", "refresh_every", "refresh_iterations"):
+        for name in ("stages",):
             v = getattr(self, name)
             if not (isinstance(v, int) and not isinstance(v, bool) and v >= 1):
                 raise ValueError(f"IntegratorParams.{name}: must be an integer >= 1, got {v!r}")

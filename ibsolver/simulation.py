@@ -68,8 +68,6 @@ class Simulation:
             self._step = lambda rhs, X, D, t, dt: integrators.euler_step(rhs, X, D, t, dt, frame_rows=rows)
         elif ip.method == "imex":
             self.implicit = RosenbrockW(self.model, params.fluid.mu, order=ip.order,
-                                        refresh_iterations=ip.refresh_iterations,
-                                        refresh_every=ip.refresh_every,
                                         max_displacement=ip.max_displacement,
                                         max_rotation=ip.max_rotation, jacobian=ip.jacobian)
             self._step = self.implicit.step

@@ -3,7 +3,7 @@ stability far beyond the explicit limits, force- and torque-free steps, the line
 import numpy as np
 import pytest
 
-from ibsolver.implicit import gmres, pose_coupling, rigid_retract, rod_jacobian, rod_stiffness
+from ibsolver.implicit import pose_coupling, rigid_retract, rod_jacobian, rod_stiffness
 from ibsolver.params import (BodyParams, FlagellumParams, IntegratorParams, SimulationParams,
                              SwimmerParams)
 from ibsolver.rotations import rodrigues
@@ -51,12 +51,11 @@ def test_imex_converges_at_its_order(reference, order):
     for dt in (1.2e-4, 6e-5, 3e-5):
         sim = _start(_small(method="imex", dt=dt, order=order))
         errs.append(np.abs(_advance(sim, 1.6e-3) - reference).max())
-        assert sim.implicit.stats.unconverged == 0
     rates = np.log2(np.array(errs[:-1]) / np.array(errs[1:]))
-    lo = 1.6 if order == 2 else 0.6     # Euler is first order, but on this problem its O(dt)
-    assert np.all(rates > lo) and np.all(rates < 2.6), (errs, rates)   # term is small (~1.5-1.9)
+    lo = 1.3 if order == 2 else 0.6     # stiff order reduction: ROS2 shows 1.5-1.8 here;
+    assert np.all(rates > lo) and np.all(rates < 2.6), (errs, rates)   # Euler ~1-1.9
     if order == 2:
-        assert errs[-1] < 0.03, errs          # um (0.3 ds), at ~25 steps per motor turn
+        assert errs[-1] < 0.006, errs         # um (0.06 ds), at ~25 steps per motor turn
 
 
 def test_imex_stable_where_explicit_schemes_blow_up():
@@ -78,8 +77,7 @@ def test_imex_stable_where_explicit_schemes_blow_up():
         E = sum(e.total for e in total_energy(sim.model, sim.X, sim.D))
         assert np.isfinite(E) and E < 3 * E0, (E, E0)
     st = sim.implicit.stats
-    assert sim.n_evals <= 2 * 30 + 2 * st.halvings + 1 and st.unconverged == 0
-    assert st.krylov_iterations / st.solves < 12
+    assert sim.n_evals <= 2 * 30 + 2 * st.halvings + 1 and st.halvings <= 3
 
 
 def test_imex_force_and_torque_free_through_torque_reversal_and_relaxation():
@@ -100,17 +98,6 @@ def test_imex_force_and_torque_free_through_torque_reversal_and_relaxation():
         E_prev = E
     assert worst < 1e-12, worst
     assert sim.t > 8e-4 and rep.tau[0] > 0          # the reversal happened inside the run
-
-
-def test_gmres_solves_a_preconditioned_nonsymmetric_system():
-    rng = np.random.default_rng(3)
-    n = 80
-    A = np.eye(n) * 4 + rng.normal(size=(n, n)) / np.sqrt(n)
-    b = rng.normal(size=n)
-    d = np.diag(A).copy()
-    x, its, res = gmres(lambda v: A @ v, lambda v: v / d, b, np.zeros(n), 1e-10, 80)
-    assert res < 1e-10 and its < 60
-    np.testing.assert_allclose(x, np.linalg.solve(A, b), rtol=0, atol=1e-8)
 
 
 def test_rigid_retract_turns_a_rigid_motion_exactly():
@@ -170,7 +157,7 @@ def test_stiffness_models_against_the_forces():
 def test_integrator_params_validation():
     with pytest.raises(ValueError, match="order"):
         IntegratorParams(method="imex", order=3)
-    with pytest.raises(ValueError, match="krylov_rtol"):
-        IntegratorParams(method="imex", krylov_rtol=2.0)
+    with pytest.raises(ValueError, match="jacobian"):
+        IntegratorParams(method="imex", jacobian="exact")
     with pytest.raises(ValueError, match="method"):
         IntegratorParams(method="implicit")
