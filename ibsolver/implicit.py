@@ -11,47 +11,44 @@ two-stage W-method ROS2 (Verwer, Spee, Blom & Hundsdorfer 1999; γ = 1 + 1/√2,
     W K2 = dt f(Y_n ⊕ K1, t_n + dt) − 2 K1
     Y_{n+1} = Y_n ⊕ (3/2 K1 + 1/2 K2)
 
-Two fluid solves per step with any backend; second order for *any* W (a W-method), so W only has
-to make the step stable, not accurate. ``order = 1`` is linearly implicit Euler, W K1 = dt f,
-one fluid solve per step. Rotations: Y ⊕ K moves X by the x part and turns each triad by
-exp([K_θ]_x); the second stage's angular velocities are mapped to rates of the increment by
-dexp⁻¹ (w − ½ K1_θ × w), which second order needs.
+Two fluid solves per step with any backend. A W-method is second order for any W; W is chosen
+for stability, but its error constant depends on it strongly (docs/stability.md), so W is the
+exact local linearization, rebuilt every step. ``order = 1`` is linearly implicit Euler,
+W K1 = dt f, one fluid solve per step.
 
-What W is made of (all of it local, none of it a fluid solve):
+W = I + h A K (h = γ dt), all of it local, none of it a fluid solve:
 
-* A, the local mobility: block-diagonal, one block per structure (the body's markers; each
-  flagellum's points with rotlets), from the free-space blob kernel with the markers' own ε.
-* K, the model stiffness: the Gauss–Newton Hessian of the elastic energies — rod strains
-  (K_n = Bᵀ diag(ds a, ds b) B, B = ∂(Γ, Ω)/∂(x, θ) by coloured differences), the body springs
-  α, the attachment springs β and γ (residuals C + R Z^F − X_0 and D³_0 − E), the repulsion of
-  each flagellum with itself — with the body pose q = (C, R) eliminated as the rigid solve does:
-  K = H_yy − H_yq H_qq⁻¹ H_qy. K is symmetric positive semi-definite and vanishes on rigid motions
-  of the whole swimmer and on a flagellum turning about its axis, so the implicit term does not
-  slow the swimming motions down (the Jacobian of the actual forces, by contrast, carries the
-  rotation of the loads, −ω × F, whose damping cost 10 % of the motor rate with first-order
-  steps). Motor torques, repulsion between different structures and the stress-dependent
-  (geometric) part of the Hessian stay explicit: they are not stiff at the steps used.
+* A, the local mobility: two blocks, the body's markers and all flagellar points together
+  (Stokeslets and rotlets), from the free-space blob kernel with the markers' own ε. The flagella
+  share a block because where they come close (the base region, a bundle) their cross-rotlet
+  mobility is as stiff as their own.
+* K = −∂F/∂Y of the local terms: each flagellum's exact Jacobian of its own forces and torques
+  plus its attachment at a frozen body pose (:func:`rod_jacobian`; the Gauss–Newton stiffness
+  :func:`rod_stiffness`, ``jacobian = "model"``, leaves out the stress-dependent terms of the
+  twisted rod, too stiff to stay explicit), the repulsion between flagella, α I on the body, and
+  the body pose q = (C, R) eliminated as the rigid solve does: the Gauss–Newton terms of the body
+  springs and the attachment residuals C + R Z^F − X_0 (β) and D³_0 − E (γ) give
+  K = H_yy − H_yq H_qq⁻¹ H_qy, a rank-6 correction (:func:`pose_coupling`).
+* W⁻¹, a direct solve: P = I + h A H_yy is block-diagonal — the body block (I + h α M_Z)⁻¹ is
+  fixed in the body frame (formed once per h, rotated with R), the flagella block is factorized
+  every step (single precision: W only has to be the same for both stages) — and the rank-6
+  pose coupling is added by the Woodbury identity, W⁻¹ = P⁻¹ + Y (H_qq − Uᵀ Y)⁻¹ Uᵀ P⁻¹ with
+  U = H_yq and Y = P⁻¹ h A U.
 
-Solving W: H_yy is block-diagonal, so P = I + γ dt A H_yy is factorized block by block and the
-body-pose coupling, rank 6, is added by the Woodbury identity — a direct solve, no Krylov
-iteration: W⁻¹ = P⁻¹ + Y (H_qq − Uᵀ Y)⁻¹ Uᵀ P⁻¹ with U = H_yq and Y = P⁻¹ γ dt A U.
-
-* body: H_yy = α I and M_Z (the body's mobility at its reference markers Z) are fixed in the body
-  frame: (I + γ dt α M_Z)⁻¹ and its Y columns are formed once per step size and rotated with R.
-* flagellum n: the LU of the dense 6M × 6M block I + γ dt M_n K_n. A flagellum mostly turns
-  rigidly, and mobility and stiffness turn with it, so the factorization is kept and rotated by
-  the best-fit rotation of the points (Kabsch) until the shape has changed by more than
-  ``refresh_tol`` ds (RMS after the fit) or ``refresh_every`` steps have passed.
+Charts (⊕): each triad turns by exp([K_θ]_x); each structure's point displacement is split
+into its least-squares rigid part, applied as a finite rigid motion, and the rest applied
+linearly (:func:`rigid_retract`; X + ΔX would push the points of a turning helix outwards and
+change its pitch and radius, and the swimming speed). The second stage's rates are mapped into
+the charts: dexp⁻¹ for the triads (w − ½ K1_θ × w), :func:`rigid_chart_rate` for the points.
 
 Why it is stable: for the linear problem dY/dt = −𝓜KY (𝓜 SPD, K PSD) linearly implicit Euler
 is (I + dt A K) Y⁺ = (I − dt (𝓜 − A) K) Y, stable for every dt when 2A − 𝓜 ≥ 0 on the range of
-K; with A the block-diagonal part of 𝓜 and two blocks 2A − 𝓜 = S𝓜S (S = diag(I, −I)) is
-positive definite. With more blocks it can fail only on modes that several structures share
-through the far field, which are not stiff (docs/stability.md measures the limits).
+K; with A the block-diagonal part of 𝓜 and two blocks, 2A − 𝓜 = S𝓜S (S = diag(I, −I)) is
+positive definite.
 
 A step whose largest flagellar displacement or triad rotation exceeds ``max_displacement`` ds or
-``max_rotation`` rad is replaced by two half steps (recursively): fast transients such as the
-start from rest are resolved, and the linearization never carries a large change.
+``max_rotation`` rad is replaced by two half steps (recursively): the start from rest is
+resolved, and the linearization never carries a large change.
 """
 from __future__ import annotations
 
@@ -74,42 +71,6 @@ Rhs = Callable[[Array, Array, float], tuple[Array, Array, Any]]
 
 __all__ = ["RosenbrockW", "ImexStats", "rigid_retract", "rigid_chart_rate", "rod_stiffness", "rod_jacobian",
            "pose_coupling"]
-
-
-def gmres(L: Callable[[Array], Array], Pinv: Callable[[Array], Array], b: Array, x0: Array,
-          rtol: float, maxiter: int) -> tuple[Array, int, float]:
-    """Right-preconditioned GMRES (Saad 2003, alg. 9.5) for L x = b from x0, without restarts.
-
-    Stops when the true residual ‖b − L x‖ falls below rtol ‖b‖ or after maxiter iterations.
-    Returns (x, iterations, relative residual)."""
-    nb = float(np.linalg.norm(b))
-    if nb == 0.0:
-        return np.zeros_like(b), 0, 0.0
-    r = b - L(x0)
-    beta = float(np.linalg.norm(r))
-    if beta <= rtol * nb:
-        return x0, 0, beta / nb
-    V, Zs = [r / beta], []
-    H = np.zeros((maxiter + 1, maxiter))
-    g = np.zeros(maxiter + 1)
-    g[0] = beta
-    y, res, k = np.zeros(0), beta, 0
-    for k in range(1, maxiter + 1):
-        z = Pinv(V[-1])
-        w = L(z)
-        Zs.append(z)
-        for _ in range(2):                       # modified Gram-Schmidt, twice
-            for i, v in enumerate(V):
-                c = float(v @ w)
-                H[i, k - 1] += c
-                w = w - c * v
-        H[k, k - 1] = float(np.linalg.norm(w))
-        y, *_ = np.linalg.lstsq(H[:k + 1, :k], g[:k + 1], rcond=None)
-        res = float(np.linalg.norm(g[:k + 1] - H[:k + 1, :k] @ y))
-        if res <= rtol * nb or H[k, k - 1] <= 1e-14 * beta:
-            break
-        V.append(w / H[k, k - 1])
-    return x0 + np.asarray(Zs).T @ y, k, res / nb
 
 
 @njit(cache=True)
@@ -471,7 +432,6 @@ class RosenbrockW:
         factorized body and flagella blocks and the rank-6 body-pose coupling (Woodbury)."""
         R = rep.R
         nB3, nX, nF = 3 * self.nB, self.nX, self.nF
-        fl = self.model.layout.flagella
         flag = self._flagella_block(X, D, rep, h) if nF else None
         UB, UF, Hqq = pose_coupling(self.model, R, rep.C, D[:, 0, 2])
         U = np.zeros((self.n, 6))

@@ -145,13 +145,33 @@ def test_stiffness_models_against_the_forces():
     w = np.array([0.2, -0.1, 0.4])
     rigid = np.concatenate([np.cross(w, X - X.mean(0)).ravel(), np.tile(w, M)])
     assert np.abs(K @ rigid).max() < 1e-5 * np.abs(K).max() * np.abs(rigid).max()
+    # pose coupling: on a rigid motion of the whole swimmer (body markers, base points and
+    # base triads) the Gauss-Newton stiffness of springs + attachment, with the pose
+    # eliminated, vanishes; on a body deformation it is alpha (up to the rigid projection)
     UB, UF, Hqq = pose_coupling(model, sim.R, sim.C, sim.D[:, 0, 2])
-    U = UB.reshape(-1, 6)
-    alpha = model.params.body.alpha
-    KB = alpha * np.eye(U.shape[0]) - U @ np.linalg.solve(Hqq, U.T)
-    rigid_b = (np.cross(w, model.Z @ sim.R.T) + [0.1, 0.2, 0.3]).ravel()
-    assert np.abs(KB @ rigid_b).max() < 0.05 * alpha * np.abs(rigid_b).max()   # β, γ share q
-    assert np.linalg.eigvalsh(0.5 * (KB + KB.T)).min() > -1e-9
+    alpha, nB, nF = model.params.body.alpha, lay.n_body, lay.n_flagella
+    n = 3 * nB + 6 * nF
+    U = np.concatenate([UB.reshape(-1, 6)] + [UF[k] for k in range(nF)])
+    Hyy = np.zeros((n, n))
+    Hyy[:3 * nB, :3 * nB] = alpha * np.eye(3 * nB)
+    for k in range(nF):
+        o = 3 * nB + 6 * k
+        d3 = sim.D[k, 0, 2]
+        Hyy[o:o + 3, o:o + 3] = ap.beta * np.eye(3)
+        Hyy[o + 3:o + 6, o + 3:o + 6] = ap.gamma * (np.eye(3) - np.outer(d3, d3))
+    Keff = Hyy - U @ np.linalg.solve(Hqq, U.T)
+    v0 = np.array([0.1, -0.2, 0.3])
+    XB = sim.C + model.Z @ sim.R.T                       # the rigid copy (the pose's markers)
+    X0 = sim.C + model.ZF @ sim.R.T
+    rig = np.concatenate([(v0 + np.cross(w, XB)).ravel()]
+                         + [np.concatenate([v0 + np.cross(w, X0[k]), w]) for k in range(nF)])
+    # Gauss-Newton terms see a rigid turn only through the residuals themselves (they turn
+    # with it): |K rig| ~ beta |Y^F - X_0| |w| + gamma |D3 - E| |w|, small, never alpha |rig|
+    XF0 = sim.X[[lay.base_index(k) for k in range(nF)]]
+    res = max(ap.beta * np.abs(X0 - XF0).max(),
+              ap.gamma * np.abs(sim.D[:, 0, 2] - model.E_ref @ sim.R.T).max())
+    assert np.abs(Keff @ rig).max() < 20 * res * np.abs(w).max() + 1e-9
+    assert np.linalg.eigvalsh(0.5 * (Keff + Keff.T)).min() > -1e-9
 
 
 def test_integrator_params_validation():
