@@ -1,11 +1,13 @@
 """Largest stable step of the imex integrator on the default swimmer and variants.
 
-Usage: NUMBA_NUM_THREADS=1 python benchmarks/imex_stability.py [T_RUN]
+Usage: NUMBA_NUM_THREADS=1 python benchmarks/imex_stability.py [T_RUN] [--guard]
 
 For each configuration (blob width ε relative to ds, filament and hook moduli) and each dt,
-runs the default push swimmer for T_RUN seconds (default 3e-3) with ``method = "imex"`` and
+runs the default push swimmer, from its state after 2 ms (the start from rest, run with guarded
+steps of 2.5e-5 s), for T_RUN more seconds (default 3e-3) with ``method = "imex"`` and
 prints one JSON line: stable (finite, flagellar energy below 10x its start value and below the
-halving guard's limit), fluid solves per step, halvings, wall time per simulated ms.
+halving guard's limit), fluid solves per step, halvings, wall time per simulated ms. Without
+--guard the step-halving guard is switched off, so the scheme itself is tested.
 """
 from __future__ import annotations
 
@@ -24,6 +26,8 @@ from ibsolver.params import (FlagellumParams, IntegratorParams, SimulationParams
 from ibsolver.simulation import Simulation  # noqa: E402
 from ibsolver.structures.swimmer import total_energy  # noqa: E402
 
+WARMUP = 2e-3      # s of guarded imex steps at 2.5e-5 s before the scanned steps
+
 CONFIGS = {
     "default (eps = 2 ds)": {},
     "eps = ds": {"eps": 0.05},
@@ -33,10 +37,15 @@ CONFIGS = {
 }
 
 
-def one(name: str, fl: dict, dt: float, t_run: float) -> dict:
-    p = SimulationParams(swimmer=SwimmerParams(flagellum=FlagellumParams(**fl)),
-                         integrator=IntegratorParams(method="imex", dt=dt))
-    sim = Simulation(p)
+def one(name: str, fl: dict, dt: float, t_run: float, guard: bool) -> dict:
+    big = {} if guard else {"max_displacement": 1e6, "max_rotation": 1e6}
+    sw = SwimmerParams(flagellum=FlagellumParams(**fl))
+    pre = Simulation(SimulationParams(swimmer=sw, integrator=IntegratorParams(method="imex", dt=2.5e-5)))
+    while pre.t < WARMUP - 1e-12:                 # past the start from rest (guarded steps)
+        pre.step()
+    sim = Simulation(SimulationParams(swimmer=sw, integrator=IntegratorParams(method="imex", dt=dt, **big)))
+    sim.X, sim.D, sim.t, sim.C, sim.R = pre.X, pre.D, pre.t, pre.C, pre.R
+    t_run = t_run + WARMUP
     w0 = time.perf_counter()
     E = []
     stable, why = True, ""
@@ -51,17 +60,18 @@ def one(name: str, fl: dict, dt: float, t_run: float) -> dict:
         stable, why = False, str(exc)[:160]
     st = sim.implicit.stats
     wall = time.perf_counter() - w0
-    return {"config": name, "flagellum": fl, "dt": dt, "stable": stable, "why": why,
+    return {"config": name, "flagellum": fl, "dt": dt, "guard": guard, "stable": stable, "why": why,
             "t_reached": sim.t, "steps": sim.n_steps, "fluid_solves": sim.n_evals,
             "solves_per_step": sim.n_evals / max(1, sim.n_steps), "halvings": st.halvings,
             "wall_s_per_simulated_ms": wall / (1e3 * max(sim.t, 1e-12))}
 
 
 if __name__ == "__main__":
-    t_run = float(sys.argv[1]) if len(sys.argv) > 1 else 3e-3
+    args = [a for a in sys.argv[1:] if a != "--guard"]
+    t_run = float(args[0]) if args else 3e-3
     m = machine()
     for name, fl in CONFIGS.items():
         for dt in (5e-5, 1e-4, 2e-4):
-            r = one(name, fl, dt, t_run)
+            r = one(name, fl, dt, t_run, "--guard" in sys.argv)
             r["machine"] = m
             print(json.dumps(r), flush=True)

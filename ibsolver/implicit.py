@@ -69,7 +69,8 @@ from ibsolver.structures.swimmer import SwimmerModel
 Array = NDArray[np.float64]
 Rhs = Callable[[Array, Array, float], tuple[Array, Array, Any]]
 
-__all__ = ["RosenbrockW", "ImexStats", "rigid_retract", "rigid_chart_rate", "rod_stiffness", "rod_jacobian",
+__all__ = ["RosenbrockW", "ImexStats", "rigid_retract", "rigid_chart_rate", "rod_stiffness",
+           "rod_jacobian",
            "pose_coupling"]
 
 
@@ -290,11 +291,12 @@ class _FlagellaBlock:
 
 @dataclass
 class ImexStats:
-    """Work of the integrator: accepted steps, linear solves, block refreshes, halvings."""
+    """Work of the integrator: accepted steps, linear solves (two per ROS2 step), LU
+    factorizations of the flagella block (one per step and halving), halvings by the guard."""
 
     steps: int = 0
     solves: int = 0
-    refreshes: int = 0
+    factorizations: int = 0
     halvings: int = 0
 
 
@@ -324,6 +326,7 @@ class RosenbrockW:
         self.nX = 3 * lay.n_markers
         self.n = self.nX + 3 * self.nF * self.M
         self.stats = ImexStats()
+        self.last_error = (0.0, 0.0)   # max |ROS2 − embedded Euler| of the last step: x [um], θ [rad]
         self._MZ = mobility_matrix(model.Z, model.params.body.eps, self.mu, rotlets=False) \
             if self.nB else None
         self._body: dict[float, tuple[Array, Array]] = {}
@@ -416,7 +419,7 @@ class RosenbrockW:
         _add_mob_times_sparse(PT, AF, K.indptr, K.indices, K.data, h)
         lu = sla.lu_factor(np.asfortranarray(PT.T, dtype=np.float32), check_finite=False)
         Y = sla.lu_solve(lu, (h * AF[:, self._base_cols]).astype(np.float32), check_finite=False)
-        self.stats.refreshes += 1
+        self.stats.factorizations += 1
         return _FlagellaBlock(lu, Y.astype(np.float64))
 
     @property
@@ -486,6 +489,9 @@ class RosenbrockW:
             u2 = self._chart_rate(X, K1[:self.nX].reshape(-1, 3), U2)
             K2 = solve(dt * np.concatenate([u2.ravel(), w2.ravel()]) - 2.0 * K1)
             y = 1.5 * K1 + 0.5 * K2
+            e = 0.5 * (K1 + K2)           # ROS2 minus its embedded first-order solution
+            self.last_error = (float(np.abs(e[3 * self.nB:self.nX]).max()) if nF else 0.0,
+                               float(np.abs(e[self.nX:]).max()) if nF else 0.0)
         if not np.all(np.isfinite(y)):
             raise FloatingPointError(f"imex: non-finite step at t = {t:.6e} s (dt = {dt:.3e} s)")
         dx = np.abs(y[3 * self.nB:self.nX]).max() if nF else 0.0     # flagellar points

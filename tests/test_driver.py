@@ -62,6 +62,8 @@ def test_tiny_run_writes_trajectory_checkpoint_and_summary(tmp_path):
     out = case / "output"
     s = json.loads((out / "summary.json").read_text())
     assert s["t"] == pytest.approx(2.0e-5)
+    assert s["n_evals"] == 21                            # 20 Euler steps + the final frame
+    assert s["evals_per_simulated_s"] == pytest.approx(21 / 2.0e-5)
     with io.RunReader(out / "run.h5") as r:
         assert r.n_frames == 11                          # t = 0, 2e-6, …, 2e-5
         assert np.allclose(np.diff(r.times), 2e-6)

@@ -181,3 +181,24 @@ def test_integrator_params_validation():
         IntegratorParams(method="imex", jacobian="exact")
     with pytest.raises(ValueError, match="method"):
         IntegratorParams(method="implicit")
+
+
+def test_imex_case_runs_from_the_command_line(tmp_path):
+    """[integrator] method = "imex" in a case file: the run is written, summary.json counts
+    the fluid solves (two per ROS2 step, plus the halved ones and the final frame)."""
+    import json
+    from test_driver import TINY
+    from ibsolver.cli import main
+    d = tmp_path / "case"
+    d.mkdir()
+    text = TINY.format(t_end=1.0e-3, ckpt=5, extra="").replace(
+        'method = "euler"\ndt = 1.0e-6', 'method = "imex"\ndt = 5.0e-5').replace(
+        "trajectory_every = 2.0e-6", "trajectory_every = 5.0e-5")
+    (d / "case.toml").write_text(text)
+    assert main(["run", str(d)]) == 0
+    s = json.loads((d / "output" / "summary.json").read_text())
+    st = s["imex"]
+    assert st["steps"] == 20 + st["halvings"]                # a halving: two accepted halves
+    assert st["linear_solves"] == 2 * (st["steps"] + st["halvings"])   # rejected tries too
+    assert s["n_evals"] == 2 * st["steps"] + st["halvings"] + 1
+    assert s["max_net_force"] < 1e-12
