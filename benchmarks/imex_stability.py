@@ -63,7 +63,7 @@ def one(name: str, fl: dict, dt: float, t_run: float, guard: bool) -> dict:
     return {"config": name, "flagellum": fl, "dt": dt, "guard": guard, "stable": stable, "why": why,
             "t_reached": sim.t, "steps": sim.n_steps, "fluid_solves": sim.n_evals,
             "solves_per_step": sim.n_evals / max(1, sim.n_steps), "halvings": st.halvings,
-            "wall_s_per_simulated_ms": wall / (1e3 * max(sim.t, 1e-12))}
+            "wall_s_per_simulated_ms": wall / (1e3 * max(sim.t - WARMUP, 1e-12))}
 
 
 if __name__ == "__main__":

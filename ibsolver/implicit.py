@@ -58,7 +58,7 @@ from typing import Any, Callable
 import numpy as np
 import scipy.linalg as sla
 import scipy.sparse as sp
-from numba import njit
+from numba import njit, prange
 from numpy.typing import NDArray
 
 from ibsolver.fluids.stokeslet import mobility_matrix
@@ -74,12 +74,13 @@ __all__ = ["RosenbrockW", "ImexStats", "rigid_retract", "rigid_chart_rate", "rod
            "pose_coupling"]
 
 
-@njit(cache=True)
+@njit(cache=True, parallel=True)
 def _add_mob_times_sparse(PT, Mob, indptr, indices, data, h):
     """PT += h (Mob K)ᵀ for a symmetric Mob and K in CSC form: row c of (Mob K)ᵀ is
-    Σ_r K[r, c] Mob[r, :] over the few non-zeros of column c (contiguous rows of Mob)."""
+    Σ_r K[r, c] Mob[r, :] over the few non-zeros of column c (contiguous rows of Mob); rows in
+    parallel (each thread writes its own)."""
     n = PT.shape[0]
-    for c in range(n):
+    for c in prange(n):
         for idx in range(indptr[c], indptr[c + 1]):
             r = indices[idx]
             v = h * data[idx]
@@ -415,9 +416,9 @@ class RosenbrockW:
         fl = self.model.layout.flagella
         AF = mobility_matrix(X[fl], self.model.eps[fl], self.mu)
         K = self._stiffness(X, D, rep)
-        PT = np.eye(AF.shape[0])
+        PT = np.eye(AF.shape[0], dtype=np.float32)
         _add_mob_times_sparse(PT, AF, K.indptr, K.indices, K.data, h)
-        lu = sla.lu_factor(np.asfortranarray(PT.T, dtype=np.float32), check_finite=False)
+        lu = sla.lu_factor(PT.T, overwrite_a=True, check_finite=False)   # Fortran order: in place
         Y = sla.lu_solve(lu, (h * AF[:, self._base_cols]).astype(np.float32), check_finite=False)
         self.stats.factorizations += 1
         return _FlagellaBlock(lu, Y.astype(np.float64))
