@@ -67,6 +67,9 @@ from ibsolver.structures import rod
 from ibsolver.structures.swimmer import SwimmerModel
 
 Array = NDArray[np.float64]
+# Largest step measured stable on the default swimmer past its start-up, guard off
+# (benchmarks/imex_stability.py, docs/stability.md: unstable at 2e-4 s; 5e-5 s at ε = ds).
+MEASURED_STABLE_DT = 1.0e-4
 Rhs = Callable[[Array, Array, float], tuple[Array, Array, Any]]
 
 __all__ = ["RosenbrockW", "ImexStats", "rigid_retract", "rigid_chart_rate", "rod_stiffness",

@@ -202,3 +202,41 @@ def test_imex_case_runs_from_the_command_line(tmp_path):
     assert st["linear_solves"] == 2 * (st["steps"] + st["halvings"])   # rejected tries too
     assert s["n_evals"] == 2 * st["steps"] + st["halvings"] + 1
     assert s["max_net_force"] < 1e-12
+
+
+@pytest.mark.parametrize("fluid", [
+    "[fluid]\nsolver = 'fft'\noptions = {box = 12.0, n = 32}\n",
+    "[fluid]\nsolver = 'mac'\noptions = {box = 12.0, n = 24, kernel = 'peskin4'}\n",
+])
+def test_imex_runs_on_the_grid_backends(tmp_path, fluid):
+    """The local blocks come from the free-space blob kernel whatever the backend: imex at
+    5e-5 s (far beyond the explicit limits) runs on the periodic grid solvers too, force-free."""
+    from test_driver import TINY
+    from ibsolver import io
+    from ibsolver.cli import main
+    d = tmp_path / "case"
+    d.mkdir()
+    text = TINY.format(t_end=4.0e-4, ckpt=5, extra="").replace(
+        'method = "euler"\ndt = 1.0e-6', 'method = "imex"\ndt = 5.0e-5').replace(
+        "trajectory_every = 2.0e-6", "trajectory_every = 5.0e-5").replace("[integrator]", fluid + "[integrator]")
+    (d / "case.toml").write_text(text)
+    assert main(["run", str(d)]) == 0
+    with io.RunReader(d / "output" / "run.h5") as r:
+        assert r.n_frames == 9
+        assert np.abs(r.series("net_force")).max() < 1e-12
+        E = r.series("energy").sum(axis=(1, 2))
+        assert np.all(np.isfinite(E)) and E[-1] < 10 * E[1]
+
+
+def test_imex_warns_above_its_measured_stable_step(tmp_path):
+    from test_driver import TINY
+    from ibsolver.cli import main
+    d = tmp_path / "case"
+    d.mkdir()
+    text = TINY.format(t_end=4.0e-4, ckpt=5, extra="").replace(
+        'method = "euler"\ndt = 1.0e-6', 'method = "imex"\ndt = 2.0e-4').replace(
+        "trajectory_every = 2.0e-6", "trajectory_every = 2.0e-4")
+    (d / "case.toml").write_text(text)
+    assert main(["run", str(d)]) == 0
+    log = (d / "output" / "run.log").read_text()
+    assert "warning: [integrator] dt = 0.0002 s is above the largest imex step" in log

@@ -131,9 +131,15 @@ def preflight(cfg: dict[str, Any]) -> dict[str, Any]:
     the integrator's stability limit estimated for this swimmer (ibsolver.stability)."""
     if not cfg["run"]["check_stability"]:
         return {}
-    if cfg["params"].integrator.method == "imex":
-        # no explicit limit from the stiff terms; too large a step is halved by the
-        # displacement guard (ibsolver/implicit.py), measured limits in docs/stability.md
+    ip = cfg["params"].integrator
+    if ip.method == "imex":
+        # no explicit limit from the stiff terms; a step that moves too far is halved by the
+        # guard (ibsolver/implicit.py). Warn above the largest step measured stable.
+        from ibsolver.implicit import MEASURED_STABLE_DT
+        if ip.dt > MEASURED_STABLE_DT:
+            return {"warning": f"[integrator] dt = {ip.dt:.3g} s is above the largest imex step "
+                               f"measured stable on the default swimmer, {MEASURED_STABLE_DT:.3g} s "
+                               "(docs/stability.md); the step-halving guard may act often"}
         return {}
     from ibsolver.simulation import Simulation
     from ibsolver.stability import stable_dt
@@ -164,6 +170,8 @@ def run(cfg: dict[str, Any], out: Path, log, *, resume: bool = False,
     n_steps = int(math.ceil(t_end / params.integrator.dt - 1e-9))
     log(f"swimmer: {params.swimmer.n_flagella} flagella, solver {params.fluid.solver}, "
         f"{params.integrator.method} dt = {params.integrator.dt:.2e} s, {n_steps} steps to {t_end} s")
+    if "warning" in cfg.get("preflight", {}):
+        log("warning: " + cfg["preflight"]["warning"])
     if "dt_max_estimate_s" in cfg.get("preflight", {}):
         log(f"estimated stability limit of the integrator: dt_max = "
             f"{cfg['preflight']['dt_max_estimate_s']:.3g} s")
