@@ -192,8 +192,10 @@ class _Clock:
 
 def drive(params: SimulationParams, out: Path, t_end: float, output: OutputParams, *,
           resume: bool = False, log: Callable[[str], None] = print, progress: bool | None = None,
-          provenance: dict[str, Any] | None = None, solver: Any = None) -> dict[str, Any]:
-    """Run (or resume) a swimmer to ``t_end`` [s] writing into ``out``; return the summary.
+          provenance: dict[str, Any] | None = None, solver: Any = None,
+          summary_turns: float = 5.0) -> dict[str, Any]:
+    """Run (or resume) a swimmer to ``t_end`` [s] writing into ``out``; return the summary
+    (kinematics averaged over the last ``summary_turns`` motor turns).
 
     Files: ``run.h5`` (+ ``run.xdmf``), ``checkpoint.h5``, ``summary.json`` is written by the
     caller. ``progress``: a live progress bar on stderr (default: when stderr is a terminal),
@@ -314,7 +316,7 @@ def drive(params: SimulationParams, out: Path, t_end: float, output: OutputParam
         if bar is not None:
             bar.close()
         writer.close()
-    s = summary_from_run(h5, params)
+    s = summary_from_run(h5, params, turns=summary_turns)
     s["n_evals"] = sim.n_evals          # fluid solves of the whole run (kept across resumes)
     s["evals_per_simulated_s"] = sim.n_evals / sim.t if sim.t > 0 else None
     if sim.implicit is not None:

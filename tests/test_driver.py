@@ -163,3 +163,21 @@ def test_same_swimmer_runs_on_grid_backends(tmp_path, fluid):
         assert r.n_frames == 4
         assert np.abs(r.series("net_force")).max() < 1e-12
         assert r.config["params"]["fluid"]["solver"] in fluid
+
+
+def test_summary_turns_sets_the_averaging_window(tmp_path):
+    """[run] summary_turns is honoured (it was validated and then ignored: always 5 turns)."""
+    windows = {}
+    for turns in (0.5, 5.0):
+        case = tiny_case(tmp_path, name=f"t{turns}", t_end=4.0e-3)
+        text = (case / "case.toml").read_text().replace(
+            'method = "euler"\ndt = 1.0e-6', 'method = "imex"\ndt = 5.0e-5').replace(
+            "trajectory_every = 2.0e-6", "trajectory_every = 5.0e-5").replace(
+            "[run]\n", f"[run]\nsummary_turns = {turns}\n")
+        (case / "case.toml").write_text(text)
+        assert main(["run", str(case)]) == 0
+        s = json.loads((case / "output" / "summary.json").read_text())
+        windows[turns] = (s["window_s"], np.mean(np.abs(s["motor_rate_hz"])))
+    w_half, rate = windows[0.5]
+    assert abs(w_half - 0.5 / rate) < 1e-4, windows          # half a turn of the motors
+    assert windows[5.0][0] == pytest.approx(2.0e-3, abs=1e-4)  # 5 turns > half the run: half

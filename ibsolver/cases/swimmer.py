@@ -175,7 +175,8 @@ def run(cfg: dict[str, Any], out: Path, log, *, resume: bool = False,
     if "dt_max_estimate_s" in cfg.get("preflight", {}):
         log(f"estimated stability limit of the integrator: dt_max = "
             f"{cfg['preflight']['dt_max_estimate_s']:.3g} s")
-    s = drive(params, out, t_end, cfg["output"], resume=resume, log=log, provenance=provenance)
+    s = drive(params, out, t_end, cfg["output"], resume=resume, log=log, provenance=provenance,
+              summary_turns=r["summary_turns"])
     (out / "summary.json").write_text(json.dumps(s, indent=2) + "\n")
     if s["speed_um_per_s"] is None:       # too short to summarise: say so, do not fail
         log(s.get("note", "no summary"))
