@@ -240,3 +240,17 @@ def test_imex_warns_above_its_measured_stable_step(tmp_path):
     assert main(["run", str(d)]) == 0
     log = (d / "output" / "run.log").read_text()
     assert "warning: [integrator] dt = 0.0002 s is above the largest imex step" in log
+
+
+@pytest.mark.parametrize("n_flagella", [0, 1, 3])
+def test_imex_any_number_of_flagella(n_flagella):
+    sim = Simulation(_small(motors=(TorqueSchedule.constant(-0.0025),) * n_flagella,
+                            method="imex", dt=5e-5))
+    sim.X[:sim.model.layout.n_body] += 1e-3 * np.random.default_rng(6).normal(
+        size=(sim.model.layout.n_body, 3))                 # something for the body to relax
+    for _ in range(10):
+        X = sim.X
+        G, T, rep = sim.step()
+        f, q = net_force_torque(X, G, T)
+        assert np.abs(f).max() < 1e-13 and np.abs(q).max() < 1e-13
+    assert np.all(np.isfinite(sim.X)) and sim.implicit.stats.steps >= 10
