@@ -313,16 +313,18 @@ class RosenbrockW:
     mu : viscosity [g µm⁻¹ s⁻¹] of the local blocks (the fluid solver's).
     order : 2 (ROS2, two fluid solves per step) or 1 (linearly implicit Euler, one).
     max_displacement [ds], max_rotation [rad], max_halvings : the step-halving guard.
+    jacobian : "local" (each rod's exact Jacobian) or "model" (its Gauss–Newton stiffness).
     """
 
-    def __init__(self, model: SwimmerModel, mu: float, *, order: int = 2, max_displacement: float = 1.0, max_rotation: float = 0.3, max_halvings: int = 10,
+    def __init__(self, model: SwimmerModel, mu: float, *, order: int = 2,
+                 max_displacement: float = 1.0, max_rotation: float = 0.3, max_halvings: int = 10,
                  jacobian: str = "local") -> None:
         if order not in (1, 2):
             raise ValueError(f"imex order: 1 or 2, got {order!r}")
-        self.model, self.mu, self.order = model, float(mu), int(order)
-        self.jacobian = jacobian
+        if jacobian not in ("local", "model"):
+            raise ValueError(f"imex jacobian: 'local' or 'model', got {jacobian!r}")
+        self.model, self.mu, self.order, self.jacobian = model, float(mu), int(order), jacobian
         self.gamma = 1.0 + 1.0 / np.sqrt(2.0) if order == 2 else 1.0
-
         self.max_dx = float(max_displacement) * model.rod.ds
         self.max_dtheta, self.max_halvings = float(max_rotation), int(max_halvings)
         lay = model.layout
@@ -335,20 +337,7 @@ class RosenbrockW:
             if self.nB else None
         self._body: dict[float, tuple[Array, Array]] = {}
 
-
-    # ---- flat vectors: [X (3N); θ of the flagellar points (3 n_F M)] -------------------------
-    def _rod_rows(self, n: int) -> tuple[slice, slice]:
-        a = 3 * (self.nB + n * self.M)
-        b = self.nX + 3 * n * self.M
-        return slice(a, a + 3 * self.M), slice(b, b + 3 * self.M)
-
-    def _rod_get(self, v: Array, n: int) -> Array:
-        sx, st = self._rod_rows(n)
-        return np.concatenate([v[sx], v[st]])
-
-    def _rod_put(self, out: Array, n: int, w: Array) -> None:
-        sx, st = self._rod_rows(n)
-        out[sx], out[st] = w[:3 * self.M], w[3 * self.M:]
+    # flat vectors: [X (3N); θ of the flagellar points (3 n_F M)]
 
     # ---- the blocks of P ---------------------------------------------------------------------
     def _body_blocks(self, h: float) -> tuple[Array, Array]:
