@@ -69,7 +69,8 @@ class Simulation:
         elif ip.method == "imex":
             self.implicit = RosenbrockW(self.model, params.fluid.mu, order=ip.order,
                                         max_displacement=ip.max_displacement,
-                                        max_rotation=ip.max_rotation, jacobian=ip.jacobian)
+                                        max_rotation=ip.max_rotation, jacobian=ip.jacobian,
+                                        near_body=ip.near_body)
             self._step = self.implicit.step
         else:
             self._step = lambda rhs, X, D, t, dt: integrators.rkc_step(
