@@ -289,10 +289,8 @@ def pose_coupling(model: SwimmerModel, R: Array, C: Array, D3: Array) -> tuple[A
 class _FlagellaBlock:
     """All flagella's factorized block of W."""
 
-    lu: Any               # LU of I + h A_F' K_F, layout [x of all points; θ of all points]
-    AF: Array             # (6 n_F M, 6 n_F M) the flagella's mobility A_F
-    G: Array              # (6 n_F M, 3 |N|) flagella - near-body-marker mobility
-    K: Any                # (6 n_F M, 6 n_F M) sparse stiffness K_F
+    lu: Any               # LU of I + h A_F K, layout [x of all points; θ of all points]
+    Y: Array              # (6 n_F M, 6 n_F) (I + h A_F K)^-1 h A_F at the base points' x, θ
 
 
 @dataclass
@@ -316,13 +314,11 @@ class RosenbrockW:
     order : 2 (ROS2, two fluid solves per step) or 1 (linearly implicit Euler, one).
     max_displacement [ds], max_rotation [rad], max_halvings : the step-halving guard.
     jacobian : "local" (each rod's exact Jacobian) or "model" (its Gauss–Newton stiffness).
-    near_body [um] : body markers closer than this to an attachment point are coupled
-        implicitly to the flagella (their blobs overlap the hook's); 0 = none.
     """
 
     def __init__(self, model: SwimmerModel, mu: float, *, order: int = 2,
                  max_displacement: float = 1.0, max_rotation: float = 0.3, max_halvings: int = 10,
-                 jacobian: str = "local", near_body: float = 0.0) -> None:
+                 jacobian: str = "local") -> None:
         if order not in (1, 2):
             raise ValueError(f"imex order: 1 or 2, got {order!r}")
         if jacobian not in ("local", "model"):
@@ -339,20 +335,13 @@ class RosenbrockW:
         self.last_error = (0.0, 0.0)   # max |ROS2 − embedded Euler| of the last step: x [um], θ [rad]
         self._MZ = mobility_matrix(model.Z, model.params.body.eps, self.mu, rotlets=False) \
             if self.nB else None
-        self._body: dict[float, tuple[Array, Array, Array]] = {}
-        # body markers whose blobs overlap the flagella's bases: coupled implicitly to them
-        near = np.zeros(self.nB, dtype=bool)
-        for zf in model.ZF:
-            near |= np.linalg.norm(model.Z - zf, axis=1) < near_body
-        self._near = np.flatnonzero(near) if self.nF else np.zeros(0, dtype=int)
-        self._near3 = (3 * self._near[:, None] + np.arange(3)).ravel()
+        self._body: dict[float, tuple[Array, Array]] = {}
 
     # flat vectors: [X (3N); θ of the flagellar points (3 n_F M)]
 
     # ---- the blocks of P ---------------------------------------------------------------------
-    def _body_blocks(self, h: float) -> tuple[Array, Array, Array]:
-        """Body frame: P_Z⁻¹ = (I + h α M_Z)⁻¹, Y_Z = P_Z⁻¹ h M_Z U_B(Z) and P_Z⁻¹[N, N],
-        once per h."""
+    def _body_blocks(self, h: float) -> tuple[Array, Array]:
+        """Body frame: (I + h α M_Z)⁻¹ and Y_Z = (I + h α M_Z)⁻¹ h M_Z U_B(Z), once per h."""
         if h not in self._body:
             if len(self._body) >= 6:
                 self._body.pop(next(iter(self._body)))
@@ -360,8 +349,7 @@ class RosenbrockW:
             Pinv = np.linalg.inv(np.eye(3 * self.nB) + (h * alpha) * self._MZ)
             UBZ, _, _ = pose_coupling(self.model, np.eye(3), np.zeros(3),
                                       np.zeros((self.nF, 3)))
-            self._body[h] = (Pinv, Pinv @ (h * (self._MZ @ UBZ.reshape(-1, 6))),
-                             Pinv[np.ix_(self._near3, self._near3)])
+            self._body[h] = (Pinv, Pinv @ (h * (self._MZ @ UBZ.reshape(-1, 6))))
         return self._body[h]
 
     def _stiffness(self, X: Array, D: Array, rep: Any) -> sp.csc_matrix:
@@ -410,37 +398,22 @@ class RosenbrockW:
         return sp.csc_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
                              shape=(2 * m, 2 * m))
 
-    def _flagella_block(self, X: Array, D: Array, rep: Any, h: float, R: Array) -> _FlagellaBlock:
-        """The flagella's block of W at the current state, with the body eliminated from it.
+    def _flagella_block(self, X: Array, D: Array, rep: Any, h: float) -> _FlagellaBlock:
+        """LU of I + h A_F K_F for all flagella (one dense block), at the current state.
 
-        A couples the flagella to the body markers near their bases (the set N, within
-        ``near_body`` of an attachment point: their blobs overlap the hook's). With
-        P_B = I + h α M_B the body block, the Schur complement of W on the flagella is
-        I + h A_F' K_F with A_F' = A_F − h α G P_B⁻¹[N, N] Gᵀ, G = A_FN the flagella–N mobility;
-        its LU, in single precision (W only has to be the same for both stages).
-        Built every step: a block kept for even two steps made the speed 44 % too fast at
-        5e-5 s (docs/stability.md)."""
-        fl, N = self.model.layout.flagella, self._near
-        XF = X[fl]
-        nfl = XF.shape[0]
-        Mall = mobility_matrix(np.concatenate([XF, X[N]]), np.concatenate(
-            [self.model.eps[fl], self.model.eps[N]]), self.mu)
-        P3 = 3 * (nfl + len(N))
-        iF = np.r_[0:3 * nfl, P3:P3 + 3 * nfl]
-        AF = Mall[np.ix_(iF, iF)]
-        G = Mall[iF, 3 * nfl:P3]
-        if len(N):
-            _, _, PZNN = self._body_blocks(h)
-            Rb = np.kron(np.eye(len(N)), R)
-            AFe = AF - (h * self.model.params.body.alpha) * (G @ (Rb @ PZNN @ Rb.T) @ G.T)
-        else:
-            AFe = AF
+        Built every step: a block kept from earlier steps and turned with each flagellum's
+        best-fit rotation made the speed 24 % slower at 5e-5 s (docs/stability.md), i.e. the
+        W-method's error depends on W even if its order does not. Single precision: W only
+        has to be the same for both stages, and sgetrf is 2.6x faster here."""
+        fl = self.model.layout.flagella
+        AF = mobility_matrix(X[fl], self.model.eps[fl], self.mu)
         K = self._stiffness(X, D, rep)
         PT = np.eye(AF.shape[0], dtype=np.float32)
-        _add_mob_times_sparse(PT, 0.5 * (AFe + AFe.T), K.indptr, K.indices, K.data, h)
+        _add_mob_times_sparse(PT, AF, K.indptr, K.indices, K.data, h)
         lu = sla.lu_factor(PT.T, overwrite_a=True, check_finite=False)   # Fortran order: in place
+        Y = sla.lu_solve(lu, (h * AF[:, self._base_cols]).astype(np.float32), check_finite=False)
         self.stats.factorizations += 1
-        return _FlagellaBlock(lu, AF, G, K)
+        return _FlagellaBlock(lu, Y.astype(np.float64))
 
     @property
     def _base_cols(self) -> list[int]:
@@ -452,72 +425,36 @@ class RosenbrockW:
     # ---- W⁻¹ ---------------------------------------------------------------------------------
     def _solver(self, X: Array, D: Array, rep: Any, h: float) -> Callable[[Array], Array]:
         """solve(b) = W⁻¹ b, W = I + h A K at (X, D) and the solved body pose of ``rep``: the
-        body block (fixed in the body frame), the flagella block with the body eliminated
-        (Schur complement through the markers N), and the rank-6 body-pose coupling (Woodbury).
-        W0 = I + h A H_yy: z_B = P_B⁻¹ b_B; x_F = S_F⁻¹ (b_F − h α G z_B[N]);
-        x_B = z_B − P_B⁻¹[:, N] h Gᵀ K_F x_F."""
+        factorized body and flagella blocks and the rank-6 body-pose coupling (Woodbury)."""
         R = rep.R
         nB3, nX, nF = 3 * self.nB, self.nX, self.nF
-        alpha = self.model.params.body.alpha
-        N3 = self._near3
-        flag = self._flagella_block(X, D, rep, h, R) if nF else None
+        flag = self._flagella_block(X, D, rep, h) if nF else None
         UB, UF, Hqq = pose_coupling(self.model, R, rep.C, D[:, 0, 2])
+        U = np.zeros((self.n, 6))
+        Y = np.zeros((self.n, 6))
         Qt = np.kron(np.eye(2), R.T)                             # 6 x 6: lab q -> body-frame q
         if self.nB:
-            PinvZ, YZ, _ = self._body_blocks(h)
-            PinvZN = PinvZ[:, N3]
-
-        def body_inv(v: Array) -> Array:                         # P_B⁻¹ v, v (3 nB,) or (3 nB, c)
-            return _rot3(PinvZ @ _rot3(v, R.T), R)
-
-        def body_inv_N(c: Array) -> Array:                       # P_B⁻¹[:, N] c
-            return _rot3(PinvZN @ _rot3(c, R.T), R)
-
-        def w0(zB: Array | None, bF: Array | None) -> tuple[Array | None, Array | None]:
-            if not nF:
-                return zB, None
-            if zB is not None and len(N3):
-                bF = bF - (h * alpha) * (flag.G @ zB[N3])
-            xF = sla.lu_solve(flag.lu, bF.astype(np.float32), check_finite=False).astype(np.float64)
-            if zB is not None and len(N3):
-                zB = zB - body_inv_N(h * (flag.G.T @ (flag.K @ xF)))
-            return zB, xF
-
-        def split(v: Array) -> Array:
-            return np.concatenate([v[nB3:nX], v[nX:]])
-
-        def merge(out: Array, w: Array) -> None:
-            out[nB3:nX], out[nX:] = w[:nX - nB3], w[nX - nB3:]
-
-        U = np.zeros((self.n, 6))
-        U[:nB3] = UB.reshape(-1, 6)
-        zB = bF = None
-        if self.nB:
-            zB = _rot3(YZ, R) @ Qt                               # P_B⁻¹ h M_B U_B
+            PinvZ, YZ = self._body_blocks(h)
+            U[:nB3] = UB.reshape(-1, 6)
+            Y[:nB3] = _rot3(YZ, R) @ Qt
         if nF:
             UFb = UF.reshape(-1, 6)                              # base rows [x_0; θ_0] per rod
             Uf = np.zeros((6 * nF * self.M, 6))
             Uf[self._base_cols] = UFb
-            merge(U, Uf)
-            bF = h * (flag.AF[:, self._base_cols] @ UFb)         # h A_F U_F
-            if self.nB and len(N3):
-                bF = bF + h * (flag.G @ U[:nB3][N3])             # + h A_FN U_B
-                zB = zB + body_inv_N(h * (flag.G[self._base_cols].T @ UFb))   # P_B⁻¹ h A_NF U_F
-        xB, xF = w0(zB, bF)
-        Y = np.zeros((self.n, 6))
-        if self.nB:
-            Y[:nB3] = xB
-        if nF:
-            merge(Y, xF)
+            U[nB3:nX], U[nX:] = Uf[:nX - nB3], Uf[nX - nB3:]
+            Yf = flag.Y @ UFb
+            Y[nB3:nX], Y[nX:] = Yf[:nX - nB3], Yf[nX - nB3:]
         S = sla.lu_factor(Hqq - U.T @ Y, check_finite=False)
 
         def solve(b: Array) -> Array:
-            xB, xF = w0(body_inv(b[:nB3]) if self.nB else None, split(b) if nF else None)
             z = np.empty_like(b)
             if self.nB:
-                z[:nB3] = xB
+                vB = b[:nB3].reshape(-1, 3) @ R                       # to the body frame
+                z[:nB3] = ((PinvZ @ vB.ravel()).reshape(-1, 3) @ R.T).ravel()
             if nF:
-                merge(z, xF)
+                bF = np.concatenate([b[nB3:nX], b[nX:]]).astype(np.float32)
+                w = sla.lu_solve(flag.lu, bF, check_finite=False).astype(np.float64)
+                z[nB3:nX], z[nX:] = w[:nX - nB3], w[nX - nB3:]
             self.stats.solves += 1
             return z + Y @ sla.lu_solve(S, U.T @ z, check_finite=False)
         return solve

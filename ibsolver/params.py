@@ -221,8 +221,7 @@ class IntegratorParams(_FromDict):
     dt [s]; stages s and damping eta of RKC (stability interval ~ (2 - 4 eta / 3) s^2 times
     forward Euler's). imex: order 2 = ROS2 (two fluid solves per step), 1 = linearly implicit
     Euler (one); jacobian: "local" (the flagella's exact Jacobian) or "model" (Gauss-Newton
-    stiffness); near_body [um]: body markers this close to an attachment point are coupled
-    implicitly to the flagella; max_displacement [ds], max_rotation [rad]: a step moving a flagellar point or
+    stiffness); max_displacement [ds], max_rotation [rad]: a step moving a flagellar point or
     turning a triad further is halved."""
 
     method: str = "rkc"
@@ -233,7 +232,6 @@ class IntegratorParams(_FromDict):
     max_displacement: float = 1.0
     max_rotation: float = 0.3
     jacobian: str = "local"
-    near_body: float = 0.0
 
     def __post_init__(self) -> None:
         if self.method not in ("euler", "rkc", "imex"):
@@ -245,8 +243,6 @@ class IntegratorParams(_FromDict):
                 raise ValueError(f"IntegratorParams.{name}: must be an integer >= 1, got {v!r}")
         if not (isinstance(self.damping, (int, float)) and 0 <= self.damping < 1):
             raise ValueError(f"IntegratorParams.damping: must lie in [0, 1), got {self.damping!r}")
-        if not (isinstance(self.near_body, (int, float)) and 0 <= self.near_body < 1e3):
-            raise ValueError(f"IntegratorParams.near_body: must be >= 0 [um], got {self.near_body!r}")
         if self.jacobian not in ("local", "model"):
             raise ValueError(f"IntegratorParams.jacobian: 'local' or 'model', got {self.jacobian!r}")
         if self.order not in (1, 2):

@@ -69,8 +69,7 @@ class Simulation:
         elif ip.method == "imex":
             self.implicit = RosenbrockW(self.model, params.fluid.mu, order=ip.order,
                                         max_displacement=ip.max_displacement,
-                                        max_rotation=ip.max_rotation, jacobian=ip.jacobian,
-                                        near_body=ip.near_body)
+                                        max_rotation=ip.max_rotation, jacobian=ip.jacobian)
             self._step = self.implicit.step
         else:
             self._step = lambda rhs, X, D, t, dt: integrators.rkc_step(

@@ -256,32 +256,24 @@ def test_imex_any_number_of_flagella(n_flagella):
     assert np.all(np.isfinite(sim.X)) and sim.implicit.stats.steps >= 10
 
 
-@pytest.mark.parametrize("near_body", [0.0, 0.4])
-def test_direct_solve_equals_the_assembled_W(near_body):
-    """The block / Schur / Woodbury solve reproduces W⁻¹ b of W = I + h A K assembled densely
-    (A with the body–flagella blocks through the near markers N, K with the pose eliminated)."""
+def test_direct_solve_equals_the_assembled_W():
+    """The block / Woodbury solve reproduces W⁻¹ b of W = I + h A K assembled densely
+    (A = blockdiag(body, all flagella), K with the body pose eliminated)."""
     from ibsolver.fluids.stokeslet import mobility_matrix
-    sim = _start(_small(method="imex", dt=5e-5, near_body=near_body), t0=2e-4)
+    sim = _start(_small(method="imex", dt=5e-5), t0=2e-4)
     imp, lay, m = sim.implicit, sim.model.layout, sim.model
     X, D = sim.X, sim.D
     _, _, (G, T, rep) = sim.velocities(X, D, sim.t)
     h = 3e-5
     solve = imp._solver(X, D, rep, h)
-    nB, nfl = lay.n_body, lay.n_flagella * lay.n_points
-    n_all = nB + nfl
-    Mall = mobility_matrix(np.concatenate([X[:nB], X[lay.flagella]]),
-                           np.concatenate([m.eps[:nB], m.eps[lay.flagella]]), sim.params.fluid.mu)
-    idx = np.r_[0:3 * n_all, 3 * n_all + 3 * nB:6 * n_all]        # body x, flagella x, θ
-    A = Mall[np.ix_(idx, idx)]
-    far = np.setdiff1d(np.arange(nB), imp._near)
-    far3 = (3 * far[:, None] + np.arange(3)).ravel()
-    fl = np.arange(3 * nB, A.shape[0])
-    A[np.ix_(far3, fl)] = 0.0
-    A[np.ix_(fl, far3)] = 0.0
+    nB = lay.n_body
+    AF = mobility_matrix(X[lay.flagella], m.eps[lay.flagella], sim.params.fluid.mu)
     Rb = np.kron(np.eye(nB), rep.R)
+    n = 3 * nB + AF.shape[0]
+    A = np.zeros((n, n))
     A[:3 * nB, :3 * nB] = Rb @ imp._MZ @ Rb.T                      # the body at its rigid copy
+    A[3 * nB:, 3 * nB:] = AF
     UB, UF, Hqq = pose_coupling(m, rep.R, rep.C, D[:, 0, 2])
-    n = A.shape[0]
     Hyy = np.zeros((n, n))
     Hyy[:3 * nB, :3 * nB] = m.params.body.alpha * np.eye(3 * nB)
     Hyy[3 * nB:, 3 * nB:] = imp._stiffness(X, D, rep).toarray()
@@ -291,5 +283,4 @@ def test_direct_solve_equals_the_assembled_W(near_body):
     W = np.eye(n) + h * A @ (Hyy - Uc @ np.linalg.solve(Hqq, Uc.T))
     b = np.random.default_rng(7).normal(size=n)
     xe = np.linalg.solve(W, b)
-    assert (len(imp._near) > 0) == (near_body > 0)
     assert np.abs(solve(b) - xe).max() < 1e-4 * np.abs(xe).max()   # single-precision LU
