@@ -342,8 +342,10 @@ class RosenbrockW:
     # ---- the blocks of P ---------------------------------------------------------------------
     def _body_blocks(self, h: float) -> tuple[Array, Array]:
         """Body frame: (I + h α M_Z)⁻¹ and Y_Z = (I + h α M_Z)⁻¹ h M_Z U_B(Z), once per h."""
-        if h not in self._body:
-            if len(self._body) >= 6:
+        if h in self._body:                      # least recently used last out
+            self._body[h] = self._body.pop(h)
+        else:
+            if len(self._body) >= 4:             # each is (3 n_B)² doubles: 37 MB by default
                 self._body.pop(next(iter(self._body)))
             alpha = self.model.params.body.alpha
             Pinv = np.linalg.inv(np.eye(3 * self.nB) + (h * alpha) * self._MZ)
