@@ -23,9 +23,9 @@ W = I + h A K (h = γ dt), all of it local, none of it a fluid solve:
   share a block because where they come close (the base region, a bundle) their cross-rotlet
   mobility is as stiff as their own.
 * K = −∂F/∂Y of the local terms: each flagellum's exact Jacobian of its own forces and torques
-  plus its attachment at a frozen body pose (:func:`rod_jacobian`; the Gauss–Newton stiffness
-  :func:`rod_stiffness`, ``jacobian = "model"``, leaves out the stress-dependent terms of the
-  twisted rod, too stiff to stay explicit), the repulsion between flagella, α I on the body, and
+  plus its attachment at a frozen body pose (:func:`rod_jacobian`; or the Gauss–Newton
+  stiffness :func:`rod_stiffness`, ``jacobian = "model"``, without the stress-dependent terms:
+  about as accurate, docs/results.md), the repulsion between flagella, α I on the body, and
   the body pose q = (C, R) eliminated as the rigid solve does: the Gauss–Newton terms of the body
   springs and the attachment residuals C + R Z^F − X_0 (β) and D³_0 − E (γ) give
   K = H_yy − H_yq H_qq⁻¹ H_qy, a rank-6 correction (:func:`pose_coupling`).
