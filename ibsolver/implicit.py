@@ -25,7 +25,7 @@ W = I + h A K (h = γ dt), all of it local, none of it a fluid solve:
 * K = −∂F/∂Y of the local terms: each flagellum's exact Jacobian of its own forces and torques
   plus its attachment at a frozen body pose (:func:`rod_jacobian`; or the Gauss–Newton
   stiffness :func:`rod_stiffness`, ``jacobian = "model"``, without the stress-dependent terms:
-  about as accurate, docs/results.md), the repulsion between flagella, α I on the body, and
+  about as accurate, docs/results.md), the repulsion of flagellar points in contact, α I on the body, and
   the body pose q = (C, R) eliminated as the rigid solve does: the Gauss–Newton terms of the body
   springs and the attachment residuals C + R Z^F − X_0 (β) and D³_0 − E (γ) give
   K = H_yy − H_yq H_qq⁻¹ H_qy, a rank-6 correction (:func:`pose_coupling`).
@@ -357,7 +357,8 @@ class RosenbrockW:
     def _stiffness(self, X: Array, D: Array, rep: Any) -> sp.csc_matrix:
         """K_F of all flagella, [x of all points; θ of all points]: each flagellum's own
         (local Jacobian or Gauss–Newton stiffness, attachment at the frozen pose) and the
-        repulsion between different flagella (C/D n nᵀ per pair in contact)."""
+        repulsion between flagellar points in contact (C/D n nᵀ per pair, the pairs of
+        contact.repulsion_forces)."""
         lay, M, nF = self.model.layout, self.M, self.nF
         ap, rp = self.model.params.attachment, self.model.repulsion
         m = 3 * nF * M
@@ -379,11 +380,13 @@ class RosenbrockW:
             rows.append(place(Kn.row))
             cols.append(place(Kn.col))
             vals.append(Kn.data)
-        if rp.strength > 0 and nF > 1:
+        if rp.strength > 0 and nF:
             XF = X[lay.flagella]
             a, b = np.triu_indices(nF * M, 1)
-            cross = a // M != b // M
-            a, b = a[cross], b[cross]
+            pairs = a // M != b // M                    # different flagella; and, unless the
+            if self.jacobian != "model":                # Gauss-Newton block has them, one's own
+                pairs |= (a // M == b // M) & (b - a > rp.n_exclude)
+            a, b = a[pairs], b[pairs]
             r = XF[a] - XF[b]
             dist = np.linalg.norm(r, axis=1)
             on = (dist < rp.range) & (dist > 0)
