@@ -26,9 +26,9 @@ W = I + h A K (h = γ dt), all of it local, none of it a fluid solve:
   plus its attachment at a frozen body pose (:func:`rod_jacobian`; or the Gauss–Newton
   stiffness :func:`rod_stiffness`, ``jacobian = "model"``, without the stress-dependent terms:
   about as accurate, docs/results.md), the repulsion of flagellar points in contact, α I on the
-  body, and the body pose q = (C, R) eliminated as the rigid solve does: the Gauss–Newton terms of the body
-  springs and the attachment residuals C + R Z^F − X_0 (β) and D³_0 − E (γ) give
-  K = H_yy − H_yq H_qq⁻¹ H_qy, a rank-6 correction (:func:`pose_coupling`).
+  body, and the body pose q = (C, R) eliminated as the rigid solve does: the Gauss–Newton
+  terms of the body springs and the attachment residuals C + R Z^F − X_0 (β) and D³_0 − E (γ)
+  give K = H_yy − H_yq H_qq⁻¹ H_qy, a rank-6 correction (:func:`pose_coupling`).
 * W⁻¹, a direct solve: P = I + h A H_yy is block-diagonal — the body block (I + h α M_Z)⁻¹ is
   fixed in the body frame (formed once per h, rotated with R), the flagella block is factorized
   every step (single precision: W only has to be the same for both stages) — and the rank-6
