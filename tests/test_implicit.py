@@ -183,18 +183,25 @@ def test_integrator_params_validation():
         IntegratorParams(method="implicit")
 
 
+def _imex_case(tmp_path, dt, t_end, fluid=""):
+    """The tiny case of tests/test_driver.py with method = "imex" at dt, a frame every step."""
+    from test_driver import TINY
+    d = tmp_path / "case"
+    d.mkdir()
+    text = TINY.format(t_end=t_end, ckpt=5, extra="").replace(
+        'method = "euler"\ndt = 1.0e-6', f'method = "imex"\ndt = {dt!r}').replace(
+        "trajectory_every = 2.0e-6", f"trajectory_every = {dt!r}").replace(
+        "[integrator]", fluid + "[integrator]")
+    (d / "case.toml").write_text(text)
+    return d
+
+
 def test_imex_case_runs_from_the_command_line(tmp_path):
     """[integrator] method = "imex" in a case file: the run is written, summary.json counts
     the fluid solves (two per ROS2 step, plus the halved ones and the final frame)."""
     import json
-    from test_driver import TINY
     from ibsolver.cli import main
-    d = tmp_path / "case"
-    d.mkdir()
-    text = TINY.format(t_end=1.0e-3, ckpt=5, extra="").replace(
-        'method = "euler"\ndt = 1.0e-6', 'method = "imex"\ndt = 5.0e-5').replace(
-        "trajectory_every = 2.0e-6", "trajectory_every = 5.0e-5")
-    (d / "case.toml").write_text(text)
+    d = _imex_case(tmp_path, 5.0e-5, 1.0e-3)
     assert main(["run", str(d)]) == 0
     s = json.loads((d / "output" / "summary.json").read_text())
     st = s["imex"]
@@ -211,15 +218,9 @@ def test_imex_case_runs_from_the_command_line(tmp_path):
 def test_imex_runs_on_the_grid_backends(tmp_path, fluid):
     """The local blocks come from the free-space blob kernel whatever the backend: imex at
     5e-5 s (far beyond the explicit limits) runs on the periodic grid solvers too, force-free."""
-    from test_driver import TINY
     from ibsolver import io
     from ibsolver.cli import main
-    d = tmp_path / "case"
-    d.mkdir()
-    text = TINY.format(t_end=4.0e-4, ckpt=5, extra="").replace(
-        'method = "euler"\ndt = 1.0e-6', 'method = "imex"\ndt = 5.0e-5').replace(
-        "trajectory_every = 2.0e-6", "trajectory_every = 5.0e-5").replace("[integrator]", fluid + "[integrator]")
-    (d / "case.toml").write_text(text)
+    d = _imex_case(tmp_path, 5.0e-5, 4.0e-4, fluid)
     assert main(["run", str(d)]) == 0
     with io.RunReader(d / "output" / "run.h5") as r:
         assert r.n_frames == 9
@@ -229,14 +230,8 @@ def test_imex_runs_on_the_grid_backends(tmp_path, fluid):
 
 
 def test_imex_warns_above_its_measured_stable_step(tmp_path):
-    from test_driver import TINY
     from ibsolver.cli import main
-    d = tmp_path / "case"
-    d.mkdir()
-    text = TINY.format(t_end=4.0e-4, ckpt=5, extra="").replace(
-        'method = "euler"\ndt = 1.0e-6', 'method = "imex"\ndt = 2.0e-4').replace(
-        "trajectory_every = 2.0e-6", "trajectory_every = 2.0e-4")
-    (d / "case.toml").write_text(text)
+    d = _imex_case(tmp_path, 2.0e-4, 4.0e-4)
     assert main(["run", str(d)]) == 0
     log = (d / "output" / "run.log").read_text()
     assert "warning: [integrator] dt = 0.0002 s is above the largest imex step" in log
