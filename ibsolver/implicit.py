@@ -336,6 +336,14 @@ class RosenbrockW:
         self._MZ = mobility_matrix(model.Z, model.params.body.eps, self.mu, rotlets=False) \
             if self.nB else None
         self._body: dict[float, tuple[Array, Array]] = {}
+        # candidate repulsion pairs of flagellar points, as in contact.repulsion_forces:
+        # different flagella and, unless the Gauss-Newton rod block has them, one's own beyond
+        # the excluded neighbours (fixed: computed once, not every step)
+        a, b = np.triu_indices(self.nF * self.M, 1)
+        pairs = a // self.M != b // self.M
+        if jacobian != "model":
+            pairs |= (a // self.M == b // self.M) & (b - a > model.repulsion.n_exclude)
+        self._rep_pairs = (a[pairs], b[pairs])
 
     # flat vectors: [X (3N); θ of the flagellar points (3 n_F M)]
 
@@ -382,11 +390,7 @@ class RosenbrockW:
             vals.append(Kn.data)
         if rp.strength > 0 and nF:
             XF = X[lay.flagella]
-            a, b = np.triu_indices(nF * M, 1)
-            pairs = a // M != b // M                    # different flagella; and, unless the
-            if self.jacobian != "model":                # Gauss-Newton block has them, one's own
-                pairs |= (a // M == b // M) & (b - a > rp.n_exclude)
-            a, b = a[pairs], b[pairs]
+            a, b = self._rep_pairs
             r = XF[a] - XF[b]
             dist = np.linalg.norm(r, axis=1)
             on = (dist < rp.range) & (dist > 0)
