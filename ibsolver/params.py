@@ -85,7 +85,10 @@ class FlagellumParams(_FromDict):
 
     Lengths are arclengths [um]; helix_radius, pitch [um] of the intrinsic (and initial) helix;
     ramp_c [um^-2] of r(s) = R (1 - exp(-c (s - L_h)^2)); handedness -1 = left; ds [um]; eps [um];
-    bend/twist moduli [g um^3 s^-2] for filament and hook; shear/stretch [g um s^-2]."""
+    bend/twist moduli [g um^3 s^-2] for filament and hook; shear/stretch [g um s^-2];
+    intrinsic: the rest strains kappa_i(s), "reference" (those of the discrete reference
+    flagellum, ramp included, so that t = 0 is stress-free) or "step" (0 on the hook, the full
+    helix's constant values on the whole filament: the model before 2026-12-17)."""
 
     hook_length: float = 0.2
     filament_length: float = 6.0
@@ -101,8 +104,12 @@ class FlagellumParams(_FromDict):
     twist_hook: float = 3.5e-3
     shear: float = 0.8
     stretch: float = 0.8
+    intrinsic: str = "reference"
 
     def __post_init__(self) -> None:
+        if self.intrinsic not in ("reference", "step"):
+            raise ValueError(f"FlagellumParams.intrinsic: must be 'reference' or 'step', "
+                             f"got {self.intrinsic!r}")
         _positive(self, "filament_length", "helix_radius", "pitch", "ramp_c", "ds", "eps",
                   "bend_filament", "twist_filament", "bend_hook", "twist_hook", "shear", "stretch")
         if not (isinstance(self.hook_length, (int, float)) and self.hook_length >= 0):

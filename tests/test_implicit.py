@@ -12,17 +12,19 @@ from ibsolver.structures.motor import TorqueSchedule
 from ibsolver.structures.swimmer import net_force_torque, total_energy
 
 
-def _small(motors=(TorqueSchedule.constant(-0.0025),) * 2, **integ):
+def _small(motors=(TorqueSchedule.constant(-0.0025),) * 2, intrinsic="reference", **integ):
     """A small swimmer (short filaments, coarse body): the default model and code path."""
     sp = SwimmerParams(body=BodyParams(length=1.6, radius=0.35, spacing=0.25, eps=0.2),
-                       flagellum=FlagellumParams(ds=0.1, eps=0.2, filament_length=2.0),
+                       flagellum=FlagellumParams(ds=0.1, eps=0.2, filament_length=2.0,
+                                                 intrinsic=intrinsic),
                        n_flagella=len(motors), motors=tuple(motors))
     return SimulationParams(swimmer=sp, integrator=IntegratorParams(**integ))
 
 
 def _start(params, t0=4e-4):
     """Simulation of ``params`` from the state an RKC1 run reached at t0 (past the start-up)."""
-    pre = Simulation(_small(method="rkc", dt=2e-6, stages=10, motors=params.swimmer.motors))
+    pre = Simulation(_small(method="rkc", dt=2e-6, stages=10, motors=params.swimmer.motors,
+                            intrinsic=params.swimmer.flagellum.intrinsic))
     while pre.t < t0 - 1e-12:
         pre.step()
     sim = Simulation(params)
@@ -36,21 +38,27 @@ def _advance(sim, t_end):
     return sim.X[sim.model.layout.flagella]
 
 
+# End of the order test: 0.6 ms after the start. With the ramped rest strains this small
+# swimmer (ds 0.1) meets a sensitive stretch after ~1.1 ms where every imex error (and any
+# perturbation) grows several-fold, which hides the order; up to here the error shrinks ~4x.
+T_ORDER = 1.0e-3
+
+
 @pytest.fixture(scope="module")
 def reference():
     sim = _start(_small(method="rkc", dt=1e-6, stages=10))
-    return _advance(sim, 1.6e-3)
+    return _advance(sim, T_ORDER)
 
 
 @pytest.mark.parametrize("order", [2, 1])
 def test_imex_converges_at_its_order(reference, order):
-    """Flagellar points at 1.6 ms against RKC1 at dt = 1e-6 s: ROS2 shrinks the error ~4x when dt
+    """Flagellar points at 1 ms against RKC1 at dt = 1e-6 s: ROS2 shrinks the error ~4x when dt
     halves; linearly implicit Euler converges at least at first order. A wrong Jacobian would
     show as instability in the next test."""
     errs = []
     for dt in (1.2e-4, 6e-5, 3e-5):
         sim = _start(_small(method="imex", dt=dt, order=order))
-        errs.append(np.abs(_advance(sim, 1.6e-3) - reference).max())
+        errs.append(np.abs(_advance(sim, T_ORDER) - reference).max())
     rates = np.log2(np.array(errs[:-1]) / np.array(errs[1:]))
     lo = 1.3 if order == 2 else 0.6     # stiff order reduction: ROS2 shows 1.5-1.8 here;
     assert np.all(rates > lo) and np.all(rates < 2.6), (errs, rates)   # Euler ~1-1.9
@@ -82,9 +90,10 @@ def test_imex_stable_where_explicit_schemes_blow_up():
 
 def test_imex_force_and_torque_free_through_torque_reversal_and_relaxation():
     """A reversing motor on one flagellum and a motor-less one relaxing to its helix: every
-    evaluation is force- and torque-free to round-off, the relaxing rod's energy falls."""
+    evaluation is force- and torque-free to round-off, the relaxing rod's energy falls. (The
+    step rest strains, so that the second rod starts pre-stressed and has something to relax.)"""
     motors = (TorqueSchedule.reversal(-0.003, 6e-4, 1e-4), TorqueSchedule.constant(0.0))
-    sim = _start(_small(motors=motors, method="imex", dt=8e-5))
+    sim = _start(_small(motors=motors, method="imex", dt=8e-5, intrinsic="step"))
     worst, E_prev = 0.0, None
     for _ in range(12):
         X = sim.X
@@ -226,7 +235,9 @@ def test_imex_runs_on_the_grid_backends(tmp_path, fluid):
         assert r.n_frames == 9
         assert np.abs(r.series("net_force")).max() < 1e-12
         E = r.series("energy").sum(axis=(1, 2))
-        assert np.all(np.isfinite(E)) and E[-1] < 10 * E[1]
+        # from a stress-free start the motors load the rods; bounded by both flagella twisted
+        # along their whole length by the larger torque, tau^2 L / (2 a_3) each
+        assert np.all(np.isfinite(E)) and E[0] < 1e-20 and 0 < E[-1] < 2 * 0.0025 ** 2 * 1.6 / (2 * 3.5e-3)
 
 
 def test_imex_warns_above_its_measured_stable_step(tmp_path):

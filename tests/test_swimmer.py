@@ -6,7 +6,7 @@ from ibsolver.params import (BodyParams, FlagellumParams, IntegratorParams, Simu
                              SwimmerParams)
 from ibsolver.simulation import Simulation, run, summary
 from ibsolver.structures.motor import TorqueSchedule
-from ibsolver.structures.swimmer import build_model, initial_state, net_force_torque
+from ibsolver.structures.swimmer import build_model, initial_state, net_force_torque, total_energy
 
 
 def test_layout_and_initial_state():
@@ -152,3 +152,64 @@ def test_summary_on_a_prescribed_motion():
     assert abs(s["body_rate_hz"] - 50.0) < 1e-6
     assert all(abs(r + 150.0) < 1e-6 for r in s["motor_rate_hz"]), s["motor_rate_hz"]
     assert abs(s["window_s"] - min(5 / 150, 0.5 * 0.02)) < 2e-5  # 5 turns, at most half the run
+
+
+def _rest_shape(kappa, ds, n_hook_points):
+    """Integrate the rest shape of intrinsic strains kappa (M-1, 3) from a straight start along
+    e_z (Darboux vector sum_i kappa_i D^i per half point; O(ds^2))."""
+    from ibsolver.rotations import rodrigues
+    D = np.eye(3)
+    X = [np.zeros(3)]
+    for k in kappa:
+        w = ds * (k @ D)                       # lab-frame rotation vector of the segment
+        Rh = rodrigues(0.5 * w)
+        X.append(X[-1] + ds * (Rh @ D[2]))     # chord along the half-point tangent
+        D = D @ rodrigues(w).T
+    return np.array(X)
+
+
+def _axis_angle_deg(X, j0, pitch_points):
+    """Angle between the helix axis (mean chord over whole turns from point j0) and e_z."""
+    n = (X.shape[0] - 1 - j0) // pitch_points * pitch_points
+    a = X[j0 + n] - X[j0]
+    return float(np.degrees(np.arccos(a[2] / np.linalg.norm(a))))
+
+
+def test_reference_rest_strains_make_the_start_stress_free():
+    """The default rest strains are those of the discrete ramped reference flagellum: the
+    initial elastic energy vanishes to round-off (the step strains leave the ramped start
+    pre-stressed), kappa is zero on the straight hook, ramps up, and reaches the helix's
+    constant values (geometry.helix_strains) on the filament; the rest helix continues the hook
+    (its axis along it) where the step strains tilt it by the helix pitch angle
+    arctan(2 pi R / lambda) = 38 deg."""
+    from ibsolver.geometry import helix_strains
+    fp = FlagellumParams()
+    ref, step = (build_model(SwimmerParams(flagellum=FlagellumParams(intrinsic=k)))
+                 for k in ("reference", "step"))
+    for model in (ref, step):
+        X, D, _, _ = initial_state(model)
+        E = total_energy(model, X, D)
+        if model is ref:
+            assert max(max(e.bending, e.twist, e.shear, e.stretch) for e in E) < 1e-25, E
+        else:
+            assert min(e.bending for e in E) > 1e-3, E        # the pre-stressed start
+    k = ref.rod.intrinsic
+    n_hook = int(round(fp.hook_length / fp.ds))
+    assert np.abs(k[:n_hook]).max() < 1e-12
+    s_half = (np.arange(k.shape[0]) + 0.5) * fp.ds
+    for past_hook, tol in ((2.0, 2e-2), (4.0, 2e-3)):    # O(ds^2) and the ramp's e^(-c s^2)
+        far = s_half > fp.hook_length + past_hook
+        np.testing.assert_allclose(k[far], np.tile(helix_strains(0.25, 2.0, -1), (far.sum(), 1)),
+                                   rtol=0, atol=tol)
+    assert np.abs(k[n_hook:n_hook + 3, :2]).max() < 1.6      # the ramp: less curved than the helix
+    pitch_points = int(round(2.0 * np.hypot(1, 2 * np.pi * 0.25 / 2.0) / fp.ds))
+    j0 = n_hook + int(round(2.0 / fp.ds))
+    ang_ref = _axis_angle_deg(_rest_shape(k, fp.ds, n_hook), j0, pitch_points)
+    ang_step = _axis_angle_deg(_rest_shape(step.rod.intrinsic, fp.ds, n_hook), n_hook, pitch_points)
+    assert ang_ref < 1.5, ang_ref
+    assert abs(ang_step - np.degrees(np.arctan(2 * np.pi * 0.25 / 2.0))) < 2.0, ang_step
+
+
+def test_intrinsic_option_is_validated():
+    with pytest.raises(ValueError, match="intrinsic"):
+        FlagellumParams(intrinsic="ramped")

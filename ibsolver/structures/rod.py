@@ -30,7 +30,7 @@ Array = NDArray[np.float64]
 __all__ = [
     "RodParams", "RodEnergy", "half_point_frames", "strains", "internal_stresses",
     "forces_and_torques", "elastic_energy", "equilibrium_helix",
-    "curvature_torsion",
+    "curvature_torsion", "stress_free_positions",
 ]
 
 
@@ -48,8 +48,10 @@ class RodParams:
     shear_stretch : (M-1, 3) array
         b1, b2, b3: shear, shear, stretch moduli [g um s^-2].
     intrinsic : (M-1, 3) array
-        kappa1, kappa2, kappa3 [1/um]; zero on the hook; kappa3 < 0 makes the filament
-        left-handed.
+        kappa1, kappa2, kappa3 [1/um]: the bend-twist strains of the rest shape (for the
+        swimmer: those of its discrete reference flagellum, zero on the straight hook, or the
+        constant helix values on the filament; ``FlagellumParams.intrinsic``); kappa3 < 0 makes
+        the filament left-handed.
     """
 
     ds: float
@@ -114,6 +116,14 @@ def half_point_frames(D: Array) -> Array:
     A = np.einsum("jki,jkl->jil", D[1:], D[:-1])  # A = D_{j+1}^T D_j (columns act on vectors)
     S = sqrt_rotation(A)
     return np.einsum("jik,jlk->jil", D[:-1], S)
+
+
+def stress_free_positions(base: Array, D: Array, ds: float) -> Array:
+    """Points X (M, 3) from ``base`` (3,) with X_{j+1} = X_j + ds D^3_{j+1/2}: the positions
+    for which the triads D (M, 3, 3) have zero shear and stretch strain (Gamma = 0 exactly), so
+    that (X, D) with the intrinsic strains of :func:`strains` is an exactly stress-free rod."""
+    steps = ds * half_point_frames(D)[:, 2]
+    return np.asarray(base, float) + np.concatenate([np.zeros((1, 3)), np.cumsum(steps, axis=0)])
 
 
 def strains(X: Array, D: Array, ds: float, Dh: Array | None = None) -> tuple[Array, Array]:

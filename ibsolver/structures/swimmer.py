@@ -19,6 +19,7 @@ torque about the origin including X x G) vanish to round-off (tests/test_swimmer
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numba import njit
@@ -91,11 +92,17 @@ def build_model(params: SwimmerParams) -> SwimmerModel:
     M = fp.n_points
     s_half = (np.arange(M - 1) + 0.5) * fp.ds
     hook = s_half < fp.hook_length
-    kap = np.asarray(geometry.helix_strains(fp.helix_radius, fp.pitch, fp.handedness))
     a = np.where(hook[:, None], [fp.bend_hook, fp.bend_hook, fp.twist_hook],
                  [fp.bend_filament, fp.bend_filament, fp.twist_filament])
     b = np.tile([fp.shear, fp.shear, fp.stretch], (M - 1, 1))
-    kappa = np.where(hook[:, None], 0.0, kap[None, :])
+    if fp.intrinsic == "reference":
+        # the strains of the discrete reference flagellum itself (ramp included): t = 0 is
+        # stress-free and the rest shape's helix axis continues the hook
+        kappa = rod.strains(*reference_flagellum(fp, np.zeros(3), np.array([0.0, 0.0, 1.0])),
+                            fp.ds)[1]
+    else:
+        kap = np.asarray(geometry.helix_strains(fp.helix_radius, fp.pitch, fp.handedness))
+        kappa = np.where(hook[:, None], 0.0, kap[None, :])
     rp = rod.RodParams(fp.ds, a, b, kappa)
     layout = Layout(Z.shape[0], params.n_flagella, M)
     eps = np.concatenate([np.full(layout.n_body, bp.eps), np.full(params.n_flagella * M, fp.eps)])
@@ -108,7 +115,7 @@ def build_model(params: SwimmerParams) -> SwimmerModel:
 def initial_state(model: SwimmerModel, C: Array | None = None, R: Array | None = None
                   ) -> tuple[Array, Array, Array, Array]:
     """(X, D, C, R) at t = 0: body markers on the rigid copy, flagella from
-    :func:`ibsolver.geometry.flagellum_shape` at their attachment points, normal to the surface."""
+    :func:`reference_flagellum` at their attachment points, normal to the surface."""
     C = np.zeros(3) if C is None else np.asarray(C, float)
     R = np.eye(3) if R is None else np.asarray(R, float)
     lay, fp = model.layout, model.params.flagellum
@@ -116,14 +123,28 @@ def initial_state(model: SwimmerModel, C: Array | None = None, R: Array | None =
     X[lay.body] = body.rigid_positions(C, R, model.Z)
     D = np.empty((lay.n_flagella, lay.n_points, 3, 3))
     for n in range(lay.n_flagella):
-        Xn, Dn = geometry.flagellum_shape(
-            C + R @ model.ZF[n], R @ model.E_ref[n], hook_length=fp.hook_length,
-            filament_length=fp.filament_length, radius=fp.helix_radius, pitch=fp.pitch,
-            ramp_c=fp.ramp_c, handedness=fp.handedness, ds=fp.ds,
-            phase_axis=R @ np.array([1.0, 0.0, 0.0]))
+        Xn, Dn = reference_flagellum(fp, C + R @ model.ZF[n], R @ model.E_ref[n],
+                                     R @ np.array([1.0, 0.0, 0.0]))
         X[lay.flagellum(n)] = Xn
         D[n] = Dn
     return X, D, C, R
+
+
+def reference_flagellum(fp: Any, base: Array, normal: Array, phase_axis: Array | None = None
+                        ) -> tuple[Array, Array]:
+    """The reference flagellum (X (M, 3), D (M, 3, 3)) of FlagellumParams ``fp`` at ``base``,
+    leaving along ``normal``: triads of :func:`ibsolver.geometry.flagellum_shape`; with
+    ``fp.intrinsic == "reference"`` its points follow the half-point tangents
+    (:func:`rod.stress_free_positions`, within O(ds^2) of the continuous curve), so that the
+    discrete shear and stretch strains vanish and, with kappa = its bend-twist strains, the
+    rod is exactly stress-free; with "step", the points of the continuous curve as before."""
+    X, D = geometry.flagellum_shape(
+        base, normal, hook_length=fp.hook_length, filament_length=fp.filament_length,
+        radius=fp.helix_radius, pitch=fp.pitch, ramp_c=fp.ramp_c, handedness=fp.handedness,
+        ds=fp.ds, phase_axis=phase_axis)
+    if fp.intrinsic == "reference":
+        X = rod.stress_free_positions(base, D, fp.ds)
+    return X, D
 
 
 @dataclass(frozen=True)
