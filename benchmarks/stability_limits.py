@@ -77,14 +77,13 @@ def body_case(alpha=0.1, eps=0.1, n=1500):
     Z = capsule_markers(2.5, 0.45, 0.1)
     solver = make_solver("stokeslet", mu=MU, eps=eps)
     rng = np.random.default_rng(0)
-    zero = lambda C, R: (np.zeros(3), np.zeros(3))
 
     def stable_at(dt):
         XB = Z + 1e-3 * rng.normal(size=Z.shape)
         C, R = np.zeros(3), np.eye(3)
         e0 = None
         for k in range(n):
-            C, R, _ = body.solve_rigid(XB, Z, alpha, zero, C, R)
+            C, R, _ = body.solve_rigid(XB, Z, alpha, C, R)
             F = body.spring_forces(XB, C, R, Z, alpha)
             e = float((F * F).sum())
             e0 = e if e0 is None else e0

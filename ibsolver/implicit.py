@@ -63,7 +63,7 @@ from numpy.typing import NDArray
 
 from ibsolver.fluids.stokeslet import mobility_matrix
 from ibsolver.rotations import rodrigues1, rotate_frames, skew
-from ibsolver.structures import rod
+from ibsolver.structures import contact, rod
 from ibsolver.structures.swimmer import SwimmerModel
 
 Array = NDArray[np.float64]
@@ -192,13 +192,9 @@ def _rod_force_attached(X, D, a, b, kappa, ds, YF, E, beta, gamma, out):
     g = np.zeros((M, 3))
     m = np.zeros((M, 3))
     rod._forces_kernel(X, D, a, b, kappa, ds, g, m)
-    d3 = D[0, 2]
-    g[0, 0] += beta * (YF[0] - X[0, 0])
-    g[0, 1] += beta * (YF[1] - X[0, 1])
-    g[0, 2] += beta * (YF[2] - X[0, 2])
-    m[0, 0] += gamma * (d3[1] * E[2] - d3[2] * E[1])
-    m[0, 1] += gamma * (d3[2] * E[0] - d3[0] * E[2])
-    m[0, 2] += gamma * (d3[0] * E[1] - d3[1] * E[0])
+    f_hat, n_hat = contact.attachment(X[0], D[0, 2], YF, E, beta, gamma)
+    g[0] += f_hat
+    m[0] += n_hat
     out[:3 * M] = g.ravel()
     out[3 * M:] = m.ravel()
 

@@ -29,8 +29,7 @@ def test_solve_recovers_prescribed_pose():
     C_true = np.array([0.3, -1.2, 2.0])
     R_true = rodrigues(np.array([0.4, -0.2, 1.1]))
     XB = body.rigid_positions(C_true, R_true, Z)
-    C, R, info = body.solve_rigid(XB, Z, 0.1, lambda C, R: (np.zeros(3), np.zeros(3)),
-                                  np.zeros(3), rodrigues(np.array([0.1, 0.2, 0.6])))
+    C, R, info = body.solve_rigid(XB, Z, 0.1, np.zeros(3), rodrigues(np.array([0.1, 0.2, 0.6])))
     assert np.abs(C - C_true).max() < 1e-13
     err = np.abs(rotation_vector(R @ R_true.T)).max()
     assert err < 1e-13, f"rotation error {err:.2e} rad after {info.iterations} iterations"
@@ -43,21 +42,24 @@ def test_solve_balances_a_pose_dependent_load():
     Z = capsule_markers(2.5, 0.45, 0.15)
     XB = body.rigid_positions(np.zeros(3), np.eye(3), Z) + 1e-3 * rng.normal(size=Z.shape)
     P0 = np.array([[0.1, 0.2, -1.2], [-0.1, -0.2, -1.2]])
-    Zp = P0 - [0, 0, 0.0]
-    E = np.array([0.0, 0.0, -1.0])
-    beta, tau = 1.0, 2.5e-3
+    E0 = np.array([[0.0, 0.0, -1.0], [0.0, 0.1, -1.0]]) / np.array([[1.0], [np.hypot(0.1, 1)]])
+    D3 = np.array([[0.05, 0.0, -1.0], [0.0, 0.0, -1.0]])
+    beta, gamma, tau = 1.0, 0.05, np.array([2.5e-3, -1e-3])
+    anchors = body.AnchorLoad(P0, E0, P0 + 0.01, D3, tau, beta, gamma)
 
-    def load(C, R):
-        Y = C + Zp @ R.T
-        f_hat = beta * (Y - (P0 + 0.01))          # pulls the anchor points towards P0 + 0.01
-        f = -f_hat.sum(0)
-        n = np.cross(Y - C, -f_hat).sum(0) + tau * (R @ E)
-        return f, n
+    def load(C, R):                                # the same load, written out independently
+        Y, E = C + P0 @ R.T, E0 @ R.T
+        f_rod = beta * (Y - (P0 + 0.01))          # pulls the anchor points towards P0 + 0.01
+        n_rod = gamma * np.cross(D3, E) - tau[:, None] * E
+        return -f_rod.sum(0), (np.cross(Y - C, -f_rod) - n_rod).sum(0)
 
     alpha = 0.1
-    C, R, info = body.solve_rigid(XB, Z, alpha, load, np.zeros(3), np.eye(3))
+    f_c, n_c = np.array([1e-4, 0, -2e-4]), np.array([0, 3e-4, 0])
+    C, R, info = body.solve_rigid(XB, Z, alpha, np.zeros(3), np.eye(3), anchors=anchors,
+                                  f_ext=f_c, n_ext=n_c)
     F = body.spring_forces(XB, C, R, Z, alpha)
     f, n = load(C, R)
+    f, n = f + f_c, n + n_c
     ef = np.abs(F.sum(0) + f).max()
     en = np.abs(np.cross(Z @ R.T, F).sum(0) + n).max()
     assert ef < 1e-12 * np.abs(f).max() and en < 1e-12 * np.abs(n).max(), f"balance residual force {ef:.2e}, torque {en:.2e}"
@@ -94,7 +96,7 @@ def test_penalty_body_reproduces_rigid_resistance():
     dt = 5e-6
     hist = []
     for _ in range(300):
-        C, R, _ = body.solve_rigid(XB, Z, alpha, lambda C, R: (f_ext, n_ext), C, R)
+        C, R, _ = body.solve_rigid(XB, Z, alpha, C, R, f_ext=f_ext, n_ext=n_ext)
         hist.append((C.copy(), R.copy()))
         G = -body.spring_forces(XB, C, R, Z, alpha)
         U, _ = solver.velocities(XB, G, None)

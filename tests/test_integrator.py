@@ -5,7 +5,7 @@ import pytest
 from ibsolver import integrators
 from ibsolver.fluids import make_solver
 from ibsolver.geometry import helix_strains
-from ibsolver.structures import rod
+from ibsolver.structures import motor, rod
 
 MU = 1.0e-6
 NO_FRAMES = np.zeros((0, 0, 3, 3))
@@ -53,7 +53,9 @@ def _rod_rhs(M=60, ds=0.05, eps=0.1, base_tau=None):
     e3 = np.array([0.0, 0.0, 1.0])
 
     def rhs(X, D, t):
-        g, m = rod.forces_and_torques(X, D[0], p, base_moment=None if base_tau is None else -base_tau * e3)
+        g, m = rod.forces_and_torques(X, D[0], p)
+        if base_tau is not None:
+            m[0] += motor.motor_torque_on_rod(-base_tau, e3)     # +base_tau e3 on the base
         U, W = solver.velocities(X, g, m)
         return U, W, None
 

@@ -6,7 +6,7 @@ from ibsolver import integrators
 from ibsolver.fluids import make_solver
 from ibsolver.geometry import flagellum_shape, helix_strains
 from ibsolver.rotations import rotate_frames
-from ibsolver.structures import rod
+from ibsolver.structures import motor, rod
 
 RNG = np.random.default_rng(7)
 MU = 1.0e-6
@@ -65,11 +65,12 @@ def test_internal_forces_are_force_and_torque_free():
     assert np.abs(g.sum(0)).max() < 1e-14 * np.abs(g).sum()
     tq = np.abs((np.cross(X, g) + m).sum(0)).max()
     assert tq < 1e-13 * scale * len(X), f"net internal torque {tq:.2e}"
-    # a base moment is the only external torque
-    N0 = np.array([1e-3, -2e-3, 3e-3])
-    g, m = rod.forces_and_torques(X, D, p, base_moment=N0)
+    # a motor at the base is the only external torque
+    tau, E = 2e-3, np.array([0.6, 0.0, 0.8])
+    g, m = rod.forces_and_torques(X, D, p)
+    m[0] += motor.motor_torque_on_rod(tau, E)
     tq = (np.cross(X, g) + m).sum(0)
-    assert np.abs(tq + N0).max() < 1e-13 * scale * len(X)
+    assert np.abs(tq + tau * E).max() < 1e-13 * scale * len(X)
 
 
 def test_straight_rod_at_rest_is_force_free():
@@ -137,8 +138,8 @@ def test_free_rod_relaxes_to_predicted_helix(k3):
 
 
 def test_twist_transmission_uniform_under_end_couple():
-    """A straight rod loaded by opposite torques at its ends (+tau e3 applied at the base through
-    the ghost moment N_{-1/2} = -tau e3, -tau e3 at the tip): the internal moment is N = -tau e3
+    """A straight rod loaded by opposite torques at its ends (+tau e3 applied at the base by a
+    motor of torque -tau about e3, -tau e3 at the tip): the internal moment is N = -tau e3
     all along, so the steady twist is Omega3 = -tau / a3 (and the rod stays straight)."""
     M, ds, a3, tau = 31, 0.05, 3.5e-3, 2.0e-4
     p = rod.RodParams.uniform(M, ds, (3.5e-3, 3.5e-3, a3), (0.8,) * 3)
@@ -149,7 +150,8 @@ def test_twist_transmission_uniform_under_end_couple():
     e3 = np.array([0.0, 0.0, 1.0])
 
     def rhs(X, D, t):
-        g, m = rod.forces_and_torques(X, D[0], p, base_moment=-tau * e3)
+        g, m = rod.forces_and_torques(X, D[0], p)
+        m[0] += motor.motor_torque_on_rod(-tau, e3)    # +tau e3 on the base: a CCW motor, -tau
         m[-1] -= tau * e3
         U, W = solver.velocities(X, g, m)
         return U, W, None
@@ -163,7 +165,7 @@ def test_twist_transmission_uniform_under_end_couple():
 
 
 def test_twist_transmission_motor_driven_free_end():
-    """Motor at the base only (N_{-1/2} = -tau e3), free distal end: steady rotation; the base
+    """Motor at the base only (+tau e3 on the base point), free distal end: steady rotation; the base
     carries the torque (Omega3 ~ -tau/a3 at the base, less the drag on the first point) and the
     twist falls monotonically towards the free end, where it vanishes."""
     M, ds, a3, tau = 31, 0.05, 3.5e-3, 2.0e-4
@@ -175,7 +177,8 @@ def test_twist_transmission_motor_driven_free_end():
     e3 = np.array([0.0, 0.0, 1.0])
 
     def rhs(X, D, t):
-        g, m = rod.forces_and_torques(X, D[0], p, base_moment=-tau * e3)
+        g, m = rod.forces_and_torques(X, D[0], p)
+        m[0] += motor.motor_torque_on_rod(-tau, e3)    # +tau e3 on the base: a CCW motor, -tau
         U, W = solver.velocities(X, g, m)
         return U, W, None
 

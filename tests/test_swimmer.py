@@ -103,9 +103,11 @@ def test_torque_schedules():
         TorqueSchedule.from_dict({"kind": "sine"})
 
 
-def test_compiled_body_solve_matches_generic_solve():
+def test_body_solve_balances_the_attachment_and_motor_load():
+    """The one body solve with the flagella's anchors: at the solved pose the springs carry
+    minus the attachment reactions and the motors' counter-torque, written out here
+    independently (beta (Y^F - X0), gamma D3 x E on the rods, -tau E from the motors)."""
     from ibsolver.structures import body
-    from ibsolver.structures.swimmer import body_load, solve_body_attached
     from ibsolver.rotations import rodrigues
     rng = np.random.default_rng(5)
     model = build_model(SwimmerParams())
@@ -114,15 +116,18 @@ def test_compiled_body_solve_matches_generic_solve():
     XB = X[lay.body] + 1e-4 * rng.normal(size=(lay.n_body, 3))
     X0 = X[[lay.base_index(n) for n in range(2)]] + 1e-3 * rng.normal(size=(2, 3))
     D3 = D[:, 0, 2] + 0.05 * rng.normal(size=(2, 3))
-    tau = np.array([-0.0025, 0.004])
-    a = (model.ZF, model.E_ref, X0, D3, tau, 1.0, 0.05)
+    tau, beta, gamma = np.array([-0.0025, 0.004]), 1.0, 0.05
     C0, R0 = np.array([0.01, 0, 0]), rodrigues(np.array([0.0, 0.02, 0.01]))
-    C1, R1, it1 = solve_body_attached(XB, model.Z, 0.1, *a, C0, R0)
-    C2, R2, info = body.solve_rigid(XB, model.Z, 0.1, lambda C, R: body_load(C, R, *a), C0, R0)
-    assert np.abs(C1 - C2).max() < 1e-13 and np.abs(R1 - R2).max() < 1e-13
-    r = body.balance_residual(C1, R1, XB.sum(0), model.Z.T @ XB, lay.n_body, 0.1, *body_load(C1, R1, *a))
+    anchors = body.AnchorLoad(model.ZF, model.E_ref, X0, D3, tau, beta, gamma)
+    C1, R1, info = body.solve_rigid(XB, model.Z, 0.1, C0, R0, anchors=anchors)
+    YF, E = C1 + model.ZF @ R1.T, model.E_ref @ R1.T
+    f_rod, n_rod = beta * (YF - X0), gamma * np.cross(D3, E) - tau[:, None] * E
+    f_body, n_body = -f_rod.sum(0), (np.cross(YF - C1, -f_rod) - n_rod).sum(0)
+    np.testing.assert_allclose(body.body_load(C1, R1, anchors), (f_body, n_body), rtol=0, atol=1e-15)
+    F = body.spring_forces(XB, C1, R1, model.Z, 0.1)
+    r = np.concatenate([F.sum(0) + f_body, np.cross(model.Z @ R1.T, F).sum(0) + n_body])
     assert np.abs(r).max() < 1e-13, f"balance residual {np.abs(r).max():.2e}"
-    assert it1 <= 12
+    assert info.iterations <= 12
 
 
 def test_summary_on_a_prescribed_motion():

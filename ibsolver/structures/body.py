@@ -15,18 +15,18 @@ vectors); forces [g um s^-2]; torques [g um^2 s^-2]; alpha [g s^-2].
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Callable
 
 import numpy as np
 from numba import njit
 from numpy.typing import NDArray
 
 from ibsolver.rotations import rodrigues1
+from ibsolver.structures import contact, motor
 
 Array = NDArray[np.float64]
-Load = Callable[[Array, Array], tuple[Array, Array]]
 
-__all__ = ["rigid_positions", "spring_forces", "balance_residual", "solve_rigid", "RigidSolveInfo"]
+__all__ = ["rigid_positions", "spring_forces", "balance_residual", "solve_rigid", "RigidSolveInfo",
+           "AnchorLoad", "body_load"]
 
 
 def rigid_positions(C: Array, R: Array, Z: Array) -> Array:
@@ -139,43 +139,129 @@ def _spring_jacobian(XB, Z, alpha, R):
     return J
 
 
-def solve_rigid(XB: Array, Z: Array, alpha: float, load: Load, C0: Array, R0: Array, *,
-                rtol: float = 1e-15, max_iter: int = 60) -> tuple[Array, Array, RigidSolveInfo]:
-    """Solve the body balance for (C, R), starting from (C0, R0).
+@dataclass(frozen=True)
+class AnchorLoad:
+    """The load of attached rods on the body, at body-fixed anchors k (the flagellar bases):
+    position springs beta (X0_k − (C + R ZA_k)), orientation springs gamma (R EA_k) × D3_k and
+    the motors' counter-torques, through the same functions the rods' side uses
+    (:func:`ibsolver.structures.contact.attachment`, :func:`ibsolver.structures.motor.motor_torque_on_rod`).
+
+    ZA, EA (k, 3): anchor points and unit directions in the body frame; X0, D3 (k, 3): the rods'
+    first points and tangents (lab); tau (k,): motor torques; beta, gamma: the spring constants.
+    """
+
+    ZA: Array
+    EA: Array
+    X0: Array
+    D3: Array
+    tau: Array
+    beta: float
+    gamma: float
+
+    def arrays(self) -> tuple:
+        f = np.ascontiguousarray
+        return (f(self.ZA, dtype=np.float64), f(self.EA, dtype=np.float64),
+                f(self.X0, dtype=np.float64), f(self.D3, dtype=np.float64),
+                f(self.tau, dtype=np.float64), float(self.beta), float(self.gamma))
+
+
+_NO_ANCHORS = (np.zeros((0, 3)), np.zeros((0, 3)), np.zeros((0, 3)), np.zeros((0, 3)),
+               np.zeros(0), 0.0, 0.0)
+
+
+@njit(cache=True)
+def _mv(R, v):
+    """R @ v for a 3x3 matrix and a 3-vector (numba's @ calls BLAS: slow for tiny sizes)."""
+    return np.array([R[0, 0] * v[0] + R[0, 1] * v[1] + R[0, 2] * v[2],
+                     R[1, 0] * v[0] + R[1, 1] * v[1] + R[1, 2] * v[2],
+                     R[2, 0] * v[0] + R[2, 1] * v[1] + R[2, 2] * v[2]])
+
+
+@njit(cache=True)
+def _mm(A, B):
+    out = np.zeros((3, 3))
+    for i in range(3):
+        for j in range(3):
+            out[i, j] = A[i, 0] * B[0, j] + A[i, 1] * B[1, j] + A[i, 2] * B[2, j]
+    return out
+
+
+@njit(cache=True)
+def _load(C, R, f_ext, n_ext, ZA, EA, X0, D3, tau, beta, gamma):
+    """(f^B, n^B about C): the constant part plus every anchor's reaction (minus what the
+    attachment and the motor apply to the rod)."""
+    f = f_ext.copy()
+    n = n_ext.copy()
+    for k in range(ZA.shape[0]):
+        arm = _mv(R, ZA[k])
+        E = _mv(R, EA[k])
+        f_hat, n_hat = contact.attachment(X0[k], D3[k], C + arm, E, beta, gamma)
+        f -= f_hat
+        n += np.cross(arm, -f_hat) - n_hat - motor.motor_torque_on_rod(tau[k], E)
+    return f, n
+
+
+def body_load(C: Array, R: Array, anchors: AnchorLoad | None = None, f_ext: Array | None = None,
+              n_ext: Array | None = None) -> tuple[Array, Array]:
+    """(f^B (3,), n^B (3,) about C): the load that :func:`solve_rigid` balances at (C, R)."""
+    z = np.zeros(3)
+    return _load(np.asarray(C, float), np.asarray(R, float),
+                 z if f_ext is None else np.asarray(f_ext, float),
+                 z if n_ext is None else np.asarray(n_ext, float),
+                 *(_NO_ANCHORS if anchors is None else anchors.arrays()))
+
+
+def solve_rigid(XB: Array, Z: Array, alpha: float, C0: Array, R0: Array, *,
+                anchors: AnchorLoad | None = None, f_ext: Array | None = None,
+                n_ext: Array | None = None, rtol: float = 1e-15,
+                max_iter: int = 60) -> tuple[Array, Array, RigidSolveInfo]:
+    """Solve the body balance for (C, R), starting from (C0, R0): the one body solve.
 
     Parameters
     ----------
     XB : (n_B, 3) fluid-side markers [um]; Z : (n_B, 3) reference shape, sum Z = 0.
-    load : callable (C, R) -> (f^B (3,), n^B (3,) about C), everything on the body except the
-        springs (attachment reactions, motor counter-torque). It may depend on (C, R).
+    anchors : the attached rods' load (depends on (C, R)); f_ext, n_ext (3,): a constant
+        force and torque about C. Everything on the body except the springs.
     rtol : stop when the residual is below rtol * (|f^B| + |n^B|/l + alpha sum|X^B - Y^B|), l the
         body's RMS marker radius (plus a round-off floor), or when it stops decreasing.
 
-    Chord-Newton on (C, rotation increment theta), R = exp([theta]_x) R_prev. The Jacobian is
-    built once per call: the spring part exactly (-alpha n_B I for C; alpha (R S - tr(R S) I)
-    for theta, S = Z^T X^B) plus the load's part by one-sided differences (6 load calls), so the
+    Chord-Newton on (C, rotation increment theta), R = exp([theta]_x) R_prev, compiled. The
+    Jacobian is built once per call: the spring part exactly (-alpha n_B I for C; alpha (R S -
+    tr(R S) I) for theta, S = Z^T X^B) plus the load's part by one-sided differences, so the
     iteration converges in a few steps even when the load is stiff. The residual is summed from
     the deviations X^B - Y^B, so its round-off is that of the spring forces, not the positions.
     """
+    z = np.zeros(3)
+    C, R, it, res, scale = _solve_kernel(
+        np.ascontiguousarray(XB, dtype=np.float64), np.ascontiguousarray(Z, dtype=np.float64),
+        float(alpha), np.array(C0, dtype=np.float64), np.array(R0, dtype=np.float64),
+        float(rtol), int(max_iter), z if f_ext is None else np.asarray(f_ext, dtype=np.float64),
+        z if n_ext is None else np.asarray(n_ext, dtype=np.float64),
+        *(_NO_ANCHORS if anchors is None else anchors.arrays()))
+    if it < 0:
+        raise RuntimeError(f"solve_rigid: no convergence in {max_iter} iterations "
+                           f"(residual {res:.3e}, scale {scale:.3e})")
+    return C, R, RigidSolveInfo(it, res)
+
+
+@njit(cache=True)
+def _solve_kernel(XB, Z, alpha, C, R, rtol, max_iter, f0, n0, ZA, EA, X0, D3, tau, beta, gamma):
     n_b = Z.shape[0]
-    ell = float(np.sqrt((Z * Z).sum() / n_b))
-    floor = 8 * np.finfo(float).eps * alpha * np.sqrt(n_b) * float(np.abs(XB).max())
-    C = np.array(C0, dtype=np.float64)
-    R = np.array(R0, dtype=np.float64)
+    ell = np.sqrt((Z * Z).sum() / n_b)
+    floor = 8 * 2.220446049250313e-16 * alpha * np.sqrt(n_b) * np.abs(XB).max()
     res_prev = np.inf
-    Jinv = None
-    it = 0
+    Jinv = np.zeros((6, 6))
+    have_J = False
+    res = scale = 0.0
     for it in range(1, max_iter + 1):
-        f_ext, n_ext = load(C, R)
-        f_ext = np.asarray(f_ext, dtype=np.float64)
-        n_ext = np.asarray(n_ext, dtype=np.float64)
+        f_ext, n_ext = _load(C, R, f0, n0, ZA, EA, X0, D3, tau, beta, gamma)
         r, sdev = _spring_residual(XB, Z, alpha, C, R, f_ext, n_ext)
-        res = float(np.abs(r[:3]).max() + np.abs(r[3:]).max() / ell)
+        res = np.abs(r[:3]).max() + np.abs(r[3:]).max() / ell
         scale = np.abs(f_ext).max() + np.abs(n_ext).max() / ell + alpha * sdev
         if res <= rtol * scale + floor or (res >= 0.5 * res_prev and res <= 1e-10 * scale):
-            break
+            return C, R, it, res, scale
         res_prev = res
-        if Jinv is None:
+        if not have_J:
             J = _spring_jacobian(XB, Z, alpha, R)
             for k in range(6):
                 h = 1e-7 * ell if k < 3 else 1e-7
@@ -185,14 +271,16 @@ def solve_rigid(XB: Array, Z: Array, alpha: float, load: Load, C0: Array, R0: Ar
                     dC[k] = h
                 else:
                     dth[k - 3] = h
-                f1, n1 = load(C + dC, rodrigues1(dth) @ R)
+                f1, n1 = _load(C + dC, _mm(rodrigues1(dth), R), f0, n0, ZA, EA, X0, D3, tau, beta,
+                               gamma)
                 J[:3, k] += (f1 - f_ext) / h
                 J[3:, k] += (n1 - n_ext) / h
             Jinv = _gauss_inverse(J)
-        step = -Jinv @ r
+            have_J = True
+        step = np.zeros(6)
+        for i in range(6):
+            for j in range(6):
+                step[i] -= Jinv[i, j] * r[j]
         C = C + step[:3]
-        R = rodrigues1(step[3:].copy()) @ R
-    else:
-        raise RuntimeError(f"solve_rigid: no convergence in {max_iter} iterations "
-                           f"(residual {res:.3e}, scale {scale:.3e})")
-    return C, R, RigidSolveInfo(it, res)
+        R = _mm(rodrigues1(step[3:].copy()), R)
+    return C, R, -1, res, scale

@@ -30,11 +30,13 @@ Array = NDArray[np.float64]
 __all__ = ["attachment", "RepulsionParams", "repulsion_forces"]
 
 
+@njit(cache=True)
 def attachment(X0: Array, D3_0: Array, YF: Array, E: Array, beta: float,
                gamma: float) -> tuple[Array, Array]:
     """(f_hat, n_hat), each (3,) or (n_F, 3): the attachment force [g um s^-2] and torque
-    [g um^2 s^-2] applied to the rod's first point; the body gets minus both."""
-    return beta * (YF - X0), gamma * cross(D3_0, E)
+    [g um^2 s^-2] applied to the rod's first point; the body gets minus both (compiled: the
+    body solve calls it too)."""
+    return beta * (YF - X0), gamma * np.cross(D3_0, E)
 
 
 @dataclass(frozen=True)

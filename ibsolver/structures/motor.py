@@ -16,6 +16,7 @@ from dataclasses import dataclass
 from typing import Any, Mapping
 
 import numpy as np
+from numba import njit
 from numpy.typing import NDArray
 
 Array = NDArray[np.float64]
@@ -104,9 +105,11 @@ class TorqueSchedule:
             raise ValueError(f"motor schedule {kind!r}: {exc}") from None
 
 
+@njit(cache=True)
 def motor_torque_on_rod(tau: float | Array, E: Array) -> Array:
-    """Torque (3,) [g um^2 s^-2] the motor applies to the rod's first point: -tau E.
+    """Torque (3,) [g um^2 s^-2] the motor applies to the rod's first point: -tau E, the one
+    place of the motor term (compiled: the body solve calls it for the counter-torque).
 
     Broadcasts (tau (n_F, 1), E (n_F, 3) -> (n_F, 3)). The body receives the opposite, +tau E.
     """
-    return -np.asarray(tau, dtype=np.float64) * np.asarray(E, dtype=np.float64)
+    return -tau * E

@@ -151,20 +151,14 @@ def internal_stresses(X: Array, D: Array, params: RodParams) -> tuple[Array, Arr
     return F, N
 
 
-def forces_and_torques(X: Array, D: Array, params: RodParams, *,
-                       base_moment: Array | None = None) -> tuple[Array, Array]:
+def forces_and_torques(X: Array, D: Array, params: RodParams) -> tuple[Array, Array]:
     """Return (g, m), each (M, 3), the force and torque the rod exerts on the fluid at each point.
 
     g_j = F_{j+1/2} - F_{j-1/2};  m_j = N_{j+1/2} - N_{j-1/2} + (1/2)[(X_{j+1}-X_j) x F_{j+1/2}
     + (X_j - X_{j-1}) x F_{j-1/2}], with F and N zero beyond the distal end and F_{-1/2} = 0
     (MODEL.md section 2). Computed by one numba kernel; :func:`internal_stresses` is the numpy
-    form of the same formulas (the tests compare them).
-
-    Parameters
-    ----------
-    base_moment : (3,) array, optional
-        N_{-1/2}, the internal moment at the ghost half point below point 0 [g um^2 s^-2]; point 0
-        then exerts -N_{-1/2} on the fluid. None means a free proximal end.
+    form of the same formulas (the tests compare them). Both ends are free; a motor adds
+    :func:`ibsolver.structures.motor.motor_torque_on_rod` at point 0.
     """
     X = np.ascontiguousarray(X, dtype=np.float64)
     D = np.ascontiguousarray(D, dtype=np.float64)
@@ -173,8 +167,6 @@ def forces_and_torques(X: Array, D: Array, params: RodParams, *,
     m = np.zeros((M, 3))
     _forces_kernel(X=X, D=D, a=params.bend_twist, b=params.shear_stretch, kappa=params.intrinsic,
                    ds=float(params.ds), g=g, m=m)
-    if base_moment is not None:
-        m[0] -= np.asarray(base_moment, dtype=np.float64)
     return g, m
 
 

@@ -22,12 +22,10 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from numba import njit
 from numpy.typing import NDArray
 
 from ibsolver import geometry
 from ibsolver.params import SwimmerParams
-from ibsolver.rotations import cross, rodrigues1
 from ibsolver.structures import body, contact, motor, rod
 
 Array = NDArray[np.float64]
@@ -188,128 +186,25 @@ def forces_on_fluid(model: SwimmerModel, X: Array, D: Array, t: float, C_guess: 
     tau = np.array([p.motors[n](t) for n in range(lay.n_flagella)])
     beta, gamma = p.attachment.beta, p.attachment.gamma
 
-    C, R, iters = solve_body_attached(XB, model.Z, p.body.alpha, model.ZF, model.E_ref, X0, D3,
-                                      tau, beta, gamma, C_guess, R_guess)
+    anchors = body.AnchorLoad(model.ZF, model.E_ref, X0, D3, tau, beta, gamma)
+    C, R, info = body.solve_rigid(XB, model.Z, p.body.alpha, C_guess, R_guess, anchors=anchors)
     G[lay.body] -= body.spring_forces(XB, C, R, model.Z, p.body.alpha)
     YF, f_hat, n_hat, t_motor = attachment_and_motor(C, R, model.ZF, model.E_ref, X0, D3, tau,
                                                      beta, gamma)
     G[base] += f_hat
     T[base] += n_hat + t_motor
-    return G, T, ForceReport(C, R, tau, f_hat, n_hat, iters)
+    return G, T, ForceReport(C, R, tau, f_hat, n_hat, info.iterations)
 
 
 def attachment_and_motor(C: Array, R: Array, ZF: Array, E_ref: Array, X0: Array, D3: Array,
                          tau: Array, beta: float, gamma: float):
     """Rod-side attachment and motor terms at body pose (C, R): (Y^F, f_hat, n_hat, motor torque),
-    each (n_F, 3) (contact.attachment, motor.motor_torque_on_rod)."""
+    each (n_F, 3) (contact.attachment, motor.motor_torque_on_rod; the body's side of both is
+    body.AnchorLoad)."""
     YF = C + ZF @ R.T
     E = E_ref @ R.T
     f_hat, n_hat = contact.attachment(X0, D3, YF, E, beta, gamma)
-    return YF, f_hat, n_hat, motor.motor_torque_on_rod(tau[:, None], E)
-
-
-def body_load(C: Array, R: Array, ZF: Array, E_ref: Array, X0: Array, D3: Array, tau: Array,
-              beta: float, gamma: float) -> tuple[Array, Array]:
-    """(f^B, n^B about C) on the body from the attachment reactions and the motors' counter-torque."""
-    YF, f_hat, n_hat, t_motor = attachment_and_motor(C, R, ZF, E_ref, X0, D3, tau, beta, gamma)
-    return -f_hat.sum(axis=0), (cross(YF - C, -f_hat) - n_hat - t_motor).sum(axis=0)
-
-
-def solve_body_attached(XB, Z, alpha, ZF, E_ref, X0, D3, tau, beta, gamma, C0, R0):
-    """body.solve_rigid with the load :func:`body_load`, compiled (numba): (C, R, iterations).
-
-    Same algorithm and stopping rule as :func:`ibsolver.structures.body.solve_rigid` (the tests
-    check that both give the same pose); the Python form costs ~5 ms per call on a busy core,
-    this one ~30 us."""
-    C, R, it = _solve_attached_kernel(XB=np.ascontiguousarray(XB), Z=Z, alpha=float(alpha),
-                                      ZF=ZF, E_ref=E_ref, X0=np.ascontiguousarray(X0),
-                                      D3=np.ascontiguousarray(D3),
-                                      tau=np.ascontiguousarray(tau, dtype=np.float64),
-                                      beta=float(beta), gamma=float(gamma),
-                                      C0=np.asarray(C0, dtype=np.float64),
-                                      R0=np.asarray(R0, dtype=np.float64))
-    if it < 0:
-        raise RuntimeError("solve_body_attached: no convergence in 60 iterations")
-    return C, R, it
-
-
-@njit(cache=True)
-def _cross3(a, b):
-    return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
-
-
-@njit(cache=True)
-def _mv(R, v):
-    """R @ v for a 3x3 matrix and a 3-vector (numba's @ calls BLAS: slow for tiny sizes)."""
-    return np.array([R[0, 0] * v[0] + R[0, 1] * v[1] + R[0, 2] * v[2],
-                     R[1, 0] * v[0] + R[1, 1] * v[1] + R[1, 2] * v[2],
-                     R[2, 0] * v[0] + R[2, 1] * v[1] + R[2, 2] * v[2]])
-
-
-@njit(cache=True)
-def _mm(A, B):
-    out = np.zeros((3, 3))
-    for i in range(3):
-        for j in range(3):
-            out[i, j] = A[i, 0] * B[0, j] + A[i, 1] * B[1, j] + A[i, 2] * B[2, j]
-    return out
-
-
-@njit(cache=True)
-def _load_kernel(C, R, ZF, E_ref, X0, D3, tau, beta, gamma):
-    f = np.zeros(3)
-    n = np.zeros(3)
-    for k in range(ZF.shape[0]):
-        arm = _mv(R, ZF[k])
-        E = _mv(R, E_ref[k])
-        fh = beta * (C + arm - X0[k])
-        nh = gamma * _cross3(D3[k], E)
-        tm = -tau[k] * E
-        f -= fh
-        n += _cross3(arm, -fh) - nh - tm
-    return f, n
-
-
-@njit(cache=True)
-def _solve_attached_kernel(XB, Z, alpha, ZF, E_ref, X0, D3, tau, beta, gamma, C0, R0):
-    n_b = Z.shape[0]
-    ell = np.sqrt((Z * Z).sum() / n_b)
-    floor = 8 * 2.220446049250313e-16 * alpha * np.sqrt(n_b) * np.abs(XB).max()
-    C = C0.copy()
-    R = R0.copy()
-    res_prev = np.inf
-    Jinv = np.zeros((6, 6))
-    have_J = False
-    for it in range(1, 61):
-        f_ext, n_ext = _load_kernel(C, R, ZF, E_ref, X0, D3, tau, beta, gamma)
-        r, sdev = body._spring_residual(XB, Z, alpha, C, R, f_ext, n_ext)
-        res = np.abs(r[:3]).max() + np.abs(r[3:]).max() / ell
-        scale = np.abs(f_ext).max() + np.abs(n_ext).max() / ell + alpha * sdev
-        if res <= 1e-15 * scale + floor or (res >= 0.5 * res_prev and res <= 1e-10 * scale):
-            return C, R, it
-        res_prev = res
-        if not have_J:
-            J = body._spring_jacobian(XB, Z, alpha, R)
-            for k in range(6):
-                h = 1e-7 * ell if k < 3 else 1e-7
-                dC = np.zeros(3)
-                dth = np.zeros(3)
-                if k < 3:
-                    dC[k] = h
-                else:
-                    dth[k - 3] = h
-                f1, n1 = _load_kernel(C + dC, _mm(rodrigues1(dth), R), ZF, E_ref, X0, D3, tau, beta, gamma)
-                J[:3, k] += (f1 - f_ext) / h
-                J[3:, k] += (n1 - n_ext) / h
-            Jinv = body._gauss_inverse(J)
-            have_J = True
-        step = np.zeros(6)
-        for i in range(6):
-            for j in range(6):
-                step[i] -= Jinv[i, j] * r[j]
-        C = C + step[:3]
-        R = _mm(rodrigues1(step[3:].copy()), R)
-    return C, R, -1
+    return YF, f_hat, n_hat, motor.motor_torque_on_rod(np.ascontiguousarray(tau)[:, None], E)
 
 
 def net_force_torque(X: Array, G: Array, T: Array) -> tuple[Array, Array]:
