@@ -39,6 +39,7 @@ from numba import njit, prange
 from scipy.spatial import cKDTree
 
 from ibsolver.fluids.kernels import blob_hat, crossing
+from ibsolver.fluids.stokeslet import blob_coefficients
 
 __all__ = ["screen_hat", "far_symbol", "mode_symbol", "radial_coefficients", "closed_form_coefficients",
            "NearTable", "near_table", "auto_xi", "make_split", "check_xi_setting",
@@ -118,12 +119,8 @@ def closed_form_coefficients(r: np.ndarray, eps: float, mu: float) -> np.ndarray
     """(5, len(r)) coefficients (a, b, c, d, e) of the blob kernel in closed form (stokeslet.py:
     a = H1, b = H2, c = ½Q, d = ¼D1, e = ¼D2, over μ)."""
     r2 = np.asarray(r, dtype=np.float64) ** 2
-    e2 = eps * eps
-    R2 = r2 + e2
-    c8 = 1.0 / (8.0 * np.pi * mu)
-    return c8 * np.stack([(r2 + 2 * e2) * R2**-1.5, R2**-1.5, 0.5 * (2 * r2 + 5 * e2) * R2**-2.5,
-                          0.25 * (10 * e2 * e2 - 7 * e2 * r2 - 2 * r2 * r2) * R2**-3.5,
-                          0.25 * (21 * e2 + 6 * r2) * R2**-3.5])
+    coef = blob_coefficients(np.ascontiguousarray(r2.ravel()), float(eps) ** 2)
+    return np.stack(coef).reshape((5,) + r2.shape) / (8.0 * np.pi * mu)
 
 
 def _scales(eps: float, mu: float) -> np.ndarray:
@@ -256,18 +253,13 @@ def _near_sum(start, src, dx, dy, dz, G, M, tab, dr, e2, inv_mu, U, W):
             j = src[p]
             rx, ry, rz = dx[p], dy[p], dz[p]
             r2 = rx * rx + ry * ry + rz * rz
-            iR = 1.0 / np.sqrt(r2 + e2)
-            iR2 = iR * iR
-            iR3 = iR * iR2
-            iR5 = iR3 * iR2
-            iR7 = iR5 * iR2
+            a, b, c, d, e = blob_coefficients(r2, e2)
             x = np.sqrt(r2) / dr + 1.0
-            a = c8 * (r2 + 2.0 * e2) * iR3 - _lagrange4(tab, 0, x)
-            b = c8 * iR3 - _lagrange4(tab, 1, x)
-            c = c8 * 0.5 * (2.0 * r2 + 5.0 * e2) * iR5 - _lagrange4(tab, 2, x)
-            d = c8 * 0.25 * (10.0 * e2 * e2 - 7.0 * e2 * r2 - 2.0 * r2 * r2) * iR7 \
-                - _lagrange4(tab, 3, x)
-            e = c8 * 0.25 * (21.0 * e2 + 6.0 * r2) * iR7 - _lagrange4(tab, 4, x)
+            a = c8 * a - _lagrange4(tab, 0, x)
+            b = c8 * b - _lagrange4(tab, 1, x)
+            c = c8 * c - _lagrange4(tab, 2, x)
+            d = c8 * d - _lagrange4(tab, 3, x)
+            e = c8 * e - _lagrange4(tab, 4, x)
             gx, gy, gz = G[j, 0], G[j, 1], G[j, 2]
             mx, my, mz = M[j, 0], M[j, 1], M[j, 2]
             gr = gx * rx + gy * ry + gz * rz

@@ -40,7 +40,6 @@ Array = NDArray[np.float64]
 
 __all__ = [
     "IB_KERNELS", "BKP6_K", "BKP6_SUM_SQUARES", "stencil_width", "stencil", "phi", "blob_hat",
-    "blob_hat_negligible",
 ]
 
 #: names of the IB kernels (the blob is handled on the Fourier side, see spreading.py)
@@ -246,8 +245,3 @@ def crossing(f, level: float, hi: float, iters: int = 100) -> float:
         else:
             hi = mid
     return hi
-
-
-def blob_hat_negligible(eps: float, tol: float = 1e-16) -> float:
-    """Smallest wavenumber [µm⁻¹] beyond which ψ̂ < tol (ψ̂ is monotone decreasing)."""
-    return crossing(lambda z: blob_hat(np.array([z]), 1.0)[0], tol, 200.0) / float(eps)

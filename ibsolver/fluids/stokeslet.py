@@ -41,6 +41,21 @@ __all__ = ["velocities", "velocities_at", "mobility_matrix", "StokesletSolver"]
 _INV8PI = 1.0 / (8.0 * np.pi)
 
 
+@numba.njit(inline="always", cache=True)
+def blob_coefficients(r2, e2):
+    """(H1, H2, ½Q, ¼D1, ¼D2) of the blob kernel times 8πμ at squared distance r2 and pair ε²
+    e2 (module docstring): u = H1 g + H2 (g·r) r + ½Q (m × r), w = ½Q (g × r) + ¼D1 m +
+    ¼D2 (m·r) r. The one place of these closed forms (scalars inside kernels, or arrays)."""
+    iR = 1.0 / np.sqrt(r2 + e2)
+    iR2 = iR * iR
+    iR3 = iR * iR2
+    iR5 = iR3 * iR2
+    iR7 = iR5 * iR2
+    return ((r2 + 2.0 * e2) * iR3, iR3, 0.5 * (2.0 * r2 + 5.0 * e2) * iR5,
+            0.25 * (10.0 * e2 * e2 - 7.0 * e2 * r2 - 2.0 * r2 * r2) * iR7,
+            0.25 * (21.0 * e2 + 6.0 * r2) * iR7)
+
+
 @numba.njit(parallel=True, fastmath=True, cache=True)
 def _sum_kernel(tx, ty, tz, ta, sx, sy, sz, sb, gx, gy, gz, mx, my, mz, inv_mu, U, W):
     """U, W at K targets (tx, ty, tz) from N sources; pair ε² = ta[i] + sb[k] (see module doc).
@@ -66,19 +81,7 @@ def _sum_kernel(tx, ty, tz, ta, sx, sy, sz, sb, gx, gy, gz, mx, my, mz, inv_mu, 
             rx = xi - sx[k]
             ry = yi - sy[k]
             rz = zi - sz[k]
-            e2 = ai + sb[k]
-            r2 = rx * rx + ry * ry + rz * rz
-            R2 = r2 + e2
-            iR = 1.0 / np.sqrt(R2)
-            iR2 = iR * iR
-            iR3 = iR * iR2
-            iR5 = iR3 * iR2
-            iR7 = iR5 * iR2
-            h1 = (r2 + 2.0 * e2) * iR3
-            h2 = iR3
-            q = 0.5 * (2.0 * r2 + 5.0 * e2) * iR5
-            d1 = 0.25 * (10.0 * e2 * e2 - 7.0 * e2 * r2 - 2.0 * r2 * r2) * iR7
-            d2 = 0.25 * (21.0 * e2 + 6.0 * r2) * iR7
+            h1, h2, q, d1, d2 = blob_coefficients(rx * rx + ry * ry + rz * rz, ai + sb[k])
             fx = gx[k]
             fy = gy[k]
             fz = gz[k]
@@ -206,23 +209,14 @@ def _mobility_kernel(X, e2h, inv_mu, rotlets, out):
         for k in range(n):
             for a in range(3):
                 r[a] = X[i, a] - X[k, a]
-            e2 = e2h[i] + e2h[k]
-            r2 = r[0] * r[0] + r[1] * r[1] + r[2] * r[2]
-            R2 = r2 + e2
-            iR = 1.0 / np.sqrt(R2)
-            iR3 = iR * iR * iR
-            iR5 = iR3 / R2
-            iR7 = iR5 / R2
-            h1 = c * (r2 + 2.0 * e2) * iR3
-            h2 = c * iR3
+            h1, h2, q, d1, d2 = blob_coefficients(r[0] * r[0] + r[1] * r[1] + r[2] * r[2],
+                                                  e2h[i] + e2h[k])
+            h1, h2, q, d1, d2 = c * h1, c * h2, c * q, c * d1, c * d2
             for a in range(3):
                 for b in range(3):
                     out[3 * i + a, 3 * k + b] = h2 * r[a] * r[b] + (h1 if a == b else 0.0)
             if not rotlets:
                 continue
-            q = c * 0.5 * (2.0 * r2 + 5.0 * e2) * iR5
-            d1 = c * 0.25 * (10.0 * e2 * e2 - 7.0 * e2 * r2 - 2.0 * r2 * r2) * iR7
-            d2 = c * 0.25 * (21.0 * e2 + 6.0 * r2) * iR7
             o = 3 * n
             for a in range(3):
                 for b in range(3):
