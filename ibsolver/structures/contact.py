@@ -23,7 +23,6 @@ import numpy as np
 from numba import njit
 from numpy.typing import NDArray
 
-from ibsolver.rotations import cross
 
 Array = NDArray[np.float64]
 
