@@ -20,7 +20,7 @@ from ibsolver.fluids.stokeslet import velocities
 
 
 def numpy_reference(X, G, M, eps, mu, block=256):
-    """The MODEL.md §1 sums in plain numpy, a block of targets at a time (O(block·N) memory)."""
+    """The docs/model.md §1 sums in plain numpy, a block of targets at a time (O(block·N) memory)."""
     n = len(X)
     U = np.empty((n, 3))
     W = np.empty((n, 3))

@@ -147,7 +147,7 @@ def sqrt_rotation(Rm: Array) -> Array:
     """Principal square root of rotations (..., 3, 3): same axis, half the angle.
 
     Quaternion form: with q the quaternion of Rm (w >= 0), sqrt(q) = (1 + q)/|1 + q|, exact for
-    rotation angles below pi (MODEL.md section 2).
+    rotation angles below pi (docs/model.md §2).
     """
     q = quat_from_matrix(Rm)
     q = q.copy()

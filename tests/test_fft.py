@@ -3,7 +3,7 @@
 References are written out here in plain numpy, independently of the solver:
 - a direct Fourier sum of periodic regularized Stokeslets/rotlets over all modes with
   ε|k| ≤ 40 (ψ̂ < 1e−15 beyond), which is exact to round-off;
-- the free-space regularized Stokeslet/rotlet formulas of MODEL.md §1;
+- the free-space regularized Stokeslet/rotlet formulas of docs/model.md §1;
 - Hasimoto's periodic self-mobility M = 1/(4πμε) − 2.837297/(6πμL) + ε²/(6μL³).
 """
 import math
@@ -40,7 +40,7 @@ def direct_fourier_sum(X, G, M, eps, L, mu, cut=40.0):
 
 
 def free_space(T, X, G, M, eps, mu):
-    """MODEL.md §1, plain numpy."""
+    """docs/model.md §1, plain numpy."""
     U, W = np.zeros_like(T), np.zeros_like(T)
     for i, x in enumerate(T):
         r = x - X

@@ -1,4 +1,4 @@
-"""Regularized Stokeslet/rotlet solver: symmetry, limits, curl, re-derivation (MODEL.md §1)."""
+"""Regularized Stokeslet/rotlet solver: symmetry, limits, curl, re-derivation (docs/model.md §1)."""
 import numpy as np
 import pytest
 

@@ -24,7 +24,7 @@ Kernels
 
 Blob
 ----
-The blob of MODEL.md §1, ψ_ε(r) = 15ε⁴ / (8π (r² + ε²)^{7/2}), has the 3-D Fourier transform
+The blob of docs/model.md §1, ψ_ε(r) = 15ε⁴ / (8π (r² + ε²)^{7/2}), has the 3-D Fourier transform
 ψ̂(k) = ½ (εk)² K₂(εk), ψ̂(0) = 1 (GRID.md §1), see :func:`blob_hat`.
 """
 from __future__ import annotations

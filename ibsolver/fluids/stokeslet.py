@@ -1,7 +1,7 @@
 """Free-space regularized Stokeslets and rotlets: the paper's fluid method.
 
 For a target x and a source X_k carrying a point force g_k and a point torque m_k exerted **on
-the fluid**, with r = x − X_k, r = |r| and R² = r² + ε² (MODEL.md §1; Cortez, Fauci & Medovikov
+the fluid**, with r = x − X_k, r = |r| and R² = r² + ε² (docs/model.md §1; Cortez, Fauci & Medovikov
 2005; Olson, Lim & Cortez 2013, blob ψ_ε = 15ε⁴ / (8π(r²+ε²)^{7/2})):
 
     u(x) = (1/μ) Σ_k [ H1 g_k + H2 (g_k·r) r + ½ Q (m_k × r) ]

@@ -1,4 +1,4 @@
-"""Rigid cell body coupled to the fluid by penalty springs (MODEL.md section 3; paper eqs. 1-3).
+"""Rigid cell body coupled to the fluid by penalty springs (docs/model.md §3; paper eqs. 1-3).
 
 Two copies of the n_B surface markers: X^B (moves with the fluid) and Y^B = C + R Z (rigid,
 sum_i Z_i = 0). The spring force F^B_i = alpha (X^B_i - Y^B_i) acts on Y^B_i, and -F^B_i acts on

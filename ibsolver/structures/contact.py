@@ -1,12 +1,12 @@
 """Attachment of flagella to the body (position beta, orientation gamma) and steric repulsion.
 
-Attachment (MODEL.md section 4, paper eq. 8), for a flagellum whose first point X_0 has tangent
+Attachment (docs/model.md §4, paper eq. 8), for a flagellum whose first point X_0 has tangent
 director D^3_0, attached at the body point Y^F with outward normal E:
     f_hat = beta (Y^F - X_0)          applied to the rod's first point (and so to the fluid there)
     n_hat = gamma (D^3_0 x E)         applied to the rod's first point
 and -f_hat (at Y^F) and -n_hat are applied to the body.
 
-Repulsion (MODEL.md section 5): a soft linear pair force of magnitude C max(1 - d/D, 0) pushing
+Repulsion (docs/model.md §5): a soft linear pair force of magnitude C max(1 - d/D, 0) pushing
 two points apart (C [g um s^-2] is the force of one pair at contact, D [um] its range), between
   * points of different flagella,
   * points of one flagellum more than ``n_exclude`` points apart along it,

@@ -1,6 +1,6 @@
 """Rotary motors: signed torque schedules tau(t) and the torque pair they apply.
 
-Sign convention (paper eq. 9, MODEL.md section 4): tau < 0 is counter-clockwise (CCW, push),
+Sign convention (paper eq. 9, docs/model.md §4): tau < 0 is counter-clockwise (CCW, push),
 tau > 0 clockwise (CW, pull). A motor of torque tau at a flagellum whose base leaves the body
 along the outward unit normal E applies to the rod's first point the torque -tau E and to the body
 the opposite torque +tau E, so the pair adds nothing to the swimmer's total torque. (CCW seen from

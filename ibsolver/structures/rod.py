@@ -1,6 +1,6 @@
 """Generalized Kirchhoff rod: one flagellum (soft hook + helical filament).
 
-Discrete model: MODEL.md section 2 (Lim, Ferent, Wang & Peskin 2008; Olson, Lim & Cortez 2013;
+Discrete model: docs/model.md §2 (Lim, Ferent, Wang & Peskin 2008; Olson, Lim & Cortez 2013;
 paper eqs. 5-7). Everything this module returns is what the rod exerts ON THE FLUID, per point
 (density x ds), so a fluid solver consumes it without sign changes.
 
@@ -96,7 +96,7 @@ class RodParams:
 
 @dataclass(frozen=True)
 class RodEnergy:
-    """Elastic energy of one rod split as in MODEL.md section 6 [g um^2 s^-2]."""
+    """Elastic energy of one rod split as in docs/model.md §6 [g um^2 s^-2]."""
 
     bending: float
     twist: float
@@ -128,7 +128,7 @@ def stress_free_positions(base: Array, D: Array, ds: float) -> Array:
 
 def strains(X: Array, D: Array, ds: float, Dh: Array | None = None) -> tuple[Array, Array]:
     """Return (Gamma, Omega), each (M-1, 3): shear-stretch and bend-twist strains at half points,
-    components in the half-point frame (MODEL.md section 2)."""
+    components in the half-point frame (docs/model.md §2)."""
     if Dh is None:
         Dh = half_point_frames(D)
     dX = (X[1:] - X[:-1]) / ds
@@ -156,7 +156,7 @@ def forces_and_torques(X: Array, D: Array, params: RodParams) -> tuple[Array, Ar
 
     g_j = F_{j+1/2} - F_{j-1/2};  m_j = N_{j+1/2} - N_{j-1/2} + (1/2)[(X_{j+1}-X_j) x F_{j+1/2}
     + (X_j - X_{j-1}) x F_{j-1/2}], with F and N zero beyond the distal end and F_{-1/2} = 0
-    (MODEL.md section 2). Computed by one numba kernel; :func:`internal_stresses` is the numpy
+    (docs/model.md §2). Computed by one numba kernel; :func:`internal_stresses` is the numpy
     form of the same formulas (the tests compare them). Both ends are free; a motor adds
     :func:`ibsolver.structures.motor.motor_torque_on_rod` at point 0.
     """
@@ -273,7 +273,7 @@ def _forces_kernel(X, D, a, b, kappa, ds, g, m):
 
 
 def elastic_energy(X: Array, D: Array, params: RodParams) -> RodEnergy:
-    """Discrete elastic energy (paper eq. 7, MODEL.md section 6) of one rod [g um^2 s^-2].
+    """Discrete elastic energy (paper eq. 7, docs/model.md §6) of one rod [g um^2 s^-2].
 
     g of :func:`forces_and_torques` is exactly -dE/dX (the tests check it by finite differences).
     """

@@ -59,7 +59,7 @@ def capsule(length: float, radius: float, spacing: float) -> np.ndarray:
 
 
 def helix(z0: float, length: float, R: float, pitch: float, ds: float) -> np.ndarray:
-    """Ramped left-handed helix along −z starting at z0 (MODEL.md §2 eq. 4 shape) (P, 3)."""
+    """Ramped left-handed helix along −z starting at z0 (docs/model.md §2 eq. 4 shape) (P, 3)."""
     s = np.arange(0, length + 1e-12, ds)
     r = R * (1 - np.exp(-2 * (s / (0.2 * length)) ** 2))
     k = 2 * np.pi / pitch
