@@ -14,7 +14,8 @@ Features of the steady window (see :mod:`postprocess.bundle` for the geometry):
   erratic      some flagellum's tilt fluctuates by more than irregular_tilt_std_deg (std)
 
 Decision (first match): jamming (all motors stalled) -> bundled: wrapping (some flagellum
-wrapped) | pull (aligned, all CW) | push (aligned, all CCW) | wrapping (buckled, CW) |
+wrapped) | pull (aligned, all CW, travelling flagella-first) | push (aligned, all CCW, travelling
+body-first) | irregular (aligned, one direction, travelling the other way) | wrapping (buckled, CW) |
 overwhirling (buckled, CCW) | irregular (mixed directions) -> unbundled: semi-wrapping (some
 but not all wrapped) | wrapping (all wrapped) | irregular (some buckled or erratic) | repelling
 (opposite directions, weaker/stronger torque >= weak_torque_ratio) | cylindrical-enveloping.
@@ -122,10 +123,15 @@ def decide(f: dict[str, object], th: Thresholds = Thresholds()) -> tuple[str, st
         if any(f["wrapped"]):
             return "wrapping", "bundled, a flagellum lies beside the body"
         if f["aligned"]:
+            v = f["speed_um_per_s"]          # pull travels flagella-first, push body-first
             if cw:
-                return "pull", "bundled, aligned with the body axis, motors CW"
+                if v < 0:
+                    return "pull", "bundled, aligned with the body axis, motors CW, flagella-first"
+                return "irregular", "bundled and aligned, motors CW, but not travelling flagella-first"
             if ccw:
-                return "push", "bundled, aligned with the body axis, motors CCW"
+                if v > 0:
+                    return "push", "bundled, aligned with the body axis, motors CCW, body-first"
+                return "irregular", "bundled and aligned, motors CCW, but not travelling body-first"
             return "irregular", "bundled with motors in mixed directions"
         if cw:
             return "wrapping", "bundled, buckled away from the body axis, motors CW"
@@ -194,8 +200,4 @@ def classify(run: RunData, i0: int | None = None, th: Thresholds = Thresholds(),
         else:
             mode, why = "transient", f"mode changes within the window ({halves[0]} -> {halves[1]})"
     out["mode"], out["reason"] = mode, why
-    if mode == "pull" and f["speed_um_per_s"] > 0:
-        out["notes"].append("pull configuration but travelling body-first (speed > 0)")
-    if mode == "push" and f["speed_um_per_s"] < 0:
-        out["notes"].append("push configuration but travelling flagella-first (speed < 0)")
     return out

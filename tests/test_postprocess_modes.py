@@ -79,6 +79,9 @@ def _f(**kw):
             "wrapped": [False, False], "aligned": True, "buckled": [False, False],
             "erratic": False, "torque_ratio": 1.0}
     base.update(kw)
+    d = base["direction"]                       # travel as pull / push would, unless given
+    base.setdefault("speed_um_per_s", -10.0 if all(x > 0 for x in d) else
+                    10.0 if all(x < 0 for x in d) else 0.0)
     return base
 
 
@@ -88,6 +91,8 @@ def _f(**kw):
     ({"bundled": True}, "pull"),
     ({"bundled": True, "direction": [-1, -1]}, "push"),
     ({"bundled": True, "direction": [1, -1]}, "irregular"),
+    ({"bundled": True, "speed_um_per_s": 2.0}, "irregular"),          # CW bundle drifting body-first
+    ({"bundled": True, "direction": [-1, -1], "speed_um_per_s": -1.0}, "irregular"),
     ({"bundled": True, "aligned": False, "direction": [1, -1]}, "irregular"),
     ({"bundled": True, "aligned": False}, "wrapping"),
     ({"bundled": True, "aligned": False, "direction": [-1, -1]}, "overwhirling"),
