@@ -36,10 +36,9 @@ from ibsolver.structures import rod
 from ibsolver.structures.swimmer import net_force_torque, total_energy
 
 # per-frame series beyond the standard trajectory keys (shapes use the layout's symbols)
-EXTRA_SERIES = {
-    "energy": "g um^2 s^-2",   # (n_F, 4): bending, twist, shear, stretch of each flagellum
-    "torsion": "um^-1",        # (n_F, M - 1): Ω3 at the half points
-}
+# (units, descriptions and shapes: ibsolver/io/schema.py KNOWN_SERIES)
+EXTRA_SERIES = {k: io.schema.KNOWN_SERIES[k].units for k in
+                ("energy", "torsion", "curvature", "twist", "flagellar_force", "flagellar_torque")}
 
 __all__ = ["OutputParams", "FieldSpec", "TracerSpec", "RunAborted", "drive", "summary_from_run"]
 
@@ -249,12 +248,15 @@ def drive(params: SimulationParams, out: Path, t_end: float, output: OutputParam
                  **_rod_observables(sim, X, D)}
         if tracers is not None:
             extra["tracers"] = tracers
+        nb, (nf, m) = writer.layout["n_body"], (writer.layout["n_flagella"], writer.layout["n_points"])
+        extra["flagellar_force"] = np.asarray(G)[nb:].reshape(nf, m, 3)
+        extra["flagellar_torque"] = np.asarray(T)[nb:].reshape(nf, m, 3)
         f, q = _net(X, G, T)
         frame = io.frame_from_state(X, D, rep.C, rep.R, writer.layout, **extra)
         writer.append(t, step, frame, diagnostics={"net_force": f, "net_torque": q,
                                                    "rigid_iterations": float(rep.rigid_iterations)})
         if output.vtk:
-            io.write_vtk_frame(out / "vtk", frame, step=step, faces=faces)
+            io.write_vtk_frame(out / "vtk", frame, step=step, faces=faces, t=t)
         if last_frame is not None and t > last_frame[0]:
             t0, C0_, R0, D0 = last_frame
             speed = float((rep.C - C0_) @ rep.R[:, 2] / (t - t0))
@@ -288,7 +290,7 @@ def drive(params: SimulationParams, out: Path, t_end: float, output: OutputParam
                 nx, ny, nz = output.field.shape
                 for name, V in (("velocity", U), ("angular_velocity", W)):
                     writer.append_field(t, name, origin, output.field.spacing(), (nx, ny, nz),
-                                        V.reshape(nz, ny, nx, 3).transpose(2, 1, 0, 3))
+                                        V.reshape(nz, ny, nx, 3).transpose(2, 1, 0, 3), step=step)
                 clock.field += output.field.every
             if tracers is not None:
                 Ut, _ = sim.solver.velocities_at(tracers, X, G, T)
@@ -333,9 +335,7 @@ def _net(X: np.ndarray, G: np.ndarray, T: np.ndarray) -> tuple[float, float]:
 
 
 def _extra_series(sim: Simulation) -> dict[str, tuple]:
-    m = sim.model.layout.n_points
-    return {"energy": (("n_flagella", 4), EXTRA_SERIES["energy"]),
-            "torsion": (("n_flagella", m - 1), EXTRA_SERIES["torsion"])}
+    return {k: (io.schema.KNOWN_SERIES[k].shape, u) for k, u in EXTRA_SERIES.items()}
 
 
 def _rod_observables(sim: Simulation, X: np.ndarray, D: np.ndarray) -> dict[str, np.ndarray]:
@@ -343,9 +343,10 @@ def _rod_observables(sim: Simulation, X: np.ndarray, D: np.ndarray) -> dict[str,
     lay, ds = sim.model.layout, sim.model.rod.ds
     E = total_energy(sim.model, X, D)
     energy = np.array([[e.bending, e.twist, e.shear, e.stretch] for e in E]).reshape(lay.n_flagella, 4)
-    torsion = np.array([rod.strains(X[lay.flagellum(n)], D[n], ds)[1][:, 2]
-                        for n in range(lay.n_flagella)]).reshape(lay.n_flagella, lay.n_points - 1)
-    return {"energy": energy, "torsion": torsion}
+    Om = np.array([rod.strains(X[lay.flagellum(n)], D[n], ds)[1]
+                   for n in range(lay.n_flagella)]).reshape(lay.n_flagella, lay.n_points - 1, 3)
+    return {"energy": energy, "torsion": Om[..., 2], "curvature": np.hypot(Om[..., 0], Om[..., 1]),
+            "twist": Om[..., 2] - sim.model.rod.intrinsic[:, 2]}
 
 
 def summary_from_run(h5: Path, params: SimulationParams, turns: float = 5.0) -> dict[str, Any]:

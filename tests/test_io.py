@@ -313,7 +313,7 @@ TOY_RUN = textwrap.dedent("""
         if step % 3 == 0:                            # observer: state at the start of the step
             w.append(t, step, {{"X_flagella": X}}, {{"norm": float(np.abs(X).sum())}})
             if step % 5 == 0:
-                w.append_field(t, "u", [0, 0, 0], [1, 1, 1], (1, 2, 2), np.sin(X[0, :, :1].reshape(1, 2, 2)))
+                w.append_field(t, "u", [0, 0, 0], [1, 1, 1], (1, 2, 2), np.sin(X[0, :, :1].reshape(1, 2, 2)), units="1")
         X = X + 1e-3 * np.sin(X[:, ::-1] * 3.0 + t)  # toy dynamics, deterministic
         t += 1e-4
         step += 1

@@ -1,5 +1,6 @@
-"""XDMF sidecars read back by VTK's own reader (vtkXdmfReader through pyvista), and the meshio
-VTK frames. Comparisons are exact: VTK reads the float64 bytes of the .h5 unchanged."""
+"""XDMF sidecars read back by VTK's own reader (vtkXdmfReader through pyvista) and by meshio's
+XDMF time-series reader, and the meshio VTK frames with their .pvd indices. Comparisons are
+exact: both readers get the float64 bytes of the .h5 files unchanged."""
 from __future__ import annotations
 
 import os
@@ -11,6 +12,7 @@ import textwrap
 import time
 from pathlib import Path
 
+import meshio
 import numpy as np
 import pytest
 
@@ -59,7 +61,8 @@ def read_at(reader, t):
 def test_vtk_reads_trajectory_xdmf_exactly(run_dir):
     d, w, nb = run_dir
     paths = write_xdmf(d / "run.h5")            # while the writer still holds the file open
-    assert [p.name for p in paths] == ["run.xdmf", "run_field_velocity.xdmf"]
+    assert [p.name for p in paths] == ["run.xdmf", "run_body.xdmf", "run_flagella.xdmf",
+                                       "run_tracers.xdmf", "run_field_velocity.xdmf"]
     reader = pv.get_reader(str(d / "run.xdmf"))
     assert type(reader).__name__ == "XdmfReader"          # vtkXdmfReader (XDMF 2)
     assert reader.time_values == [0.25, 0.5, 0.75, 1.0]
@@ -108,9 +111,8 @@ def test_vtk_reads_a_scalar_field_on_a_plane(run_dir):
     w.append_field(0.5, "pressure", [0.0, 1.0, 0.0], [0.5, 1.0, 0.25], (5, 1, 3), P,
                    units="g um^-1 s^-2")
     paths = write_xdmf(d / "run.h5")
-    assert [p.name for p in paths] == ["run.xdmf", "run_field_pressure.xdmf",
-                                       "run_field_velocity.xdmf"]
-    reader = pv.get_reader(str(paths[1]))
+    assert [p.name for p in paths][-2:] == ["run_field_pressure.xdmf", "run_field_velocity.xdmf"]
+    reader = pv.get_reader(str(paths[-2]))
     assert reader.time_values == [0.5]
     g = read_at(reader, 0.5)
     g = g[0] if isinstance(g, pv.MultiBlock) else g
@@ -126,7 +128,7 @@ def test_xdmf_rewritten_during_the_run_and_after_moving_the_directory(run_dir, t
     assert pv.get_reader(str(d / "run.xdmf")).time_values[-1] == 2.0
     w.close()
     moved = tmp_path_factory.mktemp("moved")
-    for name in ("run.h5", "run.xdmf"):
+    for name in ("run.h5", "run.xdmf", "run_xdmf.h5"):
         shutil.copy(d / name, moved / name)
     m = read_at(pv.get_reader(str(moved / "run.xdmf")), 2.0)
     assert np.array_equal(m["flagella"].points, frame(9, nb)["X_flagella"].reshape(-1, 3))
@@ -175,9 +177,10 @@ def test_no_sidecar_without_frames(tmp_path):
     with TrajectoryWriter(p, {"n_body": 0, "n_flagella": 1, "n_points": 3}) as w:
         assert write_xdmf(p) == [] and not (tmp_path / "run.xdmf").exists()
         w.append(0.0, 0, {"X_flagella": np.zeros((1, 3, 3))})
-        assert write_xdmf(p) == [tmp_path / "run.xdmf"]
+        assert write_xdmf(p) == [tmp_path / "run.xdmf", tmp_path / "run_flagella.xdmf"]
     TrajectoryWriter.open_for_resume(p, 0).close()
     assert write_xdmf(p) == [] and not (tmp_path / "run.xdmf").exists()
+    assert not (tmp_path / "run_flagella.xdmf").exists() and not (tmp_path / "run_xdmf.h5").exists()
 
 
 LIVE_WRITER = textwrap.dedent("""

@@ -13,17 +13,20 @@ from typing import Any
 import h5py
 import numpy as np
 
-from ibsolver.io.schema import SCALES, as_array, check_finite, check_name
+from ibsolver.io.schema import FIELDS, SCALES, as_array, check_finite, check_name
 
 __all__ = ["append_snapshot", "field_valid", "field_truncate"]
 
 
 def append_snapshot(f: h5py.File, t: float, name: str, grid_origin: Any, spacing: Any,
-                    shape: Any, values: Any, *, step: int, units: str, wall_time: float) -> int:
+                    shape: Any, values: Any, *, step: int, units: str | None,
+                    wall_time: float) -> int:
     """Append one snapshot of field ``name`` to the open run file ``f``; returns its index.
     Arguments as for :meth:`ibsolver.io.TrajectoryWriter.append_field`; nothing is written
     when a check fails (ValueError)."""
     check_name("field", name)
+    if isinstance(step, (bool, np.bool_)) or not isinstance(step, (int, np.integer)) or step < -1:
+        raise ValueError(f"field {name!r}: step = {step!r} must be an integer >= 0 (or -1)")
     t = float(t)
     if not np.isfinite(t):
         raise ValueError(f"field {name!r}: time t = {t} not finite")
@@ -39,6 +42,14 @@ def append_snapshot(f: h5py.File, t: float, name: str, grid_origin: Any, spacing
         raise ValueError(f"field {name!r}: values shape {v.shape}, expected {shp} or "
                          f"{shp + (3,)}")
     check_finite("field", name, v)
+    known = FIELDS.get(name)
+    if units is None:
+        if known is None:
+            raise ValueError(f"field {name!r}: give its units (known fields: {sorted(FIELDS)})")
+        units = known.units
+    elif known is not None and units != known.units:
+        raise ValueError(f"field {name!r}: units {units!r}, but the schema "
+                         f"(ibsolver.io.schema.FIELDS) says {known.units!r}")
     vx = np.ascontiguousarray(np.moveaxis(v, (0, 1, 2), (2, 1, 0)))   # (nz, ny, nx[, c])
     fg = f["fields"]
     if name not in fg:
@@ -56,6 +67,7 @@ def append_snapshot(f: h5py.File, t: float, name: str, grid_origin: Any, spacing
         d = g.create_dataset("values", shape=(0,) + vx.shape, maxshape=(None,) + vx.shape,
                              dtype=np.float64, chunks=(1,) + vx.shape, fillvalue=np.nan)
         d.attrs["units"] = units
+        d.attrs["description"] = known.description if known else "user field"
         for k in SCALES:
             d.dims[0].attach_scale(g[k])
     g = fg[name]

@@ -32,8 +32,8 @@ import numpy as np
 
 from ibsolver.io.fields import append_snapshot, field_truncate, field_valid
 from ibsolver.io.mesh import surface_triangles
-from ibsolver.io.schema import (FORMAT_NAME, FORMAT_VERSION, FRAME_SERIES, SCALES,
-                                STATIC_ARRAYS, SeriesSpec, as_array, check_name, encode_attrs,
+from ibsolver.io.schema import (DIAGNOSTICS, FORMAT_NAME, FORMAT_VERSION, FRAME_SERIES,
+                                KNOWN_SERIES, SCALES, STATIC_ARRAYS, SeriesSpec, as_array, check_name, encode_attrs,
                                 normalize_layout, resolve_shape, valid_length)
 
 __all__ = ["TrajectoryWriter", "frame_from_state", "valid_length"]
@@ -105,7 +105,13 @@ class TrajectoryWriter:
             check_name("series", name)
             if name in self._specs:
                 raise ValueError(f"extra_series {name!r}: already a standard frame key")
-            self._specs[name] = SeriesSpec(tuple(shape), str(units), "user series")
+            known = KNOWN_SERIES.get(name)
+            if known is not None and str(units) != known.units:
+                raise ValueError(f"extra_series {name!r}: units {units!r}, but the schema "
+                                 f"(ibsolver.io.schema.KNOWN_SERIES) says {known.units!r}")
+            self._specs[name] = SeriesSpec(tuple(shape), str(units),
+                                           known.description if known else "user series",
+                                           known.components if known else ())
         if mode == "w-" and self.path.exists():
             raise FileExistsError(f"{self.path} exists; pass mode='w' to overwrite it or resume "
                                   f"with TrajectoryWriter.open_for_resume")
@@ -362,8 +368,7 @@ class TrajectoryWriter:
             d.resize((n + 1,) + a.shape)
             d[n] = a
         for k, v in diag.items():
-            d = dg[k] if k in dg else self._new_series(
-                dg, k, (), SeriesSpec((), self._diag_units.get(k, "1"), "diagnostic"))
+            d = dg[k] if k in dg else self._new_series(dg, k, (), self._diag_spec(k))
             d.resize((n + 1,))
             d[n] = v
         for k, v in (("wall_time", wall_time), ("step", step), ("time", t)):
@@ -374,6 +379,14 @@ class TrajectoryWriter:
         self._flush()
         return n
 
+    def _diag_spec(self, name: str) -> SeriesSpec:
+        known = DIAGNOSTICS.get(name)
+        units = self._diag_units.get(name, known.units if known else "1")
+        if known is not None and units != known.units:
+            raise ValueError(f"diagnostic {name!r}: units {units!r}, but the schema "
+                             f"(ibsolver.io.schema.DIAGNOSTICS) says {known.units!r}")
+        return SeriesSpec((), units, known.description if known else "user diagnostic")
+
     def _new_series(self, g: h5py.Group, name: str, shape: tuple, spec: SeriesSpec) -> h5py.Dataset:
         row = max(8 * int(np.prod(shape, dtype=np.int64)), 8)
         rows = int(min(max(self._chunk_bytes // row, 1), 4096))
@@ -381,13 +394,15 @@ class TrajectoryWriter:
                              dtype=np.float64, chunks=(rows,) + shape, fillvalue=np.nan)
         d.attrs["units"] = spec.units
         d.attrs["description"] = spec.description
-        for i, k in enumerate(("time", "step", "wall_time")):
+        if spec.components:
+            d.attrs["components"] = " ".join(spec.components)
+        for k in ("time", "step", "wall_time"):
             d.dims[0].attach_scale(self._f["scales"][k])
         d.dims[0].label = "time"
         return d
 
     def append_field(self, t: float, name: str, grid_origin: Any, spacing: Any, shape: Any,
-                     values: Any, *, step: int = -1, units: str = "um s^-1",
+                     values: Any, *, step: int = -1, units: str | None = None,
                      wall_time: float | None = None) -> int:
         """Append one snapshot of a grid field (a box or a plane: some shape entry 1).
 
@@ -406,9 +421,11 @@ class TrajectoryWriter:
         values : (nx, ny, nz, c) or (nx, ny, nz)
             Field values, c components (3 for a velocity [um s^-1]).
         step : int
-            Step number (-1: not given).
-        units : str
-            Units of the values (fixed by the first snapshot).
+            Step number of the snapshot (-1: not given; the driver always gives it).
+        units : str, optional
+            Units of the values (fixed by the first snapshot). Default: the schema's for the
+            known fields (``velocity`` um s^-1, ``angular_velocity`` s^-1,
+            :data:`ibsolver.io.schema.FIELDS`); other names must give them.
 
         Returns the snapshot index. The grid and component count are fixed by the first
         snapshot of ``name``; a different one raises ValueError.

@@ -16,7 +16,7 @@ import h5py
 import numpy as np
 
 __all__ = ["FORMAT_NAME", "FORMAT_VERSION", "SeriesSpec", "FRAME_SERIES", "STATIC_ARRAYS", "SCALES",
-           "normalize_layout", "resolve_shape", "check_name", "encode_attrs", "decode_attrs",
+           "KNOWN_SERIES", "DIAGNOSTICS", "FIELDS", "dataset_spec", "normalize_layout", "resolve_shape", "check_name", "encode_attrs", "decode_attrs",
            "as_array", "check_finite", "valid_length"]
 
 FORMAT_NAME = "ibsolver-run"
@@ -30,11 +30,13 @@ SCALES = {"time": (np.float64, np.nan, "s", "simulated time"),
 
 @dataclass(frozen=True)
 class SeriesSpec:
-    """One per-frame (or static) array: shape with layout symbols, units, description."""
+    """One per-frame (or static) array: shape with layout symbols, units, description, and
+    optionally the names of the entries of its last axis (stored as attribute ``components``)."""
 
     shape: tuple
     units: str
     description: str
+    components: tuple = ()
 
 
 FRAME_SERIES: dict[str, SeriesSpec] = {
@@ -60,6 +62,62 @@ STATIC_ARRAYS: dict[str, SeriesSpec] = {
     "E_ref": SeriesSpec(("n_flagella", 3), "1", "outward attachment normals, body frame"),
     "eps": SeriesSpec(("n_markers",), "um", "blob width per marker (layout order)"),
 }
+
+# Per-frame series that the driver adds through ``extra_series`` (ibsolver/driver.py): the writer
+# takes their description and component labels from here. Half points: between points j, j+1.
+KNOWN_SERIES: dict[str, SeriesSpec] = {
+    "energy": SeriesSpec(("n_flagella", 4), "g um^2 s^-2",
+                         "elastic energy of each flagellum split by strain (paper eq. 7)",
+                         ("bending", "twist", "shear", "stretch")),
+    "torsion": SeriesSpec(("n_flagella", "n_points-1"), "um^-1",
+                          "Omega_3, the bend-twist strain about the tangent, at the half points"),
+    "curvature": SeriesSpec(("n_flagella", "n_points-1"), "um^-1",
+                            "material curvature |(Omega_1, Omega_2)| at the half points"),
+    "twist": SeriesSpec(("n_flagella", "n_points-1"), "um^-1",
+                        "excess twist Omega_3 - Omega_3^0 (strain minus the intrinsic one) at the "
+                        "half points"),
+    "flagellar_force": SeriesSpec(("n_flagella", "n_points", 3), "g um s^-2",
+                                  "force each flagellar point exerts on the fluid, lab frame"),
+    "flagellar_torque": SeriesSpec(("n_flagella", "n_points", 3), "g um^2 s^-2",
+                                   "torque each flagellar point exerts on the fluid, lab frame"),
+}
+
+# Scalar per-frame diagnostics written by the driver (others default to units "1").
+DIAGNOSTICS: dict[str, SeriesSpec] = {
+    "net_force": SeriesSpec((), "g um s^-2",
+                            "max-norm of the net force all markers exert on the fluid"),
+    "net_torque": SeriesSpec((), "g um^2 s^-2",
+                             "max-norm of the net torque (about the origin) on the fluid"),
+    "rigid_iterations": SeriesSpec((), "1", "iterations of the rigid-body solve of the frame"),
+}
+
+# Grid fields written by the driver: values (T_f, nz, ny, nx, 3).
+FIELDS: dict[str, SeriesSpec] = {
+    "velocity": SeriesSpec((3,), "um s^-1", "fluid velocity u on the grid points, lab frame"),
+    "angular_velocity": SeriesSpec((3,), "s^-1", "local fluid angular velocity (1/2) curl u on "
+                                                 "the grid points, lab frame"),
+}
+
+
+def dataset_spec(path: str) -> SeriesSpec:
+    """The schema entry of a dataset of a run file, by its HDF5 path (``/frames/C``,
+    ``/fields/velocity/values``, ``/scales/time``, ...). Raises KeyError for a path the schema
+    does not describe (user series and diagnostics carry what the writer was given)."""
+    parts = path.strip("/").split("/")
+    if len(parts) == 2 and parts[0] == "scales" and parts[1] in SCALES:
+        _, _, units, desc = SCALES[parts[1]]
+        return SeriesSpec((None,), units, desc)
+    if len(parts) == 3 and parts[0] == "fields" and parts[2] in SCALES:
+        _, _, units, desc = SCALES[parts[2]]
+        return SeriesSpec((None,), units, desc)
+    tables = {"frames": {**FRAME_SERIES, **KNOWN_SERIES}, "static": STATIC_ARRAYS,
+              "diagnostics": DIAGNOSTICS}
+    if len(parts) == 2 and parts[0] in tables and parts[1] in tables[parts[0]]:
+        return tables[parts[0]][parts[1]]
+    if len(parts) == 3 and parts[0] == "fields" and parts[2] == "values" and parts[1] in FIELDS:
+        return FIELDS[parts[1]]
+    raise KeyError(f"{path!r}: not described by ibsolver.io.schema")
+
 
 _LAYOUT_KEYS = ("n_body", "n_flagella", "n_points", "n_tracers")
 _NAME = re.compile(r"^[A-Za-z_][A-Za-z0-9_.\-]*$")
@@ -96,7 +154,7 @@ def normalize_layout(layout: Any) -> dict[str, int]:
 def resolve_shape(shape: tuple, layout: Mapping[str, int]) -> tuple:
     """Replace layout symbols in ``shape`` by numbers (None stays None: any length)."""
     n_markers = layout["n_body"] + layout["n_flagella"] * layout["n_points"]
-    sym = dict(layout, n_markers=n_markers)
+    sym = dict(layout, n_markers=n_markers, **{"n_points-1": max(layout["n_points"] - 1, 0)})
     return tuple(sym[s] if isinstance(s, str) else s for s in shape)
 
 

@@ -1,20 +1,32 @@
-"""XDMF (version 2) sidecars that let ParaView / VTK open a run's HDF5 file as a time series.
+"""XDMF 3 sidecars that let ParaView / VTK and meshio open a run as a time series.
 
 :func:`write_xdmf` writes, next to ``run.h5``,
 
-* ``run.xdmf``: three temporal collections over the complete trajectory frames
-    - ``body``: triangle surface (static/faces) on the moving body markers frames/X_body;
-    - ``flagella``: one polyline per flagellum on frames/X_flagella, point vectors D1, D2, D3
-      (the triad rows, hyperslabs of frames/D_flagella) and the point scalar ``flagellum``;
-    - ``tracers``: points (polyvertex) on frames/tracers;
+* ``run_body.xdmf``, ``run_flagella.xdmf``, ``run_tracers.xdmf``: one temporal collection each
+  (read by VTK's ``vtkXdmfReader``, ParaView's XDMF readers and ``meshio.xdmf.TimeSeriesReader``)
+    - body: triangle surface (static/faces) on the moving body markers (frames/X_body);
+    - flagella: one polyline per flagellum (meshio: "line" cells of M points, base first) with
+      the point data of :func:`ibsolver.io.vtk.flagella_point_data`: D1-D3, torsion,
+      curvature, twist, force, torque, flagellum;
+    - tracers: points (polyvertex) on frames/tracers;
+  every step also carries its points as the point vector ``X``: meshio's TimeSeriesReader
+  reads the geometry of the first step only, so that is how a meshio user sees them move;
+* ``run.xdmf``: the three collections in one file (ParaView/VTK: a multiblock with the parts;
+  meshio reads only single-collection files: use the three above);
+* ``run_xdmf.h5``: the per-frame arrays those files point at, one plain dataset per frame and
+  quantity. meshio reads whole HDF5 datasets only (no hyperslabs), and the per-point torsion
+  etc. are derived (half points averaged onto the points), so they are written out here. It is
+  brought up to date incrementally: frames already there (same time) are kept;
 * ``run_field_<name>.xdmf`` for each grid field: a temporal collection of 3DCoRectMesh
-  (ORIGIN_DXDYDZ) grids with the values as a node attribute. One file per field because
-  vtkXdmfReader reports the union of several collections' times unsorted (seen with VTK 9.7:
-  (0.5, 0.25, 0.75)), which a viewer's animation does not expect.
+  (ORIGIN_DXDYDZ) grids with the values as a node attribute, hyperslabs of the .h5 (VTK and
+  ParaView read it as image data; meshio has no reader for structured XDMF grids). One file per
+  field because vtkXdmfReader reports the union of several collections' times unsorted (seen
+  with VTK 9.7: (0.5, 0.25, 0.75)), which a viewer's animation does not expect.
 
-Only XML is written (atomically, so a viewer never reads half a file); all numbers stay in
-the .h5, referenced by relative path so the run directory can be moved. It can be rewritten
-at any time, e.g. after every frame, while the writer keeps the .h5 open.
+The XML is written atomically (a viewer never reads half a file) and refers to the .h5 files
+by relative path, so the run directory can be moved. It can be rewritten at any time, e.g.
+after every frame, while the writer keeps the .h5 open. Files get the mode a plain ``open``
+gives (0666 less the umask). Why XDMF 3 and not VTKHDF: docs/output-format.md.
 
 XDMF orders structured dimensions slowest first (z, y, x); the writer stores field values in
 that order and gives Origin and DxDyDz as (z, y, x) accordingly.
@@ -24,6 +36,7 @@ from __future__ import annotations
 import os
 import tempfile
 from pathlib import Path
+from typing import Any
 from xml.sax.saxutils import escape, quoteattr
 
 import h5py
@@ -32,12 +45,12 @@ import numpy as np
 from ibsolver.io.fields import field_valid
 from ibsolver.io.schema import valid_length
 
-__all__ = ["write_xdmf"]
+__all__ = ["write_xdmf", "atomic_write_text"]
 
-_HEAD = '<?xml version="1.0" ?>\n<!DOCTYPE Xdmf SYSTEM "Xdmf.dtd" []>\n<Xdmf Version="2.0">\n <Domain>\n'
+_HEAD = '<?xml version="1.0" ?>\n<!DOCTYPE Xdmf SYSTEM "Xdmf.dtd" []>\n<Xdmf Version="3.0">\n <Domain>\n'
 _TAIL = " </Domain>\n</Xdmf>\n"
-
-
+_VIS_FORMAT = "ibsolver-xdmf-data"
+_PARTS = ("body", "flagella", "tracers")
 def _dims(shape) -> str:
     return " ".join(str(int(s)) for s in shape)
 
@@ -60,9 +73,20 @@ def _slab(h5name: str, dset: str, full, start, count, out_shape) -> str:
             f'{_h5item(h5name, dset, full)}</DataItem>')
 
 
-def _atomic_write(path: Path, text: str) -> None:
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
+def atomic_write_text(path: Path, text: str) -> None:
+    """Write ``path`` via a temporary file in the same directory and ``os.replace``, so a
+    reader sees the old or the new text, never half of it. The file gets the mode a plain
+    ``open(path, "w")`` would give (0666 less the umask), not mkstemp's 0600."""
+    path = Path(path)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     try:
+        os.fchmod(fd, 0o666 & ~_umask())
         with os.fdopen(fd, "w", encoding="utf-8") as fh:
             fh.write(text)
         os.replace(tmp, path)
@@ -72,69 +96,147 @@ def _atomic_write(path: Path, text: str) -> None:
         raise
 
 
-def _trajectory(f: h5py.File, h5name: str) -> str:
+def _item(h5name: str, dset: str, shape, number: str = "Float", precision: int = 8) -> str:
+    return _h5item(h5name, dset, shape, precision, number)
+
+
+def _parts_present(f: h5py.File) -> dict[str, bool]:
+    lay = {k: int(f.attrs[k]) for k in ("n_body", "n_flagella", "n_points", "n_tracers")}
+    fr = f["frames"]
+    return {"body": "X_body" in fr and "faces" in f["static"] and lay["n_body"] > 0,
+            "flagella": "X_flagella" in fr and lay["n_flagella"] > 0,
+            "tracers": "tracers" in fr and lay["n_tracers"] > 0}
+
+
+def _open_vis(path: Path, key: str) -> h5py.File:
+    """The per-frame data file, opened for appending; recreated when it is unreadable (a
+    kill during an update) or belongs to another run layout."""
+    if path.exists():
+        try:
+            g = h5py.File(path, "a", locking=False)
+            if g.attrs.get("format") == _VIS_FORMAT and g.attrs.get("key") == key:
+                return g
+            g.close()
+        except OSError:
+            pass
+        path.unlink()
+    g = h5py.File(path, "w", locking=False)
+    g.attrs["format"], g.attrs["key"] = _VIS_FORMAT, key
+    g.attrs["description"] = ("per-frame copies and derived point data of a run file, for "
+                              "the XDMF sidecars; rebuilt from the run file at any time")
+    g.create_dataset("time", shape=(0,), maxshape=(None,), dtype=np.float64, chunks=(1024,))
+    return g
+
+
+def _sync_vis(f: h5py.File, vis: Path, n: int, present: dict[str, bool]) -> list[list[str]]:
+    """Bring ``vis`` up to the first n frames of the run file ``f``; return, per frame, the
+    names of its flagella point-data datasets."""
+    from ibsolver.io.vtk import flagella_point_data   # vtk imports this module
+
+    fr = f["frames"]
+    times = f["scales/time"][:n]
+    key = " ".join(f"{k}={int(f.attrs[k])}" for k in ("n_body", "n_flagella", "n_points",
+                                                      "n_tracers"))
+    key += " series=" + ",".join(sorted(fr))
+    g = _open_vis(vis, key)
+    try:
+        if "static" not in g:
+            st = g.create_group("static")
+            lay = {k: int(f.attrs[k]) for k in ("n_flagella", "n_points", "n_tracers")}
+            if present["body"]:
+                st["faces"] = f["static/faces"][()].astype(np.int32)
+            if present["flagella"]:
+                nf, m = lay["n_flagella"], lay["n_points"]
+                st["polylines"] = np.arange(nf * m, dtype=np.int32).reshape(nf, m)
+            if present["tracers"]:
+                st["vertices"] = np.arange(lay["n_tracers"], dtype=np.int32)[:, None]
+        gt = g["time"]
+        old = gt[:min(gt.shape[0], n)]
+        keep = int(np.argmin(np.append(old == times[:len(old)], False)))
+        for name in list(g):
+            if name.isdigit() and int(name) >= keep:
+                del g[name]
+        gt.resize((keep,))
+        for k in range(keep, n):
+            grp = g.create_group(f"{k:06d}")
+            if present["body"]:
+                grp["body"] = fr["X_body"][k]
+            if present["flagella"]:
+                row = {name: fr[name][k] for name in fr}
+                grp["flagella"] = row["X_flagella"].reshape(-1, 3)
+                for name, a in flagella_point_data(row).items():
+                    if name != "flagellum":
+                        grp[f"flagella_{name}"] = a
+            if present["tracers"]:
+                grp["tracers"] = fr["tracers"][k]
+            gt.resize((k + 1,))
+            gt[k] = times[k]            # last: a frame with its time is complete
+        g.flush()
+        return [sorted(d[len("flagella_"):] for d in g[f"{k:06d}"] if d.startswith("flagella_"))
+                for k in range(n)]
+    finally:
+        g.close()
+
+
+_VECTOR = {"D1", "D2", "D3", "force", "torque"}
+
+
+def _trajectory(f: h5py.File, h5name: str, vis: Path, visname: str) -> dict[str, str]:
+    """{part: XML of its temporal collection} for the parts the run has (none without a
+    complete frame)."""
     n = valid_length(f)
     if n == 0:
-        return ""
+        return {}
     lay = {k: int(f.attrs[k]) for k in ("n_body", "n_flagella", "n_points", "n_tracers")}
+    present = _parts_present(f)
+    names = _sync_vis(f, vis, n, present)
     times = f["scales/time"][:n]
     steps = f["scales/step"][:n]
-    fr = f["frames"]
-    out = []
-    if "X_body" in fr and "faces" in f["static"] and lay["n_body"]:
+    out: dict[str, str] = {}
+
+    def head(part: str, k: int) -> str:
+        return (f'   <Grid Name="{part}_{k}" GridType="Uniform"><Time Value="{float(times[k])!r}"/>'
+                f'<Information Name="step" Value="{int(steps[k])}"/>')
+
+    def points(part: str, k: int, npts: int) -> str:
+        ds = f"/{k:06d}/{part}"
+        return (f'<Geometry GeometryType="XYZ">{_item(visname, ds, (npts, 3))}</Geometry>'
+                f'<Attribute Name="X" AttributeType="Vector" Center="Node">'
+                f'{_item(visname, ds, (npts, 3))}</Attribute>')
+
+    if present["body"]:
         nb, nt = lay["n_body"], f["static/faces"].shape[0]
-        full = (fr["X_body"].shape[0], nb, 3)
-        out.append('  <Grid Name="body" GridType="Collection" CollectionType="Temporal">\n')
-        for k in range(n):
-            out.append(
-                f'   <Grid Name="body_{k}" GridType="Uniform"><Time Value="{float(times[k])!r}"/>'
-                f'<Information Name="step" Value="{int(steps[k])}"/>'
-                f'<Topology TopologyType="Triangle" NumberOfElements="{nt}">'
-                f'{_h5item(h5name, "/static/faces", (nt, 3), 4, "Int")}</Topology>'
-                f'<Geometry GeometryType="XYZ">'
-                f'{_slab(h5name, "/frames/X_body", full, (k, 0, 0), (1, nb, 3), (nb, 3))}'
-                f'</Geometry></Grid>\n')
-        out.append("  </Grid>\n")
-    if "X_flagella" in fr and lay["n_flagella"]:
+        rows = [head("body", k) + f'<Topology TopologyType="Triangle" NumberOfElements="{nt}">'
+                f'{_item(visname, "/static/faces", (nt, 3), "Int", 4)}</Topology>'
+                + points("body", k, nb) + "</Grid>\n" for k in range(n)]
+        out["body"] = rows
+    if present["flagella"]:
         nf, m = lay["n_flagella"], lay["n_points"]
-        T = fr["X_flagella"].shape[0]
-        conn = " ".join(str(i) for i in range(nf * m))
         ids = " ".join(str(i) for i in np.repeat(np.arange(nf), m))
-        out.append('  <Grid Name="flagella" GridType="Collection" CollectionType="Temporal">\n')
+        rows = []
         for k in range(n):
             attrs = [f'<Attribute Name="flagellum" AttributeType="Scalar" Center="Node">'
                      f'<DataItem Dimensions="{nf * m}" NumberType="Int" Precision="4" '
                      f'Format="XML">{ids}</DataItem></Attribute>']
-            if "D_flagella" in fr:
-                for i in range(3):
-                    attrs.append(
-                        f'<Attribute Name="D{i + 1}" AttributeType="Vector" Center="Node">'
-                        + _slab(h5name, "/frames/D_flagella", (T, nf, m, 3, 3), (k, 0, 0, i, 0),
-                                (1, nf, m, 1, 3), (nf * m, 3)) + "</Attribute>")
-            out.append(
-                f'   <Grid Name="flagella_{k}" GridType="Uniform"><Time Value="{float(times[k])!r}"/>'
-                f'<Information Name="step" Value="{int(steps[k])}"/>'
-                f'<Topology TopologyType="Polyline" NumberOfElements="{nf}" '
-                f'NodesPerElement="{m}"><DataItem Dimensions="{nf} {m}" NumberType="Int" '
-                f'Precision="4" Format="XML">{conn}</DataItem></Topology>'
-                f'<Geometry GeometryType="XYZ">'
-                + _slab(h5name, "/frames/X_flagella", (T, nf, m, 3), (k, 0, 0, 0),
-                        (1, nf, m, 3), (nf * m, 3))
-                + "</Geometry>" + "".join(attrs) + "</Grid>\n")
-        out.append("  </Grid>\n")
-    if "tracers" in fr and lay["n_tracers"]:
+            for name in names[k]:
+                vec = name in _VECTOR
+                attrs.append(f'<Attribute Name="{name}" AttributeType='
+                             f'"{"Vector" if vec else "Scalar"}" Center="Node">'
+                             + _item(visname, f"/{k:06d}/flagella_{name}",
+                                     (nf * m, 3) if vec else (nf * m,)) + "</Attribute>")
+            rows.append(head("flagella", k)
+                        + f'<Topology TopologyType="Polyline" NumberOfElements="{nf}" '
+                        f'NodesPerElement="{m}">{_item(visname, "/static/polylines", (nf, m), "Int", 4)}'
+                        f'</Topology>' + points("flagella", k, nf * m) + "".join(attrs) + "</Grid>\n")
+        out["flagella"] = rows
+    if present["tracers"]:
         nk = lay["n_tracers"]
-        full = (fr["tracers"].shape[0], nk, 3)
-        out.append('  <Grid Name="tracers" GridType="Collection" CollectionType="Temporal">\n')
-        for k in range(n):
-            out.append(
-                f'   <Grid Name="tracers_{k}" GridType="Uniform"><Time Value="{float(times[k])!r}"/>'
-                f'<Topology TopologyType="Polyvertex" NumberOfElements="{nk}" '
-                f'NodesPerElement="1"/><Geometry GeometryType="XYZ">'
-                f'{_slab(h5name, "/frames/tracers", full, (k, 0, 0), (1, nk, 3), (nk, 3))}'
-                f'</Geometry></Grid>\n')
-        out.append("  </Grid>\n")
-    return "".join(out)
+        out["tracers"] = [
+            head("tracers", k) + f'<Topology TopologyType="Polyvertex" NumberOfElements="{nk}" '
+            f'NodesPerElement="1">{_item(visname, "/static/vertices", (nk, 1), "Int", 4)}'
+            f'</Topology>' + points("tracers", k, nk) + "</Grid>\n" for k in range(n)]
+    return {part: (f'  <Grid Name="{part}" GridType="Collection" CollectionType="Temporal">\n'
+                   + "".join(rows) + "  </Grid>\n") for part, rows in out.items()}
 
 
 def _fields(f: h5py.File, h5name: str) -> dict[str, str]:
@@ -177,8 +279,10 @@ def _fields(f: h5py.File, h5name: str) -> dict[str, str]:
 
 def write_xdmf(h5_path: str | os.PathLike, xdmf_path: str | os.PathLike | None = None
                ) -> list[Path]:
-    """Write the XDMF sidecar(s) of a run file; returns the paths written (none while the run
-    has no complete frame: VTK's reader crashes on an XDMF file without grids).
+    """Write the XDMF sidecars of a run file; returns the XML paths written: ``run.xdmf``,
+    ``run_<part>.xdmf`` per part the run has (body, flagella, tracers), then
+    ``run_field_<name>.xdmf`` per grid field (none while the run has no complete frame: VTK's
+    reader crashes on an XDMF file without grids). ``run_xdmf.h5`` is written beside them.
 
     Parameters
     ----------
@@ -186,25 +290,31 @@ def write_xdmf(h5_path: str | os.PathLike, xdmf_path: str | os.PathLike | None =
         The run file (may be open in a :class:`TrajectoryWriter`; only complete, flushed frames
         are referenced).
     xdmf_path : str or Path, optional
-        Trajectory sidecar; default ``h5_path`` with suffix ``.xdmf``. Each grid field goes to
-        ``<stem>_field_<name>.xdmf`` beside it.
+        The combined trajectory sidecar; default ``h5_path`` with suffix ``.xdmf``. The others
+        go beside it as ``<stem>_<part>.xdmf``, ``<stem>_field_<name>.xdmf`` and
+        ``<stem>_xdmf.h5``.
     """
     h5_path = Path(h5_path)
     xdmf_path = h5_path.with_suffix(".xdmf") if xdmf_path is None else Path(xdmf_path)
     rel = os.path.relpath(h5_path.resolve(), xdmf_path.resolve().parent)
+    vis = xdmf_path.with_name(f"{xdmf_path.stem}_xdmf.h5")
     with h5py.File(h5_path, "r", locking=False) as f:
-        traj = _trajectory(f, rel)
+        traj = _trajectory(f, rel, vis, vis.name)
         fields = _fields(f, rel)
     # A Domain without grids crashes vtkXdmfReader (segfault seen with VTK 9.7), so a sidecar
     # with nothing to show is not written, and a stale one (run cut back to 0 frames) removed.
     written = []
-    targets = [(xdmf_path, traj)] + [
-        (xdmf_path.with_name(f"{xdmf_path.stem}_field_{name}.xdmf"), xml)
-        for name, xml in fields.items()]
+    targets = [(xdmf_path, "".join(traj.values()))]
+    targets += [(xdmf_path.with_name(f"{xdmf_path.stem}_{part}.xdmf"), traj.get(part, ""))
+                for part in _PARTS]
+    targets += [(xdmf_path.with_name(f"{xdmf_path.stem}_field_{name}.xdmf"), xml)
+                for name, xml in fields.items()]
     for path, xml in targets:
         if xml:
-            _atomic_write(path, _HEAD + xml + _TAIL)
+            atomic_write_text(path, _HEAD + xml + _TAIL)
             written.append(path)
         elif path.exists():
             path.unlink()
+    if not traj and vis.exists():
+        vis.unlink()
     return written
