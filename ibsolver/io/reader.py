@@ -126,6 +126,16 @@ class RunReader:
         """Units of a series, diagnostic, static array or scale."""
         return str(self._dataset(name).attrs["units"])
 
+    def description(self, name: str) -> str:
+        """What a series, diagnostic, static array or scale holds (its ``description``
+        attribute; "" in files written before descriptions were stored)."""
+        return str(self._dataset(name).attrs.get("description", ""))
+
+    def components(self, name: str) -> tuple[str, ...]:
+        """Names of the entries of a series' last axis (e.g. energy: bending, twist, shear,
+        stretch); () when the series has none."""
+        return tuple(str(self._dataset(name).attrs.get("components", "")).split())
+
     def static(self, name: str) -> np.ndarray:
         """A static array: Z (n_B, 3) [um], faces (n_T, 3), ZF, E_ref (n_F, 3), eps (N,)."""
         st = self._file["static"]
