@@ -88,6 +88,14 @@ def main(argv: list[str] | None = None) -> int:
     d = sub.add_parser("sweep", help="speed/rates vs torque fits and the (τ1, τ2) mode map of a sweep")
     d.add_argument("sweep_dir", help="the sweep's output directory (holding case_NNNN/)")
     d.add_argument("--out", default=None, help="where to write sweep_report.json and mode_map.png")
+    v = sub.add_parser("view", help="3-D view (PNG, and an MP4 with --movie): body, flagella "
+                                    "as tubes coloured by torsion, |u| plane, tracers")
+    v.add_argument("run")
+    v.add_argument("--out", default=None, help="output directory (default RUN_DIR/view)")
+    v.add_argument("--frame", type=int, default=-1, help="frame of the PNG (default: the last)")
+    v.add_argument("--movie", action="store_true", help="also write view.mp4")
+    v.add_argument("--frames", type=int, default=60, help="movie frames (spread over the run)")
+    v.add_argument("--fps", type=float, default=15.0)
     c = sub.add_parser("modes", help="classify many runs (e.g. a sweep): one line per run")
     c.add_argument("runs", nargs="+", help="run directories (those without run.h5 are skipped)")
     c.add_argument("--csv", default=None, help="also write the table as CSV")
@@ -115,6 +123,13 @@ def main(argv: list[str] | None = None) -> int:
                 print(json.dumps(s, indent=2))
             else:
                 _print_text(s)
+        elif args.cmd == "view":
+            from postprocess.data import run_file
+            from postprocess.view import render_view_movie, render_view_png
+            out = args.out or run_file(args.run).parent / "view"
+            print(render_view_png(args.run, out, args.frame))
+            if args.movie:
+                print(render_view_movie(args.run, out, args.frames, args.fps))
         elif args.cmd == "modes":
             return _modes(args.runs, args.csv)
         elif args.cmd == "sweep":

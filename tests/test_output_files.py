@@ -228,3 +228,58 @@ def test_xdmf_data_file_is_updated_incrementally_and_rebuilt_when_broken(tmp_pat
     io.write_xdmf(p)
     _, _, steps = meshio_series(tmp_path / "run_flagella.xdmf")
     assert [(t, float(d["X"][0, 0])) for t, d in steps] == [(0.1, 0.0), (0.2, 1.0), (0.35, 7.0)]
+
+
+def test_view_script_writes_a_nonblank_png_and_mp4(run_out, tmp_path):
+    """``python -m postprocess view`` off-screen on the tiny run (which has a |u| plane)."""
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    from PIL import Image
+    imageio_ffmpeg = pytest.importorskip("imageio_ffmpeg")
+    root = Path(__file__).resolve().parents[1]
+    out = tmp_path / "view"
+    res = subprocess.run([sys.executable, "-m", "postprocess", "view", str(run_out), "--out",
+                          str(out), "--movie", "--frames", "3"], cwd=root, capture_output=True,
+                         text=True, timeout=600)
+    assert res.returncode == 0, res.stderr[-2000:]
+    with io.RunReader(run_out / "run.h5") as r:
+        last_step = int(r.steps[-1])
+    png = out / f"view_{last_step:06d}.png"
+    assert res.stdout.split() == [str(png), str(out / "view.mp4")]
+    img = np.asarray(Image.open(png).convert("RGB")).astype(int)
+    assert img.shape == (768, 1024, 3)
+    colours = np.unique(img.reshape(-1, 3), axis=0)
+    assert len(colours) > 200, "blank or nearly uniform picture"
+    white = np.all(img > 245, axis=-1).mean()
+    assert 0.05 < white < 0.95, white
+    blue = (img[..., 2] - img[..., 0] > 60) & (img[..., 2] > 90)   # torsion < 0, RdBu_r
+    assert blue.sum() > 500
+    frames = imageio_ffmpeg.read_frames(str(out / "view.mp4"))
+    meta = next(frames)
+    imgs = [np.frombuffer(f, np.uint8) for f in frames]
+    assert meta["size"] == (960, 720) and len(imgs) == 3
+    assert all(np.ptp(f) > 100 and len(np.unique(f)) > 100 for f in imgs)
+
+
+def test_view_colours_flagella_by_torsion_on_a_symmetric_diverging_scale(run_out):
+    from postprocess import view
+    v = view.load_view(run_out)
+    with io.RunReader(run_out / "run.h5") as r:
+        eps, nb = r.static("eps"), r.layout["n_body"]
+        assert np.array_equal(v.torsion, view.half_to_points_series(r.series("torsion")))
+    assert v.radius == pytest.approx(float(np.median(eps[nb:])))
+    assert v.fields is not None and v.field_at(len(v.t) - 1).t == v.field_t[-1]
+    sc = view._Scene(v, (320, 240), np.arange(len(v.t)))
+    try:
+        sc.show(len(v.t) - 1)
+        tmax = float(np.abs(v.torsion).max())
+        tubes = [a for a in sc.actors if getattr(a, "mapper", None) is not None
+                 and a.mapper.array_name == "torsion"]
+        assert len(tubes) == v.Xf.shape[1]
+        for a in tubes:
+            assert a.mapper.scalar_range == pytest.approx((-tmax, tmax))
+        assert view.TORSION_CMAP in ("RdBu_r", "coolwarm", "seismic", "bwr")   # diverging
+    finally:
+        sc.close()
