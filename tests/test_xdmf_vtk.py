@@ -86,6 +86,30 @@ def test_vtk_reads_trajectory_xdmf_exactly(run_dir):
         assert np.all(tr.celltypes == pv.CellType.POLY_VERTEX)
 
 
+def test_meshio_reads_the_part_files_exactly_while_the_writer_is_open(run_dir):
+    d, w, nb = run_dir
+    write_xdmf(d / "run.h5")
+    faces = RunReader(d / "run.h5").static("faces")
+    want = {"body": ("triangle", faces, "X_body"),
+            "flagella": ("line", np.arange(14).reshape(2, 7), "X_flagella"),
+            "tracers": ("vertex", np.arange(5)[:, None], "tracers")}
+    for part, (ctype, conn, key) in want.items():
+        with meshio.xdmf.TimeSeriesReader(d / f"run_{part}.xdmf") as r:
+            pts, cells = r.read_points_cells()
+            assert [c.type for c in cells] == [ctype] and np.array_equal(cells[0].data, conn)
+            assert np.array_equal(pts, frame(0, nb)[key].reshape(-1, 3))
+            assert r.num_steps == 4
+            for k in (3, 0, 2):
+                t, pd, _ = r.read_data(k)
+                fr = frame(k, nb)
+                assert t == 0.25 * (k + 1)
+                assert np.array_equal(pd["X"], fr[key].reshape(-1, 3)), (part, k)
+                if part == "flagella":
+                    for i in range(3):
+                        assert np.array_equal(pd[f"D{i + 1}"],
+                                              fr["D_flagella"][:, :, i, :].reshape(-1, 3))
+
+
 def test_vtk_reads_field_xdmf_exactly(run_dir):
     d, w, nb = run_dir
     write_xdmf(d / "run.h5")
@@ -205,8 +229,9 @@ def test_vtk_reads_a_run_another_process_is_writing(tmp_path):
     writer appends and rewrites the sidecar (the writer holds no HDF5 lock).
 
     Best effort, not guaranteed: without SWMR a read that coincides with a flush can fail
-    (seen here about 1 read in 30: VTK logs "Cannot open run.h5" and returns uninitialised
-    points for that step); reading again works. So: most reads exact, the run seen advancing.
+    (VTK logs "Cannot open run.h5" or "... run_xdmf.h5" and returns uninitialised points or no
+    point data for that step); reading again works. So: most reads exact, the run seen
+    advancing.
     """
     root = Path(__file__).resolve().parents[1]
     p = tmp_path / "run.h5"
@@ -222,7 +247,7 @@ def test_vtk_reads_a_run_another_process_is_writing(tmp_path):
             m = read_at(r, t)
             k = round(t / 0.01) - 1
             fl = m["flagella"] if isinstance(m, pv.MultiBlock) else m
-            if np.all(fl.points == k) and np.all(fl.point_data["D2"] == k):
+            if "D2" in fl.point_data and np.all(fl.points == k) and np.all(fl.point_data["D2"] == k):
                 exact.add(k)
                 n_ok += 1
             time.sleep(0.02)

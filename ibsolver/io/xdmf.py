@@ -36,7 +36,6 @@ from __future__ import annotations
 import os
 import tempfile
 from pathlib import Path
-from typing import Any
 from xml.sax.saxutils import escape, quoteattr
 
 import h5py
@@ -114,7 +113,8 @@ def _open_vis(path: Path, key: str) -> h5py.File:
     if path.exists():
         try:
             g = h5py.File(path, "a", locking=False)
-            if g.attrs.get("format") == _VIS_FORMAT and g.attrs.get("key") == key:
+            if g.attrs.get("format") == _VIS_FORMAT and g.attrs.get("key") == key \
+                    and "time" in g:
                 return g
             g.close()
         except OSError:
@@ -153,10 +153,10 @@ def _sync_vis(f: h5py.File, vis: Path, n: int, present: dict[str, bool]) -> list
         gt = g["time"]
         old = gt[:min(gt.shape[0], n)]
         keep = int(np.argmin(np.append(old == times[:len(old)], False)))
+        gt.resize((keep,))              # first: a kill below leaves no stale frame counted
         for name in list(g):
             if name.isdigit() and int(name) >= keep:
                 del g[name]
-        gt.resize((keep,))
         for k in range(keep, n):
             grp = g.create_group(f"{k:06d}")
             if present["body"]:
