@@ -7,13 +7,16 @@ writes ``DIR/view_<step>.png`` (default DIR = RUN/view, frame K = the last) and,
 ``--movie``, ``DIR/view.mp4`` (H.264 through the ffmpeg that the imageio-ffmpeg package ships)
 of N frames spread over the run, the camera following the body.
 
-* flagella: one tube per flagellum along its points, radius = the flagellar blob width ε
-  (``static/eps``, the regularised filament's effective radius), coloured by the torsion Ω3
+* flagella: one tube per flagellum along its points at the filament's effective radius
+  0.61 ε (ε: the flagellar blob width, ``static/eps``; a line of regularised Stokeslets acts
+  as a slender filament of that radius, docs/parameters.md; 0.061 µm, the default swimmer's,
+  for a file without ``static/eps``), coloured by the torsion Ω3
   (``frames/torsion``, half points averaged onto the points) on a diverging map (blue −, red +)
   symmetric about 0, one colour scale for every frame of a movie;
 * body: the triangulated surface (``static/faces``) on the body markers;
 * |u|: the ``velocity`` field snapshot at or before the frame's time; a plane is shown as it
-  is, a box is sliced through the body centroid normal to y; one colour scale for all frames;
+  is, a box is sliced through the body centroid normal to y; one colour scale for all frames,
+  up to the 98th percentile of |u| (the regularised flow peaks on the markers themselves);
 * tracers: black points.
 
 Rendering runs in the calling process; :func:`main` is what ``python -m postprocess view``
@@ -34,8 +37,11 @@ from postprocess.data import RunError, run_file
 
 __all__ = ["ViewData", "load_view", "render_view_png", "render_view_movie"]
 
+EFFECTIVE_RADIUS_PER_EPS = 0.61   # docs/parameters.md, "Regularization ε"
 TORSION_CMAP = "RdBu_r"       # diverging: the sign of Ω3 matters (left-handed helix: < 0)
 SPEED_CMAP = "viridis"
+SPEED_PERCENTILE = 98.0       # top of the |u| scale: this percentile of all snapshots' values
+PLANE_OPACITY = 0.6           # the flagella behind the plane stay visible
 
 
 @dataclass
@@ -73,7 +79,8 @@ def load_view(path: str | os.PathLike) -> ViewData:
         Xf = r.series("X_flagella")
         tors = half_to_points_series(r.series("torsion")) if "torsion" in r.keys else None
         eps = r.static("eps") if "eps" in r.static_names else None
-        radius = float(np.median(eps[lay["n_body"]:])) if eps is not None else 0.02
+        radius = EFFECTIVE_RADIUS_PER_EPS * float(np.median(eps[lay["n_body"]:])) \
+            if eps is not None else EFFECTIVE_RADIUS_PER_EPS * 0.1   # default swimmer's eps_F
         has_body = "X_body" in r.keys and "faces" in r.static_names
         fields = ft = None
         if "velocity" in r.field_names and len(r.field_times("velocity")):
@@ -117,7 +124,10 @@ class _Scene:
         self.tclim = (-tmax, tmax) if tmax > 0 else (-1.0, 1.0)
         self.uclim = None
         if v.fields is not None:
-            umax = max(float(np.linalg.norm(f.values, axis=-1).max()) for f in v.fields)
+            # the regularised flow peaks on the markers themselves (grid points inside the
+            # body or on a flagellum): a scale to the max would leave the plane one colour
+            speeds = np.concatenate([np.linalg.norm(f.values, axis=-1).ravel() for f in v.fields])
+            umax = float(np.percentile(speeds, SPEED_PERCENTILE))
             self.uclim = (0.0, umax if umax > 0 else 1.0)
         self.actors: list = []
         self.offset = None
@@ -149,7 +159,8 @@ class _Scene:
         fr = v.field_at(k)
         if fr is not None:
             self.actors.append(p.add_mesh(_speed_slice(fr, v.C[k]), scalars="|u|",
-                                          cmap=SPEED_CMAP, clim=self.uclim, opacity=0.85,
+                                          cmap=SPEED_CMAP, clim=self.uclim,
+                                          opacity=PLANE_OPACITY,
                                           scalar_bar_args=dict(bar, title="flow speed [µm/s]",
                                                                position_y=0.08)))
         if v.tracers is not None:

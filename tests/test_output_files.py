@@ -269,7 +269,8 @@ def test_view_colours_flagella_by_torsion_on_a_symmetric_diverging_scale(run_out
     with io.RunReader(run_out / "run.h5") as r:
         eps, nb = r.static("eps"), r.layout["n_body"]
         assert np.array_equal(v.torsion, view.half_to_points_series(r.series("torsion")))
-    assert v.radius == pytest.approx(float(np.median(eps[nb:])))
+    assert v.radius == pytest.approx(0.61 * 0.2)          # tiny case: flagellar eps 0.2 um
+    assert np.all(eps[nb:] == 0.2)
     assert v.fields is not None and v.field_at(len(v.t) - 1).t == v.field_t[-1]
     sc = view._Scene(v, (320, 240), np.arange(len(v.t)))
     try:
