@@ -221,12 +221,14 @@ def drive(params: SimulationParams, out: Path, t_end: float, output: OutputParam
                                                      meta["writer"].get("field_frames"),
                                                      extra_series=_extra_series(sim))
         log(f"resumed from {ckpt} at step {sim.n_steps}, t = {sim.t:.6e} s")
+        old_keys = set(writer.frame_keys) or None   # a file from before some series: keep its keys
     else:
         static = {"Z": sim.model.Z, "ZF": sim.model.ZF, "E_ref": sim.model.E_ref,
                   "eps": np.asarray(sim.model.eps, dtype=float)}
         writer = io.TrajectoryWriter(h5, _layout_dict(sim, 0 if tracers is None else len(tracers)),
                                      provenance or io.provenance(), static=static,
                                      extra_series=_extra_series(sim))
+        old_keys = None
     faces = io.surface_triangles(sim.model.Z) if output.vtk else None
     use_bar = sys.stderr.isatty() if progress is None else progress
     bar = None
@@ -253,6 +255,8 @@ def drive(params: SimulationParams, out: Path, t_end: float, output: OutputParam
         extra["flagellar_torque"] = np.asarray(T)[nb:].reshape(nf, m, 3)
         f, q = _net(X, G, T)
         frame = io.frame_from_state(X, D, rep.C, rep.R, writer.layout, **extra)
+        if old_keys is not None:
+            frame = {k: v for k, v in frame.items() if k in old_keys}
         writer.append(t, step, frame, diagnostics={"net_force": f, "net_torque": q,
                                                    "rigid_iterations": float(rep.rigid_iterations)})
         if output.vtk:

@@ -284,3 +284,23 @@ def test_view_colours_flagella_by_torsion_on_a_symmetric_diverging_scale(run_out
         assert view.TORSION_CMAP in ("RdBu_r", "coolwarm", "seismic", "bwr")   # diverging
     finally:
         sc.close()
+
+
+def test_a_run_written_before_the_new_series_resumes_with_its_own_keys(tmp_path):
+    """A run.h5 without curvature, twist, flagellar_force/_torque (what the driver wrote
+    before) is resumed by the present driver: the writer keeps the file's frame keys."""
+    from test_driver import tiny_case
+    case = tiny_case(tmp_path, t_end=2.0e-5, ckpt=10)
+    assert main(["run", str(case)]) == 0
+    h5 = case / "output" / "run.h5"
+    new = ("curvature", "twist", "flagellar_force", "flagellar_torque")
+    with h5py.File(h5, "a") as f:
+        n0 = f["scales/time"].shape[0]
+        for k in new:
+            del f["frames"][k]
+    assert main(["run", str(case), "--resume", "--t-end", "3.0e-5"]) == 0
+    with io.RunReader(h5) as r:
+        assert r.n_frames > n0 and r.times[-1] == pytest.approx(3.0e-5)
+        assert not set(new) & set(r.keys) and "torsion" in r.keys
+    _, _, steps = meshio_series(case / "output" / "run_flagella.xdmf")
+    assert "torsion" in steps[-1][1] and "curvature" not in steps[-1][1]

@@ -278,6 +278,11 @@ class TrajectoryWriter:
         """Number of frames written so far."""
         return self._n
 
+    @property
+    def frame_keys(self) -> tuple[str, ...]:
+        """The frame keys the file holds (fixed by its first frame; () before it)."""
+        return tuple(self._f["frames"])
+
     def counts(self) -> dict[str, Any]:
         """{'n_frames': int, 'field_frames': {name: int}}: store it in a checkpoint's meta and
         pass it back as ``open_for_resume(path, **counts)``."""
