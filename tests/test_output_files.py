@@ -304,3 +304,23 @@ def test_a_run_written_before_the_new_series_resumes_with_its_own_keys(tmp_path)
         assert not set(new) & set(r.keys) and "torsion" in r.keys
     _, _, steps = meshio_series(case / "output" / "run_flagella.xdmf")
     assert "torsion" in steps[-1][1] and "curvature" not in steps[-1][1]
+
+
+def test_units_that_contradict_the_schema_are_refused_before_anything_is_written(tmp_path):
+    lay = {"n_body": 0, "n_flagella": 1, "n_points": 3}
+    with pytest.raises(ValueError, match="DIAGNOSTICS"):
+        io.TrajectoryWriter(tmp_path / "a.h5", lay, diagnostic_units={"net_force": "1"})
+    with pytest.raises(ValueError, match="KNOWN_SERIES"):
+        io.TrajectoryWriter(tmp_path / "b.h5", lay, extra_series={"torsion": ((1, 2), "1")})
+    assert not (tmp_path / "a.h5").exists() and not (tmp_path / "b.h5").exists()
+    with io.TrajectoryWriter(tmp_path / "c.h5", lay) as w:
+        w.append(0.0, 0, {"X_flagella": np.zeros((1, 3, 3))}, {"net_force": 0.0, "mine": 1.0})
+        with pytest.raises(ValueError, match="FIELDS"):
+            w.append_field(0.0, "angular_velocity", [0, 0, 0], [1, 1, 1], (1, 1, 1),
+                           np.zeros((1, 1, 1, 3)), units="um s^-1")
+        with pytest.raises(ValueError, match="give its units"):
+            w.append_field(0.0, "pressure", [0, 0, 0], [1, 1, 1], (1, 1, 1), np.zeros((1, 1, 1)))
+        assert w.counts()["field_frames"] == {}
+    with io.RunReader(tmp_path / "c.h5") as r:
+        assert r.units("net_force") == "g um s^-2" and r.units("mine") == "1"
+        assert r.description("mine") == "user diagnostic"

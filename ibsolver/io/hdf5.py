@@ -33,8 +33,9 @@ import numpy as np
 from ibsolver.io.fields import append_snapshot, field_truncate, field_valid
 from ibsolver.io.mesh import surface_triangles
 from ibsolver.io.schema import (DIAGNOSTICS, FORMAT_NAME, FORMAT_VERSION, FRAME_SERIES,
-                                KNOWN_SERIES, SCALES, STATIC_ARRAYS, SeriesSpec, as_array, check_name, encode_attrs,
-                                normalize_layout, resolve_shape, valid_length)
+                                KNOWN_SERIES, SCALES, STATIC_ARRAYS, SeriesSpec, as_array,
+                                check_name, encode_attrs, normalize_layout, resolve_shape,
+                                valid_length)
 
 __all__ = ["TrajectoryWriter", "frame_from_state", "valid_length"]
 
@@ -100,6 +101,11 @@ class TrajectoryWriter:
         self._chunk_bytes = int(chunk_bytes)
         self._fsync = fsync
         self._diag_units = dict(diagnostic_units or {})
+        for name, units in self._diag_units.items():     # checked here: append writes at once
+            known = DIAGNOSTICS.get(name)
+            if known is not None and units != known.units:
+                raise ValueError(f"diagnostic_units {name!r}: {units!r}, but the schema "
+                                 f"(ibsolver.io.schema.DIAGNOSTICS) says {known.units!r}")
         self._specs: dict[str, SeriesSpec] = dict(FRAME_SERIES)
         for name, (shape, units) in (extra_series or {}).items():
             check_name("series", name)
@@ -387,9 +393,6 @@ class TrajectoryWriter:
     def _diag_spec(self, name: str) -> SeriesSpec:
         known = DIAGNOSTICS.get(name)
         units = self._diag_units.get(name, known.units if known else "1")
-        if known is not None and units != known.units:
-            raise ValueError(f"diagnostic {name!r}: units {units!r}, but the schema "
-                             f"(ibsolver.io.schema.DIAGNOSTICS) says {known.units!r}")
         return SeriesSpec((), units, known.description if known else "user diagnostic")
 
     def _new_series(self, g: h5py.Group, name: str, shape: tuple, spec: SeriesSpec) -> h5py.Dataset:
