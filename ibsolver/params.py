@@ -212,6 +212,38 @@ class FluidParams(_FromDict):
         _positive(self, "mu")
         if not isinstance(self.solver, str):
             raise ValueError(f"FluidParams.solver: must be a name, got {self.solver!r}")
+        _check_fluid_options(self.options)
+
+
+def _control_chars(where: str, v: Any, depth: int = 0) -> None:
+    """Refuse control characters (newlines included) in any key or string of ``v``."""
+    if depth > 8:
+        raise ValueError(f"{where}: nested too deeply")
+    if isinstance(v, str):
+        if any(ord(c) < 32 or ord(c) == 127 for c in v):
+            raise ValueError(f"{where} = {v!r}: control characters (newlines included) are "
+                             "not allowed")
+    elif isinstance(v, Mapping):
+        for k, x in v.items():
+            _control_chars(f"{where}.{k!r}" if isinstance(k, str) else where, k, depth + 1)
+            _control_chars(f"{where}.{k}", x, depth + 1)
+    elif isinstance(v, (list, tuple)):
+        for i, x in enumerate(v):
+            _control_chars(f"{where}[{i}]", x, depth + 1)
+
+
+def _check_fluid_options(options: Any) -> None:
+    """The solver settings of a case: a table, no control characters anywhere, and PETSc
+    options only of the families that choose solvers and tolerances (no viewers, monitors
+    or files; ibsolver/fluids/petsc_options.py), before any solver is built."""
+    from ibsolver.fluids.petsc_options import check_case_petsc_options, check_case_prefix
+    if not isinstance(options, Mapping):
+        raise ValueError(f"[fluid] options = {options!r}: expected a table of solver settings")
+    _control_chars("[fluid] options", options)
+    if "petsc" in options:
+        check_case_petsc_options(options["petsc"])
+    if "prefix" in options:
+        check_case_prefix(options["prefix"])
 
 
 @dataclass(frozen=True)

@@ -27,8 +27,10 @@ only the constant pressure remains.
 Linear solver: built from the options database under the prefix (default ``mac_``). Defaults:
 FGMRES (rtol 1e−10) + fieldsplit Schur (full factorisation) with hypre BoomerAMG (one V-cycle) on
 the velocity block and the user Schur preconditioner Sp = −I/μ with Jacobi. The ``petsc`` setting
-(a dict, e.g. the case file's [fluid.mac.petsc]) is copied into the database under the prefix;
-options already in the database (the command line) win. ``linear_solver="fft"`` instead solves
+(a dict, e.g. the case file's ``[fluid.options] petsc``) is copied into the database under the
+prefix; options already in the database (the command line) win. From a case file only solver,
+preconditioner and tolerance options are accepted (ibsolver/fluids/petsc_options.py: no viewers,
+monitors or files); called from Python, any option without control characters. ``linear_solver="fft"`` instead solves
 the periodic MAC system exactly by FFT diagonalisation (serial; the reference for the Krylov solve).
 
 Blob route (``kernel="blob"``, periodic box): the regularized Stokeslet itself on the staggered
@@ -316,6 +318,12 @@ class MACOptions:
             raise ValueError("linear_solver: 'fft' handles the periodic box only (walls=None)")
         if not isinstance(self.petsc, Mapping):
             raise ValueError(f"petsc: expected a mapping of PETSc options, got {self.petsc!r}")
+        for key, val in self.petsc.items():   # one option each: no spaces, no injected lines
+            if not isinstance(key, str) or not key or any(c.isspace() or not c.isprintable()
+                                                          for c in key):
+                raise ValueError(f"petsc: option name {key!r} must be one word")
+            if any(not c.isprintable() for c in str(val)):
+                raise ValueError(f"petsc: {key} = {val!r}: control characters are not allowed")
         if not self.prefix or not self.prefix.endswith("_"):
             raise ValueError(f"prefix: expected a PETSc option prefix ending in '_', got "
                              f"{self.prefix!r}")
