@@ -16,8 +16,8 @@ from typing import Callable
 
 import ibsolver
 from ibsolver.casefile import CaseError
-from ibsolver.runner import (OutputExists, check_resumable, execute, load_case, preflight,
-                             prepare_output, to_json)
+from ibsolver.runner import (OutputError, check_resumable, execute, load_case, lock_for_resume,
+                             preflight, prepare_output, to_json)
 
 
 # ----------------------------------------------------------------------------------------- info
@@ -184,21 +184,32 @@ def _run_one(args: argparse.Namespace, comm=None, scratch: Path | None = None) -
         return 2
     out = Path(args.out) if args.out else case_dir / "output"
     ok = True
+    lock = None      # rank 0 only: the output directory's lock while the run writes
     if not quiet:
         try:
             if args.resume:
                 if args.overwrite:
                     raise CaseError("--resume and --overwrite exclude each other")
                 check_resumable(mod, text, out)
+                lock = lock_for_resume(out)
             else:
-                prepare_output(out, args.overwrite)
-        except (CaseError, OutputExists) as exc:
+                lock = prepare_output(out, args.overwrite, case_dir=case_dir)
+        except (CaseError, OutputError) as exc:
             print(f"ibsolver run: {exc}", file=sys.stderr)
             ok = False
     if comm is not None:
         ok = comm.bcast(ok, root=0)
     if not ok:
         return 2
+    try:
+        return _execute(args, mod, cfg, text, out, case_dir, comm, scratch)
+    finally:
+        if lock is not None:
+            lock.release()
+
+
+def _execute(args, mod, cfg, text, out, case_dir, comm, scratch) -> int:
+    quiet = scratch is not None
     if quiet:
         if args.resume:   # the run to continue is rank 0's (checked there)
             shutil.copytree(out, scratch, dirs_exist_ok=True)
@@ -226,7 +237,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         comm = None
     rank = 0 if comm is None else comm.Get_rank()
     try:
-        res = run_sweep(Path(args.sweep_file), comm)
+        res = run_sweep(Path(args.sweep_file), comm, allow_outside=args.allow_outside)
     except CaseError as exc:
         if rank == 0:
             print(f"ibsolver sweep: invalid sweep: {exc}", file=sys.stderr)
@@ -259,6 +270,8 @@ def build_parser() -> argparse.ArgumentParser:
     pr.set_defaults(func=cmd_run)
     ps = sub.add_parser("sweep", help="run a parameter sweep (mpirun -n K ibsolver sweep FILE)")
     ps.add_argument("sweep_file", help="sweep TOML file: [sweep] base/out, [grid] path = [values]")
+    ps.add_argument("--allow-outside", action="store_true",
+                    help="let [sweep] out/base point outside the sweep file's directory tree")
     ps.set_defaults(func=cmd_sweep)
     return p
 

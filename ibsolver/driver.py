@@ -9,17 +9,20 @@ Observers run at their own cadences (STYLE.md rule 9) and are the only code that
   (forward Euler, for flow pictures);
 * flow field: (U, W) of the current forces on a box or plane of points (following the body or
   fixed in the lab), every ``field.every`` seconds;
-* checkpoint: the whole state every ``checkpoint_every`` steps, replaced atomically;
+* checkpoint: the whole state every ``checkpoint_every`` steps, replaced atomically, the one
+  before kept as ``checkpoint.prev.h5``; the metadata holds the case text's SHA-256;
 * health: a non-finite state, a flagellar segment stretched or compressed past ``max_stretch``,
   a marker crossing a wall, or a swimmer grown larger than its periodic box stops the run with
   :class:`RunAborted` saying what, where and when; the last good checkpoint is kept.
 
-Resuming (``resume=True``) reloads the checkpoint, cuts the trajectory back to the frames it had
+Resuming (``resume=True``) reloads the checkpoint (the previous one when the newest fails its
+checksums; refused when it was made with another case text), cuts the trajectory back to the frames it had
 then, and continues: the same steps in the same order on one process, so the trajectory is
 bit-identical to an uninterrupted run (tests/test_driver.py).
 """
 from __future__ import annotations
 
+import hashlib
 import math
 import sys
 import time
@@ -30,6 +33,7 @@ from typing import Any, Callable
 import numpy as np
 
 from ibsolver import io
+from ibsolver.io.checkpoint import load_latest_checkpoint
 from ibsolver.params import SimulationParams
 from ibsolver.simulation import History, Simulation, _base_angles, summary
 from ibsolver.structures import rod
@@ -209,10 +213,14 @@ def drive(params: SimulationParams, out: Path, t_end: float, output: OutputParam
     C0 = sim.C.copy()                      # initial centroid: origin of tracer and field boxes
     tracers = output.tracers.seeds(C0) if output.tracers is not None else None
     clock = _Clock()
+    text = (provenance or {}).get("case_text")
+    case_hash = hashlib.sha256(text.encode("utf-8")).hexdigest() if text is not None else None
     if resume:
-        if not ckpt.is_file():
-            raise FileNotFoundError(f"{ckpt}: no checkpoint to resume from")
-        state, meta = io.load_checkpoint(ckpt)
+        state, meta, used, why = load_latest_checkpoint(ckpt)
+        if why is not None:
+            log(f"warning: {why}; resuming from the previous checkpoint {used.name}")
+        if case_hash is not None and meta.get("case_sha256", case_hash) != case_hash:
+            raise ValueError(f"{used}: made with another case file; cannot resume this one")
         sim.X, sim.D, sim.C, sim.R = state["X"], state["D"], state["C"], state["R"]
         sim.t, sim.n_steps = float(state["t"]), int(state["n_steps"])
         sim.n_evals = int(state.get("n_evals", 0))
@@ -221,7 +229,7 @@ def drive(params: SimulationParams, out: Path, t_end: float, output: OutputParam
         writer = io.TrajectoryWriter.open_for_resume(h5, int(meta["writer"]["n_frames"]),
                                                      meta["writer"].get("field_frames"),
                                                      extra_series=_extra_series(sim))
-        log(f"resumed from {ckpt} at step {sim.n_steps}, t = {sim.t:.6e} s")
+        log(f"resumed from {used} at step {sim.n_steps}, t = {sim.t:.6e} s")
     else:
         static = {"Z": sim.model.Z, "ZF": sim.model.ZF, "E_ref": sim.model.E_ref,
                   "eps": np.asarray(sim.model.eps, dtype=float)}
@@ -267,7 +275,9 @@ def drive(params: SimulationParams, out: Path, t_end: float, output: OutputParam
                                   "n_steps": sim.n_steps, "n_evals": sim.n_evals, "next_traj": clock.traj,
                                   "next_field": clock.field,
                                   **({"tracers": tracers} if tracers is not None else {})},
-                           {"writer": writer.counts(), "step": sim.n_steps, "t": sim.t})
+                           {"writer": writer.counts(), "step": sim.n_steps, "t": sim.t,
+                            **({"case_sha256": case_hash} if case_hash else {})},
+                           keep_previous=True)
         io.write_xdmf(h5)
 
     try:

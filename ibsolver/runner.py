@@ -1,24 +1,27 @@
 """Running a validated case into an output directory (used by ``ibsolver run`` and sweeps).
 
 Library code: raises exceptions, never exits. The CLI maps :class:`CaseError` and
-:class:`OutputExists` to exit code 2.
+:class:`OutputError` (ibsolver/rundir.py) to exit code 2.
 """
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 import importlib
 import json
-import shutil
 import sys
 import time
 from pathlib import Path
 from typing import Any
 
 import ibsolver
+from ibsolver import rundir as _rundir
 from ibsolver.casefile import CaseError, Field, check_table, read_case
+from ibsolver.rundir import OutputError, OutputExists, OutputLock
 
-__all__ = ["CASE_TYPES", "OutputExists", "load_case", "load_case_data", "preflight", "prepare_output",
-           "check_resumable", "execute", "to_json"]
+__all__ = ["CASE_TYPES", "OutputError", "OutputExists", "load_case", "load_case_data", "preflight",
+           "prepare_output", "check_resumable", "lock_for_resume", "case_sha256", "execute",
+           "to_json"]
 
 # case type -> module implementing load(data) -> cfg and run(cfg, out, log) -> summary
 CASE_TYPES = {"rigid-helix": "ibsolver.cases.rigid_helix", "swimmer": "ibsolver.cases.swimmer"}
@@ -29,10 +32,6 @@ CASE_FIELDS = {
     "name": Field("", (str,)),
     "description": Field("", (str,)),
 }
-
-
-class OutputExists(RuntimeError):
-    """The output directory already holds a run and overwriting was not asked for."""
 
 
 def _jsonable(obj: Any) -> Any:
@@ -76,28 +75,59 @@ def load_case(case_dir: Path) -> tuple[Any, dict[str, Any], str]:
     return mod, cfg, text
 
 
-def prepare_output(out: Path, overwrite: bool) -> None:
-    """Create ``out``; an existing non-empty one is an error unless ``overwrite``."""
-    if out.exists() and not out.is_dir():
-        raise OutputExists(f"{out} exists and is not a directory")
-    if out.exists() and any(out.iterdir()):
-        if not overwrite:
-            raise OutputExists(f"{out} already holds a run; pass --overwrite to replace it "
-                               "(nothing was changed)")
-        shutil.rmtree(out)
-    out.mkdir(parents=True, exist_ok=True)
+def prepare_output(out: Path, overwrite: bool, case_dir: Path | None = None) -> OutputLock:
+    """Create ``out`` (marked and locked; see ibsolver/rundir.py); an existing non-empty one is
+    an error unless ``overwrite`` and it holds an ibsolver run. Returns the held lock."""
+    return _rundir.prepare_output(Path(out), overwrite, case_dir)
+
+
+def case_sha256(text: str) -> str:
+    """The hash of a case text stored in every checkpoint's metadata (``case_sha256``)."""
+    return hashlib.sha256(text.encode("utf-8")).hexdigest()
 
 
 def check_resumable(mod: Any, text: str, out: Path) -> None:
-    """Raise CaseError unless ``out`` holds a resumable run of this very case text."""
+    """Raise CaseError unless ``out`` holds a resumable run of this very case text: its
+    checkpoint, its stored ``case.toml`` equal to ``text``, and the checkpoint made with that
+    case (the ``case_sha256`` of its metadata; checkpoints written before it existed are
+    trusted on the stored case alone)."""
+    from ibsolver.io.checkpoint import load_latest_checkpoint
     if not getattr(mod, "SUPPORTS_RESUME", False):
         raise CaseError("--resume: this case type runs in one go and has no checkpoints")
     if not (out / "checkpoint.h5").is_file():
         raise CaseError(f"--resume: {out} holds no checkpoint.h5 to resume from")
     stored = out / "case.toml"
-    if stored.is_file() and stored.read_text(encoding="utf-8") != text:
+    if not stored.is_file():
+        raise CaseError(f"--resume: {stored} is missing, so it cannot be checked that the "
+                        "checkpoint belongs to this case; start a new run (--overwrite)")
+    try:
+        same = stored.read_text(encoding="utf-8") == text
+    except (OSError, UnicodeDecodeError) as exc:
+        raise CaseError(f"--resume: cannot read {stored} ({exc})") from None
+    if not same:
         raise CaseError(f"--resume: the case file differs from the one {out} was started with "
                         f"({stored}); resume with that file or start a new run")
+    try:
+        _, meta, used, _why = load_latest_checkpoint(out / "checkpoint.h5")
+    except (OSError, ValueError) as exc:
+        raise CaseError(f"--resume: {exc}") from None
+    if "case_sha256" in meta and meta["case_sha256"] != case_sha256(text):
+        raise CaseError(f"--resume: {used} was made with another case file "
+                        f"than {stored}; start a new run (--overwrite)")
+
+
+def lock_for_resume(out: Path) -> OutputLock:
+    """Lock ``out`` for a resume (refused while another run holds it), mark it and delete the
+    temporary checkpoint files a killed run left there."""
+    from ibsolver.io.checkpoint import remove_stale_temporaries
+    lock = OutputLock(Path(out)).acquire()
+    try:
+        _rundir.mark_run_dir(Path(out))
+        remove_stale_temporaries(Path(out) / "checkpoint.h5")   # left by a killed writer
+    except OSError as exc:
+        lock.release()
+        raise OutputError(f"{out}: cannot write here ({exc.strerror or exc})") from None
+    return lock
 
 
 def execute(mod: Any, cfg: dict[str, Any], text: str, out: Path, *, echo: bool = True,

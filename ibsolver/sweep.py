@@ -4,14 +4,16 @@ A sweep file names a base case and a parameter grid::
 
     [sweep]
     base = "../push"                 # base case directory, relative to the sweep file
-    out = "push_sweep"               # run directories go here (relative to the sweep file)
+    out = "push_sweep"               # run directories go here (below the sweep file)
     symmetric = ["swimmer.motors[0]", "swimmer.motors[1]"]   # optional: keep value(a) <= value(b)
 
     [grid]                           # dotted paths into the case tables; Cartesian product
     "swimmer.motors[0]" = [-0.004, -0.002]
     "swimmer.motors[1]" = [-0.004, -0.002]
 
-Every case is validated before anything runs (a bad one stops the sweep with exit code 2 and
+``out`` must lie below the sweep file's directory and ``base`` in that directory's tree or its
+parent's (paths resolved, symlinks followed; ``ibsolver sweep --allow-outside`` lifts this), and
+an existing ``out`` must be a sweep's (hold ``sweep.json``). Every case is validated before anything runs (a bad one stops the sweep with exit code 2 and
 no output). Ranks take cases dynamically from a shared counter (an MPI one-sided
 fetch-and-add), so long and short cases balance. Each case runs in ``out/case_NNNN`` exactly as
 ``ibsolver run`` would; a case whose ``summary.json`` exists is skipped on a rerun, an
@@ -22,6 +24,7 @@ from __future__ import annotations
 
 import copy
 import csv
+import io
 import itertools
 import json
 import os
@@ -35,8 +38,8 @@ from typing import Any
 import numpy as np
 
 from ibsolver.casefile import CaseError, Field, check_table, read_case
-from ibsolver.runner import (check_resumable, execute, load_case_data, preflight, prepare_output,
-                             to_json)
+from ibsolver.runner import (OutputError, check_resumable, execute, load_case_data,
+                             lock_for_resume, preflight, prepare_output, to_json)
 
 __all__ = ["SweepCase", "plan_sweep", "run_sweep", "set_path"]
 
@@ -124,8 +127,41 @@ def _toml_text(data: dict[str, Any], header: str) -> str:
     return text
 
 
-def plan_sweep(sweep_file: Path) -> tuple[dict[str, Any], list[SweepCase]]:
-    """Read a sweep file and build (and validate) every case; nothing is written."""
+def _confine(root: Path, base: Path, out: Path, allow_outside: bool) -> None:
+    """Where a sweep file may point (paths resolved, symlinks followed): ``out`` strictly below
+    the sweep file's directory, ``base`` in that directory's tree or its parent's (a sibling
+    case directory such as cases/coarse beside cases/sweeps; it is only read); anything else
+    only with ``allow_outside`` (``ibsolver sweep --allow-outside``). Never: ``out`` holding the
+    base case, or an existing non-empty ``out`` that is not a sweep's (no sweep.json)."""
+    if not allow_outside:
+        if out == root or not out.is_relative_to(root):
+            raise CaseError(f"[sweep] out: {out} is not below the sweep file's directory {root}; "
+                            "pass --allow-outside to write there")
+        if not base.is_relative_to(root.parent):
+            raise CaseError(f"[sweep] base: {base} is outside the sweep file's directory tree "
+                            f"({root.parent}); pass --allow-outside to read it")
+    if out == base or out in base.parents:
+        raise CaseError(f"[sweep] out: {out} is or contains the base case {base}")
+    if out.is_dir() and any(out.iterdir()) and not (out / "sweep.json").is_file():
+        raise CaseError(f"[sweep] out: {out} is not empty and holds no sweep (no sweep.json); "
+                        "choose another out (nothing was changed)")
+    if out.exists() and not out.is_dir():
+        raise CaseError(f"[sweep] out: {out} exists and is not a directory")
+
+
+def _write_text(path: Path, text: str) -> None:
+    """Write ``path`` by replacing it (a symlink there is replaced, never followed)."""
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    tmp.unlink(missing_ok=True)
+    with open(tmp, "x", newline="", encoding="utf-8") as f:
+        f.write(text)
+    os.replace(tmp, path)
+
+
+def plan_sweep(sweep_file: Path, allow_outside: bool = False
+               ) -> tuple[dict[str, Any], list[SweepCase]]:
+    """Read a sweep file and build (and validate) every case; nothing is written. ``out`` and
+    ``base`` must lie in the sweep file's tree unless ``allow_outside`` (see :func:`_confine`)."""
     sweep_file = Path(sweep_file)
     if not sweep_file.is_file():
         raise CaseError(f"{sweep_file}: no such sweep file")
@@ -146,10 +182,11 @@ def plan_sweep(sweep_file: Path) -> tuple[dict[str, Any], list[SweepCase]]:
     for p in head["symmetric"]:
         if p not in grid:
             raise CaseError(f"[sweep] symmetric: {p!r} is not a [grid] path")
-    root = sweep_file.parent
+    root = sweep_file.parent.resolve()
     base_dir = (root / head["base"]).resolve()
-    base, _ = read_case(base_dir)
     out = (root / (head["out"] or f"{sweep_file.stem}_runs")).resolve()
+    _confine(root, base_dir, out, allow_outside)
+    base, _ = read_case(base_dir)
     paths = list(grid)
     cases = []
     for combo in itertools.product(*(grid[p] for p in paths)):
@@ -231,19 +268,21 @@ def _limit_threads(comm: Any) -> None:
         pass
 
 
-def run_sweep(sweep_file: Path, comm: Any = None, *, echo: bool = True) -> dict[str, Any]:
+def run_sweep(sweep_file: Path, comm: Any = None, *, echo: bool = True,
+              allow_outside: bool = False) -> dict[str, Any]:
     """Run (or continue) a sweep on ``comm``'s ranks; return {status: counts, ...} on every rank.
 
-    Raises CaseError (on every rank, before anything is written) for a bad sweep file or case.
+    Raises CaseError (on every rank, before anything is written) for a bad sweep file or case,
+    or one whose ``out``/``base`` leave its tree without ``allow_outside``.
     """
     rank = 0 if comm is None else comm.Get_rank()
     size = 1 if comm is None else comm.Get_size()
-    info, cases = plan_sweep(sweep_file)
+    info, cases = plan_sweep(sweep_file, allow_outside)
     out = info["out"]
     _limit_threads(comm)
     if rank == 0:
         out.mkdir(parents=True, exist_ok=True)
-        (out / "sweep.json").write_text(to_json({
+        _write_text(out / "sweep.json", to_json({
             "sweep": {k: v for k, v in info.items() if k != "out"}, "out": str(out),
             "cases": [{"index": c.index, "dir": c.out.name, "values": c.values} for c in cases]}))
     if comm is not None:
@@ -259,7 +298,10 @@ def run_sweep(sweep_file: Path, comm: Any = None, *, echo: bool = True) -> dict[
         if (case.out / "summary.json").is_file():
             status = "skipped (finished before)"
         else:
+            lock = None
             try:
+                if case.out.resolve() != out / case.out.name:
+                    raise OutputError(f"{case.out} leads out of {out} (a link); not used")
                 mod, cfg = load_case_data(copy.deepcopy(case.data))
                 preflight(mod, cfg)
                 try:  # an unfinished run continues from its checkpoint when it can
@@ -267,12 +309,18 @@ def run_sweep(sweep_file: Path, comm: Any = None, *, echo: bool = True) -> dict[
                     resume = True
                 except CaseError:
                     resume = False
-                    prepare_output(case.out, overwrite=True)  # else it starts again
+                if resume:
+                    lock = lock_for_resume(case.out)
+                else:   # else it starts again (only ever replacing an ibsolver run)
+                    lock = prepare_output(case.out, overwrite=True)
                 execute(mod, cfg, case.text, case.out, echo=False, source=f"sweep case {i}",
                         resume=resume)
                 status = "resumed" if resume else "done"
             except Exception as exc:  # one failed case must not stop the others
                 status = f"failed: {type(exc).__name__}: {exc}"
+            finally:
+                if lock is not None:
+                    lock.release()
         mine.append((i, status, time.perf_counter() - t0))
         if echo:
             print(f"[rank {rank}/{size}] case {i:4d} {status} ({mine[-1][2]:.1f} s) "
@@ -292,10 +340,11 @@ def run_sweep(sweep_file: Path, comm: Any = None, *, echo: bool = True) -> dict[
         cols: list[str] = []
         for r in rows:
             cols += [k for k in r if k not in cols]
-        with open(out / "summary.csv", "w", newline="", encoding="utf-8") as f:
-            w = csv.DictWriter(f, fieldnames=cols)
-            w.writeheader()
-            w.writerows(rows)
+        buf = io.StringIO()
+        w = csv.DictWriter(buf, fieldnames=cols)
+        w.writeheader()
+        w.writerows(rows)
+        _write_text(out / "summary.csv", buf.getvalue())
     counts: dict[str, int] = {}
     for s in status.values():
         key = s.split(":")[0].split(" (")[0]

@@ -4,12 +4,20 @@
 ``os.replace``-s it over the target (then fsyncs the directory), so at every moment the target
 is either the previous complete checkpoint or the new complete one, even under kill -9.
 Arrays round-trip bit for bit (dtype, shape, every byte incl. NaN payloads); a SHA-256 of each
-array's bytes is stored and checked on load.
+array's bytes, of each string and of the metadata is stored and checked on load, so everything a
+resume trusts is checksummed. The file gets the mode a plain ``open`` would give it (0666 less
+the umask), not the 0600 of temporary files.
+
+``keep_previous=True`` (the run loop's checkpoints) keeps the checkpoint being replaced as
+``NAME.prev.h5`` (a hard link taken before the replace, so NAME always exists);
+:func:`load_latest_checkpoint` falls back to it when the newest is missing or corrupt.
+:func:`remove_stale_temporaries` deletes the temporary files a killed writer left behind.
 
 File layout: root attrs ``format = "ibsolver-checkpoint"``, ``format_version``, ``meta.json``
-(the meta dict as JSON), ``created_utc``; one dataset per state entry (nested dicts become
-groups), each with attrs ``kind`` (array | npscalar | float | int | bool | str | none) and
-``sha256``.
+(the meta dict as JSON), ``meta.sha256`` (of that text; files written before it existed load
+without it), ``created_utc``; one dataset per state entry (nested dicts become groups), each
+with attrs ``kind`` (array | npscalar | float | int | bool | str | none) and ``sha256`` (of the
+bytes; of the UTF-8 text for str).
 """
 from __future__ import annotations
 
@@ -26,7 +34,8 @@ import numpy as np
 
 from ibsolver.io.schema import check_name
 
-__all__ = ["save_checkpoint", "load_checkpoint", "CHECKPOINT_FORMAT"]
+__all__ = ["save_checkpoint", "load_checkpoint", "load_latest_checkpoint", "read_checkpoint_meta",
+           "previous_path", "remove_stale_temporaries", "CHECKPOINT_FORMAT"]
 
 CHECKPOINT_FORMAT = "ibsolver-checkpoint"
 CHECKPOINT_VERSION = 1
@@ -69,12 +78,53 @@ def _write(g: h5py.Group, state: Mapping[str, Any], where: str) -> None:
             raise ValueError(f"checkpoint entry {path!r}: type {type(v).__name__} not supported "
                              f"(numpy arrays/scalars, int, float, bool, str, None, dict)")
         d.attrs["kind"] = kind
-        if kind != "str":
+        if kind == "str":
+            d.attrs["sha256"] = _text_digest(v)
+        else:
             d.attrs["sha256"] = _digest(np.asarray(d[()]) if kind == "none" else np.asarray(v))
 
 
+def _text_digest(text: str) -> str:
+    return hashlib.sha256(text.encode("utf-8")).hexdigest()
+
+
+def _umask() -> int:
+    try:   # Linux: read it without changing it
+        for line in Path("/proc/self/status").read_text().splitlines():
+            if line.startswith("Umask:"):
+                return int(line.split()[1], 8)
+    except (OSError, ValueError, IndexError):
+        pass
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
+
+
+def previous_path(path: str | os.PathLike) -> Path:
+    """Where ``save_checkpoint(path, keep_previous=True)`` keeps the replaced checkpoint."""
+    path = Path(path)
+    return path.with_name(f"{path.stem}.prev{path.suffix}")
+
+
+def _temp_prefix(path: Path) -> str:
+    return f".{path.name}."
+
+
+def remove_stale_temporaries(path: str | os.PathLike) -> list[Path]:
+    """Delete the temporary files of checkpoint ``path`` that a killed writer left in its
+    directory (``.NAME.*.tmp``); returns them. Call it only while no writer of ``path`` runs
+    (the run directory's lock, ibsolver/rundir.py)."""
+    path = Path(path)
+    gone = []
+    for p in path.parent.glob(_temp_prefix(path) + "*.tmp"):
+        if p.is_file() and not p.is_symlink():
+            p.unlink()
+            gone.append(p)
+    return gone
+
+
 def save_checkpoint(path: str | os.PathLike, state: Mapping[str, Any],
-                    meta: Mapping[str, Any] | None = None) -> Path:
+                    meta: Mapping[str, Any] | None = None, *, keep_previous: bool = False) -> Path:
     """Write ``state`` and ``meta`` to ``path`` atomically; returns the path.
 
     Parameters
@@ -88,6 +138,8 @@ def save_checkpoint(path: str | os.PathLike, state: Mapping[str, Any],
         "step": int}.
     meta : mapping, optional
         JSON-serialisable metadata (writer counts, config hash, versions...).
+    keep_previous : bool
+        Keep the checkpoint being replaced as :func:`previous_path` (replacing the one before).
     """
     path = Path(path)
     if not path.parent.is_dir():
@@ -96,13 +148,15 @@ def save_checkpoint(path: str | os.PathLike, state: Mapping[str, Any],
         meta_json = json.dumps(dict(meta or {}), sort_keys=True)
     except TypeError as exc:
         raise ValueError(f"checkpoint meta: not JSON-serialisable ({exc})") from None
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    fd, tmp = tempfile.mkstemp(prefix=_temp_prefix(path), suffix=".tmp", dir=path.parent)
     os.close(fd)
     try:
+        os.chmod(tmp, 0o666 & ~_umask())
         with h5py.File(tmp, "w") as f:
             f.attrs["format"] = CHECKPOINT_FORMAT
             f.attrs["format_version"] = CHECKPOINT_VERSION
             f.attrs["meta.json"] = meta_json
+            f.attrs["meta.sha256"] = _text_digest(meta_json)
             f.attrs["created_utc"] = _dt.datetime.now(_dt.timezone.utc).isoformat(
                 timespec="seconds")
             _write(f, state, "")
@@ -111,8 +165,16 @@ def save_checkpoint(path: str | os.PathLike, state: Mapping[str, Any],
             os.fsync(fd)
         finally:
             os.close(fd)
+        if keep_previous and path.is_file():
+            # path keeps existing throughout: link the old file to a temporary name, move that
+            # over NAME.prev.h5, then the new file over NAME
+            old = f"{tmp}.prev"
+            os.link(path, old)
+            os.replace(old, previous_path(path))
         os.replace(tmp, path)
     except BaseException:
+        if os.path.exists(f"{tmp}.prev"):
+            os.unlink(f"{tmp}.prev")
         if os.path.exists(tmp):
             os.unlink(tmp)
         raise
@@ -134,7 +196,11 @@ def _read(g: h5py.Group, where: str) -> dict[str, Any]:
             continue
         raw = obj[()]
         if kind == "str":
-            out[key] = raw.decode("utf-8") if isinstance(raw, bytes) else str(raw)
+            text = raw.decode("utf-8") if isinstance(raw, bytes) else str(raw)
+            digest = obj.attrs.get("sha256")
+            if digest is not None and digest != _text_digest(text):
+                raise ValueError(f"checkpoint entry {path!r}: checksum mismatch (file corrupted)")
+            out[key] = text
             continue
         a = np.asarray(raw)
         if obj.attrs.get("sha256") != _digest(a):
@@ -156,25 +222,83 @@ def _read(g: h5py.Group, where: str) -> dict[str, Any]:
     return out
 
 
-def load_checkpoint(path: str | os.PathLike) -> tuple[dict[str, Any], dict[str, Any]]:
-    """Read a checkpoint written by :func:`save_checkpoint`: returns (state, meta).
-
-    Raises FileNotFoundError if missing, ValueError if the file is not a checkpoint, has
-    another format version, or an array fails its checksum.
-    """
-    path = Path(path)
+def _open(path: Path) -> h5py.File:
     if not path.is_file():
         raise FileNotFoundError(f"checkpoint {path}: no such file")
     try:
         f = h5py.File(path, "r", locking=False)
     except OSError as exc:
         raise ValueError(f"checkpoint {path}: not a readable HDF5 file ({exc})") from None
-    with f:
-        if f.attrs.get("format") != CHECKPOINT_FORMAT:
-            raise ValueError(f"checkpoint {path}: not an {CHECKPOINT_FORMAT} file")
-        if int(f.attrs["format_version"]) != CHECKPOINT_VERSION:
-            raise ValueError(f"checkpoint {path}: format_version {int(f.attrs['format_version'])}"
-                             f", this ibsolver reads {CHECKPOINT_VERSION}")
-        meta = json.loads(f.attrs["meta.json"])
-        state = _read(f, "")
+    return f
+
+
+def _meta(f: h5py.File, path: Path) -> dict[str, Any]:
+    if f.attrs.get("format") != CHECKPOINT_FORMAT:
+        raise ValueError(f"checkpoint {path}: not an {CHECKPOINT_FORMAT} file")
+    if int(f.attrs["format_version"]) != CHECKPOINT_VERSION:
+        raise ValueError(f"checkpoint {path}: format_version {int(f.attrs['format_version'])}"
+                         f", this ibsolver reads {CHECKPOINT_VERSION}")
+    text = f.attrs.get("meta.json")
+    if not isinstance(text, str):
+        raise ValueError(f"checkpoint {path}: no metadata (file corrupted)")
+    digest = f.attrs.get("meta.sha256")
+    if digest is not None and digest != _text_digest(text):
+        raise ValueError(f"checkpoint {path}: metadata checksum mismatch (file corrupted or "
+                         "edited)")
+    try:
+        meta = json.loads(text)
+    except ValueError:
+        raise ValueError(f"checkpoint {path}: metadata is not JSON (file corrupted)") from None
+    if not isinstance(meta, dict):
+        raise ValueError(f"checkpoint {path}: metadata is not a JSON object (file corrupted)")
+    return meta
+
+
+def read_checkpoint_meta(path: str | os.PathLike) -> dict[str, Any]:
+    """The (checksum-verified) metadata of a checkpoint, without reading its arrays."""
+    path = Path(path)
+    try:
+        with _open(path) as f:
+            return _meta(f, path)
+    except (KeyError, TypeError) as exc:
+        raise ValueError(f"checkpoint {path}: damaged ({exc})") from None
+
+
+def load_checkpoint(path: str | os.PathLike) -> tuple[dict[str, Any], dict[str, Any]]:
+    """Read a checkpoint written by :func:`save_checkpoint`: returns (state, meta).
+
+    Raises FileNotFoundError if missing, ValueError if the file is not a checkpoint, has
+    another format version, or its metadata, a string or an array fails its checksum.
+    """
+    path = Path(path)
+    try:
+        with _open(path) as f:
+            meta = _meta(f, path)
+            state = _read(f, "")
+    except (KeyError, TypeError, OSError) as exc:
+        if isinstance(exc, FileNotFoundError):
+            raise
+        raise ValueError(f"checkpoint {path}: damaged ({exc})") from None
     return state, meta
+
+
+def load_latest_checkpoint(path: str | os.PathLike
+                           ) -> tuple[dict[str, Any], dict[str, Any], Path, str | None]:
+    """The newest good checkpoint: ``path``, else :func:`previous_path` when ``path`` is
+    missing or fails a check. Returns (state, meta, the file used, why ``path`` was not used
+    or None); raises ValueError (FileNotFoundError when neither exists) naming both problems.
+    """
+    path = Path(path)
+    try:
+        state, meta = load_checkpoint(path)
+        return state, meta, path, None
+    except (FileNotFoundError, ValueError) as exc:
+        first = exc
+    prev = previous_path(path)
+    try:
+        state, meta = load_checkpoint(prev)
+    except FileNotFoundError:
+        raise first from None
+    except ValueError as exc:
+        raise ValueError(f"{first}; the previous one is bad too: {exc}") from None
+    return state, meta, prev, str(first)
