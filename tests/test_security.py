@@ -82,3 +82,208 @@ def test_solver_options_a_case_needs_are_accepted(tmp_path):
 def test_option_values_are_plain_words_or_numbers(value):
     with pytest.raises(ValueError, match="ksp_type"):
         check_case_petsc_options({"ksp_type": value})
+
+
+# ------------------------------------------------------------------------------ sweeps
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def helix_sweep(d, sweep_head, grid='"helix.rotation_hz" = [50.0]'):
+    d.mkdir(parents=True, exist_ok=True)
+    shutil.copytree(ROOT / "cases" / "helix", d / "helix", ignore=shutil.ignore_patterns("output"))
+    f = d / "sweep.toml"
+    f.write_text(f"[sweep]\n{sweep_head}\n[grid]\n{grid}\n")
+    return f
+
+
+def test_sweep_out_outside_its_tree_is_refused(tmp_path, capsys):
+    victim = tmp_path / "elsewhere"
+    victim.mkdir()
+    (victim / "summary.csv").write_text("precious\n")
+    (victim / "notes.txt").write_text("keep me\n")
+    f = helix_sweep(tmp_path / "sw", 'base = "helix"\nout = "../elsewhere"')
+    assert main(["sweep", str(f)]) == 2
+    err = capsys.readouterr().err
+    assert "[sweep] out" in err and "--allow-outside" in err and len(err.strip().splitlines()) == 1
+    assert sorted(p.name for p in victim.iterdir()) == ["notes.txt", "summary.csv"]
+    assert (victim / "summary.csv").read_text() == "precious\n"
+
+
+def test_sweep_out_through_a_symlink_is_refused(tmp_path, capsys):
+    victim = tmp_path / "elsewhere"
+    victim.mkdir()
+    f = helix_sweep(tmp_path / "sw", 'base = "helix"\nout = "runs"')
+    (tmp_path / "sw" / "runs").symlink_to(victim)
+    assert main(["sweep", str(f)]) == 2
+    assert "[sweep] out" in capsys.readouterr().err
+    assert list(victim.iterdir()) == []
+
+
+def test_sweep_base_outside_its_tree_is_refused(tmp_path, capsys):
+    shutil.copytree(ROOT / "cases" / "helix", tmp_path / "far" / "helix",
+                    ignore=shutil.ignore_patterns("output"))
+    f = helix_sweep(tmp_path / "a" / "b" / "sw", 'base = "../../../far/helix"\nout = "runs"')
+    assert main(["sweep", str(f)]) == 2
+    assert "[sweep] base" in capsys.readouterr().err
+    assert not (tmp_path / "a" / "b" / "sw" / "runs").exists()
+
+
+def test_sweep_out_must_be_a_sweeps_and_not_hold_the_base(tmp_path, capsys):
+    f = helix_sweep(tmp_path / "sw", 'base = "helix"\nout = "data"')
+    (tmp_path / "sw" / "data").mkdir()
+    (tmp_path / "sw" / "data" / "x.csv").write_text("1\n")
+    assert main(["sweep", str(f)]) == 2
+    assert "no sweep.json" in capsys.readouterr().err
+    f.write_text(f.read_text().replace('out = "data"', 'out = "."'))
+    assert main(["sweep", str(f)]) == 2
+    assert "[sweep] out" in capsys.readouterr().err
+    assert sorted(p.name for p in (tmp_path / "sw").iterdir()) == ["data", "helix", "sweep.toml"]
+
+
+def test_sweep_outside_with_the_flag_and_symlinked_table_not_followed(tmp_path, capsys):
+    f = helix_sweep(tmp_path / "sw", 'base = "helix"\nout = "../elsewhere"')
+    assert main(["sweep", str(f), "--allow-outside"]) == 0
+    out = tmp_path / "elsewhere"
+    assert (out / "summary.csv").is_file() and (out / "case_0000" / "summary.json").is_file()
+    victim = tmp_path / "victim.csv"
+    victim.write_text("precious\n")
+    (out / "summary.csv").unlink()
+    (out / "summary.csv").symlink_to(victim)      # a rerun replaces the link, never writes through it
+    assert main(["sweep", str(f), "--allow-outside"]) == 0
+    assert victim.read_text() == "precious\n"
+    assert not (out / "summary.csv").is_symlink() and "case" in (out / "summary.csv").read_text()
+    capsys.readouterr()
+
+
+# --------------------------------------------------------------------------- --overwrite
+HELIX = ROOT / "cases" / "helix"
+
+
+def helix_copy(tmp_path):
+    d = tmp_path / "helix"
+    shutil.copytree(HELIX, d, ignore=shutil.ignore_patterns("output"))
+    return d
+
+
+def test_overwrite_never_replaces_the_case_directory_or_its_ancestors(tmp_path, capsys):
+    case = helix_copy(tmp_path)
+    before = {p.name: p.read_bytes() for p in case.iterdir()}
+    for out in (case, tmp_path, tmp_path.parent):
+        assert main(["run", str(case), "--out", str(out), "--overwrite"]) == 2
+        err = capsys.readouterr().err
+        assert "is the case directory" in err and len(err.strip().splitlines()) == 1, err
+    assert {p.name: p.read_bytes() for p in case.iterdir()} == before
+
+
+def test_overwrite_refuses_a_folder_that_is_not_a_run(tmp_path, capsys):
+    case = helix_copy(tmp_path)
+    data = tmp_path / "data"
+    data.mkdir()
+    (data / "measurements.csv").write_text("1,2\n")
+    (data / "case.toml").write_text("not a run\n")
+    for extra in ([], ["--overwrite"]):
+        assert main(["run", str(case), "--out", str(data), *extra]) == 2
+        assert "holds no ibsolver run" in capsys.readouterr().err
+    assert sorted(p.name for p in data.iterdir()) == ["case.toml", "measurements.csv"]
+
+
+def test_overwrite_replaces_runs_marked_or_written_before_the_marker(tmp_path, capsys):
+    case = helix_copy(tmp_path)
+    out = tmp_path / "run"
+    assert main(["run", str(case), "--out", str(out)]) == 0
+    assert json.loads((out / ".ibsolver-run").read_text())["created_by"].startswith("ibsolver")
+    assert not (out / ".ibsolver-lock").exists()            # released at the end
+    (out / "extra.txt").write_text("old\n")
+    assert main(["run", str(case), "--out", str(out), "--overwrite"]) == 0
+    assert not (out / "extra.txt").exists()
+    (out / ".ibsolver-run").unlink()                         # a run from before the marker
+    assert main(["run", str(case), "--out", str(out), "--overwrite"]) == 0
+    assert (out / ".ibsolver-run").is_file()
+    capsys.readouterr()
+
+
+@pytest.mark.parametrize("where", ["below a file", "proc"])
+def test_unusable_output_path_exits_2_in_one_line(tmp_path, capsys, where):
+    case = helix_copy(tmp_path)
+    (tmp_path / "file").write_text("x")
+    out = tmp_path / "file" / "run" if where == "below a file" else Path("/proc/ibsolver-nope/run")
+    assert main(["run", str(case), "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert "cannot" in err and len(err.strip().splitlines()) == 1 and "Traceback" not in err
+
+
+# ------------------------------------------------------------------------------- the lock
+HOLD = ("import sys, time; sys.path.insert(0, {root!r}); from ibsolver.rundir import OutputLock; "
+        "l = OutputLock({out!r}).acquire(); print('held', flush=True); time.sleep(60)")
+
+
+def test_a_live_run_locks_its_directory_and_a_dead_ones_lock_is_stale(tmp_path, capsys):
+    case = helix_copy(tmp_path)
+    out = tmp_path / "run"
+    assert main(["run", str(case), "--out", str(out)]) == 0
+    before = (out / "summary.json").read_bytes()
+    p = subprocess.Popen([sys.executable, "-c", HOLD.format(root=str(ROOT), out=str(out))],
+                         stdout=subprocess.PIPE, text=True)
+    try:
+        assert p.stdout.readline().strip() == "held"
+        assert main(["run", str(case), "--out", str(out)]) == 2
+        assert "--overwrite" in capsys.readouterr().err
+        assert main(["run", str(case), "--out", str(out), "--overwrite"]) == 2
+        assert f"in use by a running ibsolver (pid {p.pid}" in capsys.readouterr().err
+        assert (out / "summary.json").read_bytes() == before          # the first run's files stay
+    finally:
+        os.kill(p.pid, signal.SIGKILL)
+        p.wait()
+    assert (out / ".ibsolver-lock").is_file()                         # left by the killed holder
+    assert main(["run", str(case), "--out", str(out), "--overwrite"]) == 0   # stale: removed
+    assert not (out / ".ibsolver-lock").exists()
+    capsys.readouterr()
+
+
+def test_resume_is_refused_while_the_run_lives(tmp_path, capsys):
+    from test_driver import tiny_case
+    case = tiny_case(tmp_path, t_end=4.0e-6)
+    assert main(["run", str(case)]) == 0
+    out = case / "output"
+    p = subprocess.Popen([sys.executable, "-c", HOLD.format(root=str(ROOT), out=str(out))],
+                         stdout=subprocess.PIPE, text=True)
+    try:
+        assert p.stdout.readline().strip() == "held"
+        assert main(["run", str(case), "--resume"]) == 2
+        assert "in use by a running ibsolver" in capsys.readouterr().err
+    finally:
+        os.kill(p.pid, signal.SIGKILL)
+        p.wait()
+    assert main(["run", str(case), "--resume"]) == 0
+    capsys.readouterr()
+
+
+# ----------------------------------------------------------------------------- --resume
+def test_resume_refuses_a_missing_or_changed_stored_case(tmp_path, capsys):
+    from test_driver import tiny_case
+    case = tiny_case(tmp_path, t_end=4.0e-6)
+    assert main(["run", str(case)]) == 0
+    out = case / "output"
+    stored = (out / "case.toml").read_text()
+    (out / "case.toml").unlink()
+    assert main(["run", str(case), "--resume"]) == 2
+    assert "case.toml is missing" in capsys.readouterr().err
+    # the same edit in both files: the stored case matches, the checkpoint's hash does not
+    other = stored.replace("-0.002]", "-0.003]")
+    assert other != stored
+    (out / "case.toml").write_text(other)
+    (case / "case.toml").write_text(other)
+    assert main(["run", str(case), "--resume"]) == 2
+    assert "made with another case file" in capsys.readouterr().err
+    (case / "case.toml").write_text(stored)
+    (out / "case.toml").write_text(stored)
+    assert main(["run", str(case), "--resume"]) == 0
+    capsys.readouterr()
