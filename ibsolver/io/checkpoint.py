@@ -112,12 +112,12 @@ def _temp_prefix(path: Path) -> str:
 
 def remove_stale_temporaries(path: str | os.PathLike) -> list[Path]:
     """Delete the temporary files of checkpoint ``path`` that a killed writer left in its
-    directory (``.NAME.*.tmp``); returns them. Call it only while no writer of ``path`` runs
+    directory (``.NAME.*.tmp``, ``.NAME.*.tmp.prev``); returns them. Call it only while no writer of ``path`` runs
     (the run directory's lock, ibsolver/rundir.py)."""
     path = Path(path)
     gone = []
-    for p in path.parent.glob(_temp_prefix(path) + "*.tmp"):
-        if p.is_file() and not p.is_symlink():
+    for p in sorted(path.parent.glob(_temp_prefix(path) + "*.tmp*")):
+        if p.name.endswith((".tmp", ".tmp.prev")) and p.is_file() and not p.is_symlink():
             p.unlink()
             gone.append(p)
     return gone

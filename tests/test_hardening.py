@@ -1,0 +1,111 @@
+"""Faults that must not lose data (issue 13): edited or corrupt checkpoints, file modes, stale
+temporary files."""
+import json
+import os
+
+import h5py
+import numpy as np
+import pytest
+
+from ibsolver.cli import main
+from ibsolver.io.checkpoint import (load_checkpoint, load_latest_checkpoint, previous_path,
+                                    remove_stale_temporaries, save_checkpoint)
+from test_driver import _series, tiny_case
+
+
+def _edit_meta(path, **writer):
+    with h5py.File(path, "r+") as f:
+        meta = json.loads(f.attrs["meta.json"])
+        meta["writer"].update(writer)
+        f.attrs["meta.json"] = json.dumps(meta, sort_keys=True)
+
+
+def test_edited_metadata_is_detected(tmp_path):
+    p = tmp_path / "c.h5"
+    save_checkpoint(p, {"X": np.ones(3), "name": "push"}, {"writer": {"n_frames": 6}})
+    _edit_meta(p, n_frames=2)
+    with pytest.raises(ValueError, match="metadata checksum mismatch"):
+        load_checkpoint(p)
+    save_checkpoint(p, {"X": np.ones(3), "name": "push"}, {"writer": {"n_frames": 6}})
+    with h5py.File(p, "r+") as f:
+        del f["name"]
+        f.create_dataset("name", data="pull", dtype=h5py.string_dtype())
+        f["name"].attrs["kind"] = "str"
+        f["name"].attrs["sha256"] = "0" * 64
+    with pytest.raises(ValueError, match="'name': checksum mismatch"):
+        load_checkpoint(p)
+
+
+def test_previous_checkpoint_is_kept_and_used_when_the_newest_is_bad(tmp_path):
+    p = tmp_path / "checkpoint.h5"
+    save_checkpoint(p, {"k": 1}, {"step": 1}, keep_previous=True)
+    assert not previous_path(p).exists()
+    save_checkpoint(p, {"k": 2}, {"step": 2}, keep_previous=True)
+    assert load_checkpoint(previous_path(p))[0]["k"] == 1
+    state, meta, used, why = load_latest_checkpoint(p)
+    assert (state["k"], used, why) == (2, p, None)
+    p.write_bytes(p.read_bytes()[:100])                       # truncated newest
+    state, meta, used, why = load_latest_checkpoint(p)
+    assert (state["k"], used) == (1, previous_path(p)) and "not a readable HDF5" in why
+    previous_path(p).write_bytes(b"junk")
+    with pytest.raises(ValueError, match="the previous one is bad too"):
+        load_latest_checkpoint(p)
+    assert sorted(x.name for x in tmp_path.iterdir()) == ["checkpoint.h5", "checkpoint.prev.h5"]
+
+
+@pytest.mark.parametrize("mask,mode", [(0o022, 0o644), (0o077, 0o600), (0o002, 0o664)])
+def test_checkpoint_mode_honours_the_umask(tmp_path, mask, mode):
+    old = os.umask(mask)
+    try:
+        p = save_checkpoint(tmp_path / "c.h5", {"X": np.ones(2)})
+    finally:
+        os.umask(old)
+    assert p.stat().st_mode & 0o777 == mode
+
+
+def test_stale_temporary_checkpoints_are_removed(tmp_path):
+    p = tmp_path / "checkpoint.h5"
+    save_checkpoint(p, {"X": np.ones(2)})
+    stale = [tmp_path / ".checkpoint.h5.abc123.tmp", tmp_path / ".checkpoint.h5.x.tmp.prev"]
+    for s in stale:
+        s.write_bytes(b"partial")
+    keep = tmp_path / "notes.tmp"
+    keep.write_text("mine")
+    assert remove_stale_temporaries(p) == sorted(stale)
+    assert not any(s.exists() for s in stale) and keep.exists() and p.exists()
+
+
+def test_resume_falls_back_to_the_previous_checkpoint_bit_identically(tmp_path, capsys):
+    """meta.json edited (frame count) in the newest checkpoint: the resume uses the previous
+    one, and the trajectory is still the uninterrupted one bit for bit."""
+    ref = tiny_case(tmp_path, "ref", t_end=2.0e-5, ckpt=5)
+    assert main(["run", str(ref)]) == 0
+    case = tiny_case(tmp_path, "case", t_end=2.0e-5, ckpt=5)
+    assert main(["run", str(case), "--steps", "12"]) == 0       # checkpoints at 0, 5, 10, 12
+    out = case / "output"
+    assert load_checkpoint(previous_path(out / "checkpoint.h5"))[1]["step"] == 10
+    _edit_meta(out / "checkpoint.h5", n_frames=3)                # would drop frames
+    (out / ".checkpoint.h5.dead.tmp").write_bytes(b"left by a kill")
+    capsys.readouterr()
+    assert main(["run", str(case), "--resume"]) == 0
+    log = capsys.readouterr().out
+    assert "metadata checksum mismatch" in log and "checkpoint.prev.h5" in log
+    assert not (out / ".checkpoint.h5.dead.tmp").exists()
+    a, b = _series(ref / "output" / "run.h5"), _series(out / "run.h5")
+    for k in a:
+        assert a[k].shape == b[k].shape, k
+        if k != "rigid_iterations":
+            assert np.array_equal(a[k], b[k]), k
+
+
+def test_resume_with_both_checkpoints_bad_is_refused(tmp_path, capsys):
+    case = tiny_case(tmp_path, t_end=1.0e-5, ckpt=4)
+    assert main(["run", str(case)]) == 0
+    out = case / "output"
+    for p in (out / "checkpoint.h5", out / "checkpoint.prev.h5"):
+        _edit_meta(p, n_frames=1)
+    before = (out / "run.h5").read_bytes()
+    assert main(["run", str(case), "--resume"]) == 2
+    err = capsys.readouterr().err
+    assert "the previous one is bad too" in err and len(err.strip().splitlines()) == 1
+    assert (out / "run.h5").read_bytes() == before
