@@ -8,7 +8,9 @@ from __future__ import annotations
 import argparse
 import importlib
 import json
+import os
 import platform
+import re
 import shutil
 import sys
 from pathlib import Path
@@ -129,7 +131,8 @@ def cmd_run(args: argparse.Namespace) -> int:
 def _run_ranks(args: argparse.Namespace, comm) -> int:
     """One case on several ranks: every rank steps the same simulation (the fluid solver is
     distributed over the ranks and returns the same velocities on each); rank 0 writes the
-    output, the others a scratch copy that is deleted. Only solvers that take a communicator
+    output, the others a scratch copy that is deleted (scratch folders of killed runs are
+    removed on the next start). Only solvers that take a communicator
     ('mac', 'stokeslet') can be shared; anything else is refused before anything is written."""
     import tempfile
 
@@ -151,11 +154,28 @@ def _run_ranks(args: argparse.Namespace, comm) -> int:
     set_default_comm(comm)
     if rank == 0:
         return _run_one(args, comm=comm)
-    scratch = Path(tempfile.mkdtemp(prefix=f"ibsolver-rank{rank}-"))
+    remove_stale_scratch(Path(tempfile.gettempdir()))
+    scratch = Path(tempfile.mkdtemp(prefix=f"ibsolver-rank{rank}-pid{os.getpid()}-"))
     try:
         return _run_one(args, comm=comm, scratch=scratch)
     finally:
         shutil.rmtree(scratch, ignore_errors=True)
+
+
+_SCRATCH = re.compile(r"^ibsolver-rank[0-9]+-pid([0-9]+)-")
+
+
+def remove_stale_scratch(tmpdir: Path) -> list[Path]:
+    """Delete the scratch folders (``ibsolver-rankR-pidP-*``) that secondary MPI ranks of
+    killed runs left in ``tmpdir``: those whose process P is gone; returns them."""
+    from ibsolver.rundir import process_alive
+    gone = []
+    for p in tmpdir.glob("ibsolver-rank*-pid*-*"):
+        m = _SCRATCH.match(p.name)
+        if m and p.is_dir() and not p.is_symlink() and not process_alive(int(m.group(1))):
+            shutil.rmtree(p, ignore_errors=True)
+            gone.append(p)
+    return gone
 
 
 def _run_one(args: argparse.Namespace, comm=None, scratch: Path | None = None) -> int:

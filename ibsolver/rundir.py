@@ -29,7 +29,7 @@ from typing import Any
 import ibsolver
 
 __all__ = ["MARKER", "LOCK", "OutputError", "OutputExists", "OutputLock", "is_run_dir",
-           "prepare_output", "mark_run_dir"]
+           "prepare_output", "mark_run_dir", "process_alive"]
 
 MARKER = ".ibsolver-run"
 LOCK = ".ibsolver-lock"
@@ -81,6 +81,17 @@ def _start_time(pid: int) -> str | None:
     return stat.rsplit(")", 1)[-1].split()[19]   # field 22 of proc(5)
 
 
+def process_alive(pid: int, start: str | None = None) -> bool:
+    """Whether process ``pid`` of this host runs (with start time ``start`` when given)."""
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        pass
+    return start is None or _start_time(pid) in (None, start)
+
+
 def _holder_alive(info: dict[str, Any], lock: Path) -> bool:
     if info.get("host") != socket.gethostname():
         return True                      # cannot tell: never take another host's lock
@@ -89,14 +100,7 @@ def _holder_alive(info: dict[str, Any], lock: Path) -> bool:
         return False
     if pid == os.getpid():
         return str(lock) in _HELD
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        pass
-    start = info.get("start")
-    return start is None or _start_time(pid) in (None, start)
+    return process_alive(pid, info.get("start"))
 
 
 class OutputLock:

@@ -109,3 +109,20 @@ def test_resume_with_both_checkpoints_bad_is_refused(tmp_path, capsys):
     err = capsys.readouterr().err
     assert "the previous one is bad too" in err and len(err.strip().splitlines()) == 1
     assert (out / "run.h5").read_bytes() == before
+
+
+def test_scratch_folders_of_killed_ranks_are_removed(tmp_path):
+    import subprocess
+    import sys
+
+    from ibsolver.cli import remove_stale_scratch
+    p = subprocess.Popen([sys.executable, "-c", "pass"])
+    p.wait()                                               # a pid that is gone
+    dead = tmp_path / f"ibsolver-rank1-pid{p.pid}-abc"
+    live = tmp_path / f"ibsolver-rank1-pid{os.getpid()}-def"
+    other = tmp_path / "ibsolver-rank1-xyz"                # not ours to judge
+    for d in (dead, live, other):
+        d.mkdir()
+        (d / "run.h5").write_bytes(b"x")
+    assert remove_stale_scratch(tmp_path) == [dead]
+    assert not dead.exists() and live.is_dir() and other.is_dir()
