@@ -14,7 +14,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable, Mapping
 
-__all__ = ["CaseError", "Field", "read_case", "check_table"]
+__all__ = ["CaseError", "Field", "read_case", "read_toml", "check_table"]
 
 
 class CaseError(ValueError):
@@ -46,12 +46,54 @@ def read_case(case_dir: Path) -> tuple[dict[str, Any], str]:
         raise CaseError(f"{case_dir}: no such case directory")
     if not path.is_file():
         raise CaseError(f"{path}: missing (a case directory holds case.toml)")
-    text = path.read_text(encoding="utf-8")
+    return read_toml(path)
+
+
+#: the largest case or sweep file read [bytes]
+MAX_FILE_BYTES = 1 << 20
+
+
+def read_toml(path: Path) -> tuple[dict[str, Any], str]:
+    """Parse a case or sweep file; CaseError (naming the file) for anything that is not a
+    UTF-8 TOML document without byte-order mark, of at most MAX_FILE_BYTES, nested sanely."""
+    path = Path(path)
+    try:
+        raw = path.read_bytes()
+    except OSError as exc:
+        raise CaseError(f"{path}: cannot read it ({exc.strerror or exc})") from None
+    if len(raw) > MAX_FILE_BYTES:
+        raise CaseError(f"{path}: {len(raw)} bytes, more than a case file needs "
+                        f"(at most {MAX_FILE_BYTES})")
+    if raw.startswith(b"\xef\xbb\xbf"):
+        raise CaseError(f"{path}: starts with a UTF-8 byte-order mark; save it as UTF-8 without "
+                        "BOM")
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        line = raw[:exc.start].count(b"\n") + 1
+        raise CaseError(f"{path}: not UTF-8 text (byte {exc.start}, line {line}); save it as "
+                        "UTF-8") from None
+    if "\x00" in text:
+        raise CaseError(f"{path}: contains a NUL character; not a text file")
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise CaseError(f"{path}: not valid TOML: {exc}") from None
+    except RecursionError:
+        raise CaseError(f"{path}: not valid TOML: nested too deeply") from None
+    _check_depth(path, data, 0)
     return data, text
+
+
+def _check_depth(path: Path, v: Any, depth: int) -> None:
+    if depth > 16:
+        raise CaseError(f"{path}: tables or arrays nested more than 16 deep")
+    if isinstance(v, dict):
+        for x in v.values():
+            _check_depth(path, x, depth + 1)
+    elif isinstance(v, list):
+        for x in v:
+            _check_depth(path, x, depth + 1)
 
 
 def check_table(where: str, table: Any, fields: Mapping[str, Field]) -> dict[str, Any]:

@@ -317,8 +317,30 @@ def main(argv: list[str] | None = None) -> int:
         if args.command not in ("run", "sweep") or not extra[0].startswith("-") or extra[0].startswith("--"):
             parser.error(f"unrecognized arguments: {' '.join(extra)} (PETSc options such as "
                          "-mac_ksp_type go after the case directory of run/sweep)")
+        typo = _own_option_typo(parser, args.command, extra)
+        if typo:
+            print(f"ibsolver {args.command}: {typo}", file=sys.stderr)
+            return 2
         pass_petsc_options(extra)
     return int(args.func(args))
+
+
+def _own_option_typo(parser: argparse.ArgumentParser, command: str, extra: list[str]) -> str | None:
+    """A single-dash word that is (nearly) one of ibsolver's own options, e.g. ``-out DIR``
+    for ``--out DIR``: it would go to PETSc silently. Returns the message, or None."""
+    import difflib
+    sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+    own = sorted({o[2:] for a in sub.choices[command]._actions for o in a.option_strings
+                  if o.startswith("--")} - {"help"})
+    for a in extra:
+        if not a.startswith("-") or a.startswith("--") or len(a) < 3:
+            continue
+        name = a[1:].split("=", 1)[0].replace("_", "-")
+        near = difflib.get_close_matches(name, own, n=1, cutoff=0.8)
+        if near:
+            return (f"{a}: not an option of ibsolver {command}; did you mean --{near[0]}? "
+                    "(single-dash options go to PETSc; nothing was run)")
+    return None
 
 
 if __name__ == "__main__":

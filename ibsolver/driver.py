@@ -55,9 +55,12 @@ class RunAborted(RuntimeError):
 def _vec(name: str, v: Any, n: int = 3, kind: type = float) -> tuple:
     if not isinstance(v, (list, tuple)) or len(v) != n:
         raise ValueError(f"{name}: expected a list of {n} numbers, got {v!r}")
+    if kind is int and not all((isinstance(x, int) and not isinstance(x, bool))
+                               or (isinstance(x, float) and x.is_integer()) for x in v):
+        raise ValueError(f"{name}: expected {n} whole numbers (counts), got {v!r}")
     try:
         out = tuple(kind(x) for x in v)
-    except (TypeError, ValueError):
+    except (TypeError, ValueError, OverflowError):
         raise ValueError(f"{name}: expected numbers, got {v!r}") from None
     if any(isinstance(x, bool) for x in v) or not all(math.isfinite(x) for x in out):
         raise ValueError(f"{name}: expected finite numbers, got {v!r}")
@@ -79,7 +82,8 @@ class FieldSpec:
         object.__setattr__(self, "origin", _vec("output.field.origin", self.origin))
         object.__setattr__(self, "size", _vec("output.field.size", self.size))
         object.__setattr__(self, "shape", _vec("output.field.shape", self.shape, kind=int))
-        if not (self.every > 0 and math.isfinite(self.every)):
+        if not (isinstance(self.every, (int, float)) and not isinstance(self.every, bool)
+                and self.every > 0 and math.isfinite(self.every)):
             raise ValueError(f"output.field.every = {self.every!r}: must be positive")
         if any(n < 1 for n in self.shape) or np.prod(self.shape) > 2_000_000:
             raise ValueError(f"output.field.shape = {self.shape}: counts must be >= 1, at most 2e6 points")

@@ -28,11 +28,36 @@ __all__ = ["BodyParams", "FlagellumParams", "AttachmentParams", "RepulsionConfig
            "SwimmerParams", "FluidParams", "IntegratorParams", "SimulationParams"]
 
 
+#: the largest length or blob width a case may give [µm]: far beyond any micro-swimmer, far
+#: below what overflows when squared and summed over markers
+MAX_LENGTH_UM = 1.0e4
+
+
+def _number(v: Any) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+
+
 def _positive(obj: Any, *names: str) -> None:
     for n in names:
         v = getattr(obj, n)
-        if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+        if not (_number(v) and v > 0):
             raise ValueError(f"{type(obj).__name__}.{n}: must be a positive number, got {v!r}")
+
+
+def _length(obj: Any, *names: str, zero: bool = False) -> None:
+    """Lengths [µm]: finite, positive (or >= 0 with ``zero``), at most MAX_LENGTH_UM."""
+    for n in names:
+        v = getattr(obj, n)
+        if not (_number(v) and (v >= 0 if zero else v > 0) and v <= MAX_LENGTH_UM):
+            raise ValueError(f"{type(obj).__name__}.{n}: must be a length "
+                             f"{'>= 0' if zero else '> 0'} and at most {MAX_LENGTH_UM:g} µm, "
+                             f"got {v!r}")
+
+
+def _integer(obj: Any, name: str, allowed: str, ok) -> None:
+    v = getattr(obj, name)
+    if isinstance(v, bool) or not isinstance(v, int) or not ok(v):
+        raise ValueError(f"{type(obj).__name__}.{name}: must be {allowed}, got {v!r}")
 
 
 def _check_keys(cls: type, d: Mapping[str, Any]) -> None:
@@ -74,9 +99,14 @@ class BodyParams(_FromDict):
     alpha: float = 0.1
 
     def __post_init__(self) -> None:
-        _positive(self, "length", "radius", "spacing", "eps", "alpha")
+        _length(self, "length", "radius", "spacing", "eps")
+        _positive(self, "alpha")
         if self.length <= 2 * self.radius:
             raise ValueError(f"BodyParams.length: must exceed 2 radius = {2 * self.radius}, got {self.length}")
+        if self.spacing > self.radius:
+            raise ValueError(f"BodyParams.spacing: the marker spacing {self.spacing} µm must not "
+                             f"exceed the body radius {self.radius} µm (the surface would not be "
+                             "resolved)")
 
 
 @dataclass(frozen=True)
@@ -103,12 +133,11 @@ class FlagellumParams(_FromDict):
     stretch: float = 0.8
 
     def __post_init__(self) -> None:
-        _positive(self, "filament_length", "helix_radius", "pitch", "ramp_c", "ds", "eps",
-                  "bend_filament", "twist_filament", "bend_hook", "twist_hook", "shear", "stretch")
-        if not (isinstance(self.hook_length, (int, float)) and self.hook_length >= 0):
-            raise ValueError(f"FlagellumParams.hook_length: must be >= 0, got {self.hook_length!r}")
-        if self.handedness not in (1, -1):
-            raise ValueError(f"FlagellumParams.handedness: must be +1 or -1, got {self.handedness!r}")
+        _length(self, "filament_length", "helix_radius", "pitch", "ds", "eps")
+        _length(self, "hook_length", zero=True)
+        _positive(self, "ramp_c", "bend_filament", "twist_filament", "bend_hook", "twist_hook",
+                  "shear", "stretch")
+        _integer(self, "handedness", "+1 or -1", lambda v: v in (1, -1))
         if self.hook_length + self.filament_length < 4 * self.ds:
             raise ValueError("FlagellumParams: need at least 4 segments (hook + filament >= 4 ds)")
 
@@ -132,7 +161,10 @@ class AttachmentParams(_FromDict):
 
     def __post_init__(self) -> None:
         _positive(self, "beta", "gamma")
-        if not 0 <= self.polar_angle_deg < 90:
+        if not _number(self.azimuth0_deg):
+            raise ValueError(f"AttachmentParams.azimuth0_deg: must be a finite angle [deg], got "
+                             f"{self.azimuth0_deg!r}")
+        if not (_number(self.polar_angle_deg) and 0 <= self.polar_angle_deg < 90):
             raise ValueError(f"AttachmentParams.polar_angle_deg: must lie in [0, 90), got {self.polar_angle_deg}")
 
 
@@ -147,11 +179,10 @@ class RepulsionConfig(_FromDict):
     body_skip: int = 5
 
     def __post_init__(self) -> None:
-        if not (isinstance(self.strength, (int, float)) and self.strength >= 0):
-            raise ValueError(f"RepulsionConfig.strength: must be >= 0, got {self.strength!r}")
-        _positive(self, "range")
-        if not (isinstance(self.body_skip, int) and self.body_skip >= 0):
-            raise ValueError(f"RepulsionConfig.body_skip: must be an integer >= 0, got {self.body_skip!r}")
+        if not (_number(self.strength) and self.strength >= 0):
+            raise ValueError(f"RepulsionConfig.strength: must be >= 0 and finite, got {self.strength!r}")
+        _length(self, "range")
+        _integer(self, "body_skip", "an integer >= 0", lambda v: v >= 0)
 
 
 @dataclass(frozen=True)
@@ -169,8 +200,7 @@ class SwimmerParams:
                                           TorqueSchedule.constant(-0.0025))
 
     def __post_init__(self) -> None:
-        if not (isinstance(self.n_flagella, int) and self.n_flagella >= 0):
-            raise ValueError(f"SwimmerParams.n_flagella: must be an integer >= 0, got {self.n_flagella!r}")
+        _integer(self, "n_flagella", "an integer >= 1", lambda v: v >= 1)
         motors = tuple(self.motors)
         object.__setattr__(self, "motors", motors)
         if len(motors) != self.n_flagella:
@@ -184,19 +214,29 @@ class SwimmerParams:
         """Nested tables body/flagellum/attachment/repulsion, n_flagella, and motors: a list (one
         entry per flagellum; a number = constant torque, or a schedule table, see
         TorqueSchedule.from_dict) or a single entry used for every flagellum."""
-        d = {} if d is None else dict(d)
+        d = {} if d is None else d
         _check_keys(cls, d)
         n = d.get("n_flagella", 2)
+        if isinstance(n, bool) or not isinstance(n, int) or not 1 <= n <= 1000:
+            raise ValueError(f"SwimmerParams.n_flagella: must be an integer from 1 to 1000, got {n!r}")
         motors = d.get("motors", -0.0025)
         if isinstance(motors, (int, float, Mapping)):
-            motors = [motors] * n if isinstance(n, int) else [motors]
+            motors = [motors] * n
+        if not isinstance(motors, (list, tuple)):
+            raise ValueError(f"SwimmerParams.motors: expected a torque, a schedule table or a "
+                             f"list of those, got {type(motors).__name__}")
+        built = []
+        for i, m in enumerate(motors):
+            try:
+                built.append(m if isinstance(m, TorqueSchedule) else TorqueSchedule.from_dict(m))
+            except (ValueError, TypeError) as exc:
+                raise ValueError(f"SwimmerParams.motors[{i}]: {exc}") from None
         return cls(body=BodyParams.from_dict(d.get("body")),
                    flagellum=FlagellumParams.from_dict(d.get("flagellum")),
                    n_flagella=n,
                    attachment=AttachmentParams.from_dict(d.get("attachment")),
                    repulsion=RepulsionConfig.from_dict(d.get("repulsion")),
-                   motors=tuple(m if isinstance(m, TorqueSchedule) else TorqueSchedule.from_dict(m)
-                                for m in motors))
+                   motors=tuple(built))
 
 
 @dataclass(frozen=True)
@@ -269,16 +309,12 @@ class IntegratorParams(_FromDict):
         if self.method not in ("euler", "rkc", "imex"):
             raise ValueError(f"IntegratorParams.method: 'imex', 'euler' or 'rkc', got {self.method!r}")
         _positive(self, "dt", "max_displacement", "max_rotation")
-        for name in ("stages",):
-            v = getattr(self, name)
-            if not (isinstance(v, int) and not isinstance(v, bool) and v >= 1):
-                raise ValueError(f"IntegratorParams.{name}: must be an integer >= 1, got {v!r}")
-        if not (isinstance(self.damping, (int, float)) and 0 <= self.damping < 1):
+        _integer(self, "stages", "an integer from 1 to 1000", lambda v: 1 <= v <= 1000)
+        if not (_number(self.damping) and 0 <= self.damping < 1):
             raise ValueError(f"IntegratorParams.damping: must lie in [0, 1), got {self.damping!r}")
         if self.jacobian not in ("local", "model"):
             raise ValueError(f"IntegratorParams.jacobian: 'local' or 'model', got {self.jacobian!r}")
-        if self.order not in (1, 2):
-            raise ValueError(f"IntegratorParams.order: 1 or 2 (imex), got {self.order!r}")
+        _integer(self, "order", "1 or 2 (imex)", lambda v: v in (1, 2))
 
 
 @dataclass(frozen=True)

@@ -37,7 +37,7 @@ from typing import Any
 
 import numpy as np
 
-from ibsolver.casefile import CaseError, Field, check_table, read_case
+from ibsolver.casefile import CaseError, Field, check_table, read_case, read_toml
 from ibsolver.runner import (OutputError, check_resumable, execute, load_case_data,
                              lock_for_resume, preflight, prepare_output, to_json)
 
@@ -165,10 +165,7 @@ def plan_sweep(sweep_file: Path, allow_outside: bool = False
     sweep_file = Path(sweep_file)
     if not sweep_file.is_file():
         raise CaseError(f"{sweep_file}: no such sweep file")
-    try:
-        doc = tomllib.loads(sweep_file.read_text(encoding="utf-8"))
-    except tomllib.TOMLDecodeError as exc:
-        raise CaseError(f"{sweep_file}: not valid TOML: {exc}") from None
+    doc, _ = read_toml(sweep_file)
     extra = sorted(set(doc) - {"sweep", "grid"})
     if extra:
         raise CaseError(f"{sweep_file}: unknown table(s) {', '.join(extra)}; valid: sweep, grid")

@@ -126,3 +126,46 @@ def test_scratch_folders_of_killed_ranks_are_removed(tmp_path):
         (d / "run.h5").write_bytes(b"x")
     assert remove_stale_scratch(tmp_path) == [dead]
     assert not dead.exists() and live.is_dir() and other.is_dir()
+
+
+# ------------------------------------------------------------------ bad files, bad arguments
+BAD_FILES = {
+    "latin-1": ('[case]\ntype = "swimmer"\nname = "caf\xe9"\n'.encode("latin-1"), "not UTF-8 text (byte"),
+    "byte-order mark": (b"\xef\xbb\xbf[case]\ntype = 'swimmer'\n", "byte-order mark"),
+    "nested arrays": (b"[case]\ntype = 'swimmer'\n[run]\nt_end = " + b"[" * 5000 + b"]" * 5000 + b"\n",
+                      "nested"),
+    "nested tables": (b"[case]\ntype = 'swimmer'\n[output]\nx = " + b"{a = " * 40 + b"1" + b"}" * 40
+                      + b"\n", "nested more than 16 deep"),
+    "huge": (b"[case]\ntype = 'swimmer'\n" + b"# padding\n" * 200_000, "more than a case file needs"),
+}
+
+
+@pytest.mark.parametrize("name", sorted(BAD_FILES))
+def test_unreadable_case_files_exit_2_in_one_line(tmp_path, capsys, name):
+    raw, msg = BAD_FILES[name]
+    case = tmp_path / "case"
+    case.mkdir()
+    (case / "case.toml").write_bytes(raw)
+    assert main(["run", str(case)]) == 2
+    err = capsys.readouterr().err
+    assert msg in err and "case.toml" in err and len(err.strip().splitlines()) == 1, err
+    assert not (case / "output").exists()
+
+
+def test_sweep_file_with_a_byte_order_mark_exits_2(tmp_path, capsys):
+    f = tmp_path / "sweep.toml"
+    f.write_bytes(b"\xef\xbb\xbf[sweep]\nbase = 'x'\n")
+    assert main(["sweep", str(f)]) == 2
+    assert "byte-order mark" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("typo,meant", [("-out", "--out"), ("-overwrite", "--overwrite"),
+                                        ("-t_end", "--t-end"), ("-resum", "--resume")])
+def test_single_dash_typo_of_an_own_option_is_not_passed_to_petsc(tmp_path, capsys, typo, meant):
+    case = tmp_path / "case"
+    case.mkdir()
+    (case / "case.toml").write_text("[case]\ntype = 'rigid-helix'\n")
+    assert main(["run", str(case), typo, str(tmp_path / "x")]) == 2
+    err = capsys.readouterr().err
+    assert f"did you mean {meant}?" in err and len(err.strip().splitlines()) == 1
+    assert not (tmp_path / "x").exists() and not (case / "output").exists()
