@@ -6,6 +6,7 @@ arguments; nothing is written).
 from __future__ import annotations
 
 import argparse
+import errno
 import importlib
 import json
 import os
@@ -236,16 +237,44 @@ def _execute(args, mod, cfg, text, out, case_dir, comm, scratch) -> int:
         out = scratch
     if comm is not None:
         cfg["mpi"] = {"ranks": comm.Get_size(), "shared": "fluid solver"}   # provenance
+    rank = f" on rank {comm.Get_rank()}" if quiet else ""
     try:
         summary = execute(mod, cfg, text, out, source=str(case_dir), resume=args.resume,
                           echo=not quiet)
+    except KeyboardInterrupt:
+        if not quiet:
+            print(f"ibsolver run: interrupted; {_where_to_resume(mod, args, out)}", file=sys.stderr)
+        return 130
+    except OSError as exc:
+        if exc.errno in (errno.ENOSPC, errno.EDQUOT, errno.EFBIG):
+            print(f"ibsolver run: stopped{rank}: {exc.strerror or exc} while writing "
+                  f"{exc.filename or out}; free space, then "
+                  f"{_where_to_resume(mod, args, out)}", file=sys.stderr)
+        else:
+            print(f"ibsolver run: failed{rank}: {type(exc).__name__}: {exc}", file=sys.stderr)
+        return 1
     except Exception as exc:
-        print(f"ibsolver run: failed{f' on rank {comm.Get_rank()}' if quiet else ''}: "
-              f"{type(exc).__name__}: {exc}", file=sys.stderr)
+        print(f"ibsolver run: failed{rank}: {type(exc).__name__}: {exc}", file=sys.stderr)
         return 1
     if not quiet:
         print(to_json(summary), end="")
     return 0
+
+
+def _where_to_resume(mod, args: argparse.Namespace, out: Path) -> str:
+    """Where the run can continue from (its last good checkpoint) and the command to do it."""
+    if not getattr(mod, "SUPPORTS_RESUME", False):
+        return "this case type has no checkpoints: run it again with --overwrite"
+    from ibsolver.io.checkpoint import load_latest_checkpoint
+    try:
+        _, meta, used, _why = load_latest_checkpoint(out / "checkpoint.h5")
+    except (OSError, ValueError):
+        return f"no usable checkpoint in {out}: run it again with --overwrite"
+    cmd = (f"ibsolver run {args.case_dir}" + (f" --out {args.out}" if args.out else "")
+           + (f" --t-end {args.t_end}" if args.t_end is not None else "")
+           + (f" --steps {args.steps}" if args.steps is not None else ""))
+    return (f"the last checkpoint ({used.name}) is at step {meta.get('step')}, "
+            f"t = {meta.get('t', float('nan')):.6e} s; continue with: {cmd} --resume")
 
 
 def cmd_sweep(args: argparse.Namespace) -> int:
@@ -322,7 +351,11 @@ def main(argv: list[str] | None = None) -> int:
             print(f"ibsolver {args.command}: {typo}", file=sys.stderr)
             return 2
         pass_petsc_options(extra)
-    return int(args.func(args))
+    try:
+        return int(args.func(args))
+    except KeyboardInterrupt:     # before or after a run's own handling (cmd_run)
+        print(f"ibsolver {args.command}: interrupted", file=sys.stderr)
+        return 130
 
 
 def _own_option_typo(parser: argparse.ArgumentParser, command: str, extra: list[str]) -> str | None:

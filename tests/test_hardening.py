@@ -1,5 +1,6 @@
 """Faults that must not lose data (issue 13): edited or corrupt checkpoints, file modes, stale
 temporary files."""
+import errno
 import json
 import os
 
@@ -169,3 +170,81 @@ def test_single_dash_typo_of_an_own_option_is_not_passed_to_petsc(tmp_path, caps
     err = capsys.readouterr().err
     assert f"did you mean {meant}?" in err and len(err.strip().splitlines()) == 1
     assert not (tmp_path / "x").exists() and not (case / "output").exists()
+
+
+# ------------------------------------------------------------------------------- disk full
+def _enospc(name):
+    return OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), name)
+
+
+@pytest.mark.parametrize("where,last", [("trajectory", 12), ("checkpoint", 4)])
+def test_disk_full_stops_cleanly_and_the_run_resumes_bit_identically(tmp_path, capsys,
+                                                                     monkeypatch, where, last):
+    from ibsolver.io import checkpoint, hdf5
+    from ibsolver.io.reader import RunReader
+    ref = tiny_case(tmp_path, "ref", t_end=2.0e-5, ckpt=4)
+    assert main(["run", str(ref)]) == 0
+    case = tiny_case(tmp_path, "case", t_end=2.0e-5, ckpt=4)
+    out = case / "output"
+    calls = {"n": 0}
+    if where == "trajectory":
+        real = hdf5.TrajectoryWriter.append
+
+        def full(self, *a, **k):          # the 8th frame (step 14) finds the disk full
+            calls["n"] += 1
+            if calls["n"] >= 8:
+                raise _enospc(str(out / "run.h5"))
+            return real(self, *a, **k)
+        monkeypatch.setattr(hdf5.TrajectoryWriter, "append", full)
+    else:
+        real = checkpoint._write
+
+        def full(g, state, path):         # the 3rd checkpoint (step 8) finds the disk full
+            if path == "":
+                calls["n"] += 1
+                if calls["n"] >= 3:
+                    raise _enospc(g.file.filename)
+            return real(g, state, path)
+        monkeypatch.setattr(checkpoint, "_write", full)
+    capsys.readouterr()
+    assert main(["run", str(case)]) == 1
+    err = capsys.readouterr().err
+    assert "No space left on device" in err and "--resume" in err and f"step {last}," in err, err
+    assert len(err.strip().splitlines()) == 1 and "Traceback" not in err
+    monkeypatch.undo()
+    assert not list(out.glob(".checkpoint.h5.*"))             # no temporary left behind
+    assert load_checkpoint(out / "checkpoint.h5")[1]["step"] == last
+    with RunReader(out / "run.h5") as r:                       # what was written stays readable
+        assert r.n_frames >= 3
+    assert main(["run", str(case), "--resume"]) == 0
+    a, b = _series(ref / "output" / "run.h5"), _series(out / "run.h5")
+    for k in a:
+        assert a[k].shape == b[k].shape, k
+        if k != "rigid_iterations":
+            assert np.array_equal(a[k], b[k]), k
+
+
+def test_ctrl_c_stops_without_traceback_says_how_to_resume_and_exits_130(tmp_path):
+    import signal
+    import subprocess
+    import sys
+    import time
+    case = tiny_case(tmp_path, t_end=1.0e-3, ckpt=5)
+    env = dict(os.environ, NUMBA_NUM_THREADS=os.environ.get("NUMBA_NUM_THREADS", "2"))
+    p = subprocess.Popen([sys.executable, "-m", "ibsolver.cli", "run", str(case)],
+                         stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, env=env)
+    ck = case / "output" / "checkpoint.h5"
+    t0 = time.time()
+    while time.time() - t0 < 120 and p.poll() is None:
+        try:
+            if load_checkpoint(ck)[1]["step"] >= 10:
+                break
+        except (OSError, ValueError):
+            pass
+        time.sleep(0.05)
+    assert p.poll() is None, p.stderr.read()[-800:]
+    p.send_signal(signal.SIGINT)
+    err = p.communicate(timeout=60)[1]
+    assert p.returncode == 130, err[-2000:]
+    assert "Traceback" not in err and "interrupted" in err and "--resume" in err, err
+    assert not (case / "output" / ".ibsolver-lock").exists()
