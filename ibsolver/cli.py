@@ -19,8 +19,8 @@ from typing import Callable
 
 import ibsolver
 from ibsolver.casefile import CaseError
-from ibsolver.runner import (OutputError, check_resumable, execute, load_case, lock_for_resume,
-                             preflight, prepare_output, to_json)
+from ibsolver.runner import (MAX_MARKERS, MAX_STEPS, OutputError, check_resumable, check_work, execute, load_case,
+                             lock_for_resume, preflight, prepare_output, to_json)
 
 
 # ----------------------------------------------------------------------------------------- info
@@ -198,6 +198,8 @@ def _run_one(args: argparse.Namespace, comm=None, scratch: Path | None = None) -
                 if not (0 < args.t_end < float("inf")):
                     raise CaseError(f"--t-end {args.t_end}: must be positive and finite")
                 cfg["run"]["t_end"] = args.t_end
+        if not args.no_limits:
+            check_work(cfg)           # before the preflight builds anything
         preflight(mod, cfg)
     except CaseError as exc:
         if not quiet:
@@ -286,7 +288,8 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         comm = None
     rank = 0 if comm is None else comm.Get_rank()
     try:
-        res = run_sweep(Path(args.sweep_file), comm, allow_outside=args.allow_outside)
+        res = run_sweep(Path(args.sweep_file), comm, allow_outside=args.allow_outside,
+                        no_limits=args.no_limits)
     except CaseError as exc:
         if rank == 0:
             print(f"ibsolver sweep: invalid sweep: {exc}", file=sys.stderr)
@@ -316,11 +319,15 @@ def build_parser() -> argparse.ArgumentParser:
     dur.add_argument("--steps", type=int, help="number of time steps (t_end = steps × dt)")
     pr.add_argument("--overwrite", action="store_true", help="replace an existing run in the output directory")
     pr.add_argument("--resume", action="store_true", help="continue the run in the output directory from its last checkpoint")
+    pr.add_argument("--no-limits", action="store_true",
+                    help=f"run even above {MAX_STEPS:.0e} time steps or {MAX_MARKERS:.0e} markers")
     pr.set_defaults(func=cmd_run)
     ps = sub.add_parser("sweep", help="run a parameter sweep (mpirun -n K ibsolver sweep FILE)")
     ps.add_argument("sweep_file", help="sweep TOML file: [sweep] base/out, [grid] path = [values]")
     ps.add_argument("--allow-outside", action="store_true",
                     help="let [sweep] out/base point outside the sweep file's directory tree")
+    ps.add_argument("--no-limits", action="store_true",
+                    help="allow more than 10000 cases and cases above the run limits")
     ps.set_defaults(func=cmd_sweep)
     return p
 

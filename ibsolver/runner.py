@@ -9,6 +9,7 @@ import dataclasses
 import hashlib
 import importlib
 import json
+import math
 import sys
 import time
 from pathlib import Path
@@ -20,7 +21,7 @@ from ibsolver.casefile import CaseError, Field, check_table, read_case
 from ibsolver.rundir import OutputError, OutputExists, OutputLock
 
 __all__ = ["CASE_TYPES", "OutputError", "OutputExists", "load_case", "load_case_data", "preflight",
-           "prepare_output", "check_resumable", "lock_for_resume", "case_sha256", "execute",
+           "prepare_output", "check_resumable", "check_work", "lock_for_resume", "case_sha256", "execute",
            "to_json"]
 
 # case type -> module implementing load(data) -> cfg and run(cfg, out, log) -> summary
@@ -66,6 +67,34 @@ def preflight(mod: Any, cfg: dict[str, Any]) -> None:
     what they find is kept in ``cfg["preflight"]`` for the run's provenance."""
     check = getattr(mod, "preflight", None)
     cfg["preflight"] = check(cfg) if check is not None else {}
+
+
+#: sane bounds on the work of one run, checked before anything is built (``--no-limits``)
+MAX_STEPS = 10_000_000
+MAX_MARKERS = 100_000
+
+
+def check_work(cfg: dict[str, Any]) -> dict[str, int]:
+    """Estimate the time steps and markers of a swimmer case from its parameters alone and
+    raise CaseError (the estimate in the message) above MAX_STEPS or MAX_MARKERS; returns the
+    estimate ({} for case types without these parameters)."""
+    params, run = cfg.get("params"), cfg.get("run")
+    if params is None or not isinstance(run, dict) or "t_end" not in run:
+        return {}
+    steps = run["t_end"] / params.integrator.dt
+    sw = params.swimmer
+    b, f = sw.body, sw.flagellum
+    area = 2 * math.pi * b.radius * (b.length - 2 * b.radius) + 4 * math.pi * b.radius ** 2
+    markers = area / b.spacing ** 2 + sw.n_flagella * ((f.hook_length + f.filament_length) / f.ds + 1)
+    if steps > MAX_STEPS:
+        raise CaseError(f"[run] t_end / [integrator] dt = {steps:.3g} time steps, more than "
+                        f"{MAX_STEPS:.0e}: it would not finish; shorten the run, raise dt, or "
+                        "pass --no-limits to run anyway")
+    if markers > MAX_MARKERS:
+        raise CaseError(f"[swimmer.body] spacing / [swimmer.flagellum] ds: about "
+                        f"{markers:.3g} markers, more than {MAX_MARKERS:.0e}; coarsen them or "
+                        "pass --no-limits to run anyway")
+    return {"steps": int(math.ceil(steps - 1e-9)), "markers": int(markers)}
 
 
 def load_case(case_dir: Path) -> tuple[Any, dict[str, Any], str]:

@@ -27,6 +27,7 @@ import csv
 import io
 import itertools
 import json
+import math
 import os
 import re
 import time
@@ -38,7 +39,7 @@ from typing import Any
 import numpy as np
 
 from ibsolver.casefile import CaseError, Field, check_table, read_case, read_toml
-from ibsolver.runner import (OutputError, check_resumable, execute, load_case_data,
+from ibsolver.runner import (OutputError, check_resumable, check_work, execute, load_case_data,
                              lock_for_resume, preflight, prepare_output, to_json)
 
 __all__ = ["SweepCase", "plan_sweep", "run_sweep", "set_path"]
@@ -158,7 +159,11 @@ def _write_text(path: Path, text: str) -> None:
     os.replace(tmp, path)
 
 
-def plan_sweep(sweep_file: Path, allow_outside: bool = False
+#: the most cases a sweep may have without ``no_limits``
+MAX_CASES = 10_000
+
+
+def plan_sweep(sweep_file: Path, allow_outside: bool = False, no_limits: bool = False
                ) -> tuple[dict[str, Any], list[SweepCase]]:
     """Read a sweep file and build (and validate) every case; nothing is written. ``out`` and
     ``base`` must lie in the sweep file's tree unless ``allow_outside`` (see :func:`_confine`)."""
@@ -185,6 +190,10 @@ def plan_sweep(sweep_file: Path, allow_outside: bool = False
     _confine(root, base_dir, out, allow_outside)
     base, _ = read_case(base_dir)
     paths = list(grid)
+    n_grid = math.prod(len(grid[p]) for p in paths)
+    if n_grid > MAX_CASES and not no_limits:
+        raise CaseError(f"[grid]: {n_grid} combinations, more than {MAX_CASES}; split the sweep or "
+                        "pass --no-limits")
     cases = []
     for combo in itertools.product(*(grid[p] for p in paths)):
         values = dict(zip(paths, combo))
@@ -197,7 +206,9 @@ def plan_sweep(sweep_file: Path, allow_outside: bool = False
             set_path(data, p, v)
         i = len(cases)
         try:
-            load_case_data(copy.deepcopy(data))
+            _, cfg = load_case_data(copy.deepcopy(data))
+            if not no_limits:
+                check_work(cfg)
         except CaseError as exc:
             raise CaseError(f"sweep case {i} ({values}): {exc}") from None
         header = (f"# case {i} of sweep {sweep_file.name}: base {base_dir}\n"
@@ -266,7 +277,7 @@ def _limit_threads(comm: Any) -> None:
 
 
 def run_sweep(sweep_file: Path, comm: Any = None, *, echo: bool = True,
-              allow_outside: bool = False) -> dict[str, Any]:
+              allow_outside: bool = False, no_limits: bool = False) -> dict[str, Any]:
     """Run (or continue) a sweep on ``comm``'s ranks; return {status: counts, ...} on every rank.
 
     Raises CaseError (on every rank, before anything is written) for a bad sweep file or case,
@@ -274,7 +285,7 @@ def run_sweep(sweep_file: Path, comm: Any = None, *, echo: bool = True,
     """
     rank = 0 if comm is None else comm.Get_rank()
     size = 1 if comm is None else comm.Get_size()
-    info, cases = plan_sweep(sweep_file, allow_outside)
+    info, cases = plan_sweep(sweep_file, allow_outside, no_limits)
     out = info["out"]
     _limit_threads(comm)
     if rank == 0:

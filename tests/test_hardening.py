@@ -248,3 +248,42 @@ def test_ctrl_c_stops_without_traceback_says_how_to_resume_and_exits_130(tmp_pat
     assert p.returncode == 130, err[-2000:]
     assert "Traceback" not in err and "interrupted" in err and "--resume" in err, err
     assert not (case / "output" / ".ibsolver-lock").exists()
+
+
+# --------------------------------------------------------------------- work that never ends
+NEVER = {
+    "dt 1e-30": ("[integrator]\nmethod = 'euler'\ndt = 1e-30\n[run]\nt_end = 0.01\n", [], "time steps"),
+    "t_end 1e30": ("[run]\nt_end = 1e30\n", [], "time steps"),
+    "--t-end 1e30": ("", ["--t-end", "1e30"], "time steps"),
+    "--steps 1e11": ("", ["--steps", "100000000000"], "time steps"),
+    "body spacing 1e-3": ("[swimmer.body]\nspacing = 1e-3\n", [], "[swimmer.body] spacing"),
+    "ds 1e-5": ("[swimmer.flagellum]\nds = 1e-5\n", [], "markers"),
+}
+
+
+@pytest.mark.parametrize("name", sorted(NEVER))
+def test_work_that_would_never_finish_is_refused_before_anything_is_built(tmp_path, capsys, name):
+    text, args, msg = NEVER[name]
+    case = tmp_path / "case"
+    case.mkdir()
+    (case / "case.toml").write_text("[case]\ntype = 'swimmer'\n" + text)
+    assert main(["run", str(case), *args]) == 2
+    err = capsys.readouterr().err
+    assert msg in err and "--no-limits" in err and len(err.strip().splitlines()) == 1, err
+    assert not (case / "output").exists()
+
+
+def test_the_work_estimate_of_a_small_case_and_a_huge_sweep_grid(tmp_path, capsys):
+    import tomllib
+
+    from ibsolver.runner import check_work, load_case_data
+    case = tiny_case(tmp_path, t_end=1.0e-4)
+    _, cfg = load_case_data(tomllib.loads((case / "case.toml").read_text()))
+    est = check_work(cfg)
+    assert est["steps"] == 100 and 50 < est["markers"] < 200
+    f = tmp_path / "sweep.toml"
+    f.write_text('[sweep]\nbase = "case"\nout = "runs"\n[grid]\n'
+                 f'"swimmer.motors[0]" = {list(range(101))}\n"swimmer.motors[1]" = {list(range(101))}\n')
+    assert main(["sweep", str(f)]) == 2
+    assert "10201 combinations" in capsys.readouterr().err
+    assert not (tmp_path / "runs").exists()
