@@ -14,6 +14,15 @@ from ibsolver.io.checkpoint import (load_checkpoint, load_latest_checkpoint, pre
 from test_driver import _series, tiny_case
 
 
+def assert_same_trajectory(a, b):
+    """Every series of two runs bit for bit (the rigid solver's iteration counts aside)."""
+    a, b = _series(a), _series(b)
+    for k in a:
+        assert a[k].shape == b[k].shape, k
+        if k != "rigid_iterations":
+            assert np.array_equal(a[k], b[k]), k
+
+
 def _edit_meta(path, **writer):
     with h5py.File(path, "r+") as f:
         meta = json.loads(f.attrs["meta.json"])
@@ -92,11 +101,7 @@ def test_resume_falls_back_to_the_previous_checkpoint_bit_identically(tmp_path, 
     log = capsys.readouterr().out
     assert "metadata checksum mismatch" in log and "checkpoint.prev.h5" in log
     assert not (out / ".checkpoint.h5.dead.tmp").exists()
-    a, b = _series(ref / "output" / "run.h5"), _series(out / "run.h5")
-    for k in a:
-        assert a[k].shape == b[k].shape, k
-        if k != "rigid_iterations":
-            assert np.array_equal(a[k], b[k]), k
+    assert_same_trajectory(ref / "output" / "run.h5", out / "run.h5")
 
 
 def test_resume_with_both_checkpoints_bad_is_refused(tmp_path, capsys):
@@ -217,11 +222,7 @@ def test_disk_full_stops_cleanly_and_the_run_resumes_bit_identically(tmp_path, c
     with RunReader(out / "run.h5") as r:                       # what was written stays readable
         assert r.n_frames >= 3
     assert main(["run", str(case), "--resume"]) == 0
-    a, b = _series(ref / "output" / "run.h5"), _series(out / "run.h5")
-    for k in a:
-        assert a[k].shape == b[k].shape, k
-        if k != "rigid_iterations":
-            assert np.array_equal(a[k], b[k]), k
+    assert_same_trajectory(ref / "output" / "run.h5", out / "run.h5")
 
 
 def test_ctrl_c_stops_without_traceback_says_how_to_resume_and_exits_130(tmp_path):
