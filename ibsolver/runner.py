@@ -67,6 +67,25 @@ def preflight(mod: Any, cfg: dict[str, Any]) -> None:
     what they find is kept in ``cfg["preflight"]`` for the run's provenance."""
     check = getattr(mod, "preflight", None)
     cfg["preflight"] = check(cfg) if check is not None else {}
+    run = cfg.get("run")
+    if "params" in cfg and isinstance(run, dict) and run.get("check_stability") is False:
+        _build_check(mod, cfg["params"])
+
+
+def _build_check(mod: Any, params: Any) -> None:
+    """Build the swimmer and its fluid solver once (as the stability check does), so that
+    settings only the build can judge (grid sizes, kernels, solver options) are refused before
+    anything is written even when ``[run] check_stability = false``."""
+    from ibsolver.simulation import Simulation
+    names = getattr(mod, "_toml_names", str)
+    try:
+        sim = Simulation(params)
+    except (ValueError, TypeError) as exc:
+        raise CaseError(f"[fluid.options] of the {params.fluid.solver!r} solver, or the swimmer "
+                        f"it is built for: {names(str(exc))}") from None
+    close = getattr(sim.solver, "close", None)
+    if close is not None:
+        close()
 
 
 #: sane bounds on the work of one run, checked before anything is built (``--no-limits``)

@@ -288,3 +288,15 @@ def test_the_work_estimate_of_a_small_case_and_a_huge_sweep_grid(tmp_path, capsy
     assert main(["sweep", str(f)]) == 2
     assert "10201 combinations" in capsys.readouterr().err
     assert not (tmp_path / "runs").exists()
+
+
+def test_solver_settings_are_checked_with_the_stability_check_off(tmp_path, capsys):
+    from test_security import mac_case
+    case = mac_case(tmp_path, "")
+    text = (case / "case.toml").read_text().replace("n = 16", "n = 2")
+    (case / "case.toml").write_text(text.replace("[run]\n", "[run]\ncheck_stability = false\n"))
+    assert main(["run", str(case)]) == 2
+    err = capsys.readouterr().err
+    assert "[fluid.options] of the 'mac' solver" in err and "n:" in err, err
+    assert len(err.strip().splitlines()) == 1
+    assert not (case / "output").exists()
