@@ -19,8 +19,9 @@ from typing import Callable
 
 import ibsolver
 from ibsolver.casefile import CaseError
-from ibsolver.runner import (MAX_MARKERS, MAX_STEPS, OutputError, check_resumable, check_work, execute, load_case,
-                             lock_for_resume, preflight, prepare_output, to_json)
+from ibsolver.runner import (MAX_MARKERS, MAX_STEPS, OutputError, check_resumable, check_work,
+                             execute, load_case, lock_for_resume, preflight, prepare_output,
+                             to_json)
 
 
 # ----------------------------------------------------------------------------------------- info

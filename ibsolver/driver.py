@@ -16,8 +16,8 @@ Observers run at their own cadences (STYLE.md rule 9) and are the only code that
   :class:`RunAborted` saying what, where and when; the last good checkpoint is kept.
 
 Resuming (``resume=True``) reloads the checkpoint (the previous one when the newest fails its
-checksums; refused when it was made with another case text), cuts the trajectory back to the frames it had
-then, and continues: the same steps in the same order on one process, so the trajectory is
+checksums; refused when it was made with another case text), cuts the trajectory back to the
+frames it had then, and continues: the same steps in the same order on one process, so the trajectory is
 bit-identical to an uninterrupted run (tests/test_driver.py).
 """
 from __future__ import annotations

@@ -21,8 +21,8 @@ from ibsolver.casefile import CaseError, Field, check_table, read_case
 from ibsolver.rundir import OutputError, OutputExists, OutputLock
 
 __all__ = ["CASE_TYPES", "OutputError", "OutputExists", "load_case", "load_case_data", "preflight",
-           "prepare_output", "check_resumable", "check_work", "lock_for_resume", "case_sha256", "execute",
-           "to_json"]
+           "prepare_output", "check_resumable", "check_work", "lock_for_resume", "case_sha256",
+           "execute", "to_json"]
 
 # case type -> module implementing load(data) -> cfg and run(cfg, out, log) -> summary
 CASE_TYPES = {"rigid-helix": "ibsolver.cases.rigid_helix", "swimmer": "ibsolver.cases.swimmer"}
@@ -104,7 +104,8 @@ def check_work(cfg: dict[str, Any]) -> dict[str, int]:
     sw = params.swimmer
     b, f = sw.body, sw.flagellum
     area = 2 * math.pi * b.radius * (b.length - 2 * b.radius) + 4 * math.pi * b.radius ** 2
-    markers = area / b.spacing ** 2 + sw.n_flagella * ((f.hook_length + f.filament_length) / f.ds + 1)
+    points = (f.hook_length + f.filament_length) / f.ds + 1
+    markers = area / b.spacing ** 2 + sw.n_flagella * points
     if steps > MAX_STEPS:
         raise CaseError(f"[run] t_end / [integrator] dt = {steps:.3g} time steps, more than "
                         f"{MAX_STEPS:.0e}: it would not finish; shorten the run, raise dt, or "

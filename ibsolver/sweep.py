@@ -13,8 +13,8 @@ A sweep file names a base case and a parameter grid::
 
 ``out`` must lie below the sweep file's directory and ``base`` in that directory's tree or its
 parent's (paths resolved, symlinks followed; ``ibsolver sweep --allow-outside`` lifts this), and
-an existing ``out`` must be a sweep's (hold ``sweep.json``). Every case is validated before anything runs (a bad one stops the sweep with exit code 2 and
-no output). Ranks take cases dynamically from a shared counter (an MPI one-sided
+an existing ``out`` must be a sweep's (hold ``sweep.json``). Every case is validated before
+anything runs (a bad one stops the sweep with exit code 2 and no output). Ranks take cases dynamically from a shared counter (an MPI one-sided
 fetch-and-add), so long and short cases balance. Each case runs in ``out/case_NNNN`` exactly as
 ``ibsolver run`` would; a case whose ``summary.json`` exists is skipped on a rerun, an
 unfinished one resumes from its checkpoint (case types with checkpoints) or runs again. At the end rank 0 writes ``out/summary.csv`` (one row per case:

@@ -30,8 +30,9 @@ the velocity block and the user Schur preconditioner Sp = −I/μ with Jacobi. T
 (a dict, e.g. the case file's ``[fluid.options] petsc``) is copied into the database under the
 prefix; options already in the database (the command line) win. From a case file only solver,
 preconditioner and tolerance options are accepted (ibsolver/fluids/petsc_options.py: no viewers,
-monitors or files); called from Python, any option without control characters. ``linear_solver="fft"`` instead solves
-the periodic MAC system exactly by FFT diagonalisation (serial; the reference for the Krylov solve).
+monitors or files); called from Python, any option without control characters.
+``linear_solver="fft"`` instead solves the periodic MAC system exactly by FFT diagonalisation
+(serial; the reference for the Krylov solve).
 
 Blob route (``kernel="blob"``, periodic box): the regularized Stokeslet itself on the staggered
 grid, through the Ewald split of ewald.py. The modes of the n-cell grid carry the far part

@@ -112,8 +112,8 @@ def _temp_prefix(path: Path) -> str:
 
 def remove_stale_temporaries(path: str | os.PathLike) -> list[Path]:
     """Delete the temporary files of checkpoint ``path`` that a killed writer left in its
-    directory (``.NAME.*.tmp``, ``.NAME.*.tmp.prev``); returns them. Call it only while no writer of ``path`` runs
-    (the run directory's lock, ibsolver/rundir.py)."""
+    directory (``.NAME.*.tmp``, ``.NAME.*.tmp.prev``); returns them. Call it only while no
+    writer of ``path`` runs (the run directory's lock, ibsolver/rundir.py)."""
     path = Path(path)
     gone = []
     for p in sorted(path.parent.glob(_temp_prefix(path) + "*.tmp*")):
