@@ -200,7 +200,8 @@ class SwimmerParams:
                                           TorqueSchedule.constant(-0.0025))
 
     def __post_init__(self) -> None:
-        _integer(self, "n_flagella", "an integer >= 1", lambda v: v >= 1)
+        # >= 0 here (a bare body serves the integrator's tests); a case file needs >= 1
+        _integer(self, "n_flagella", "an integer >= 0", lambda v: v >= 0)
         motors = tuple(self.motors)
         object.__setattr__(self, "motors", motors)
         if len(motors) != self.n_flagella:
@@ -211,13 +212,14 @@ class SwimmerParams:
 
     @classmethod
     def from_dict(cls, d: Mapping[str, Any] | None = None) -> "SwimmerParams":
-        """Nested tables body/flagellum/attachment/repulsion, n_flagella, and motors: a list (one
+        """Nested tables body/flagellum/attachment/repulsion, n_flagella (1 to 1000 from a table:
+        a case file always describes a swimmer), and motors: a list (one
         entry per flagellum; a number = constant torque, or a schedule table, see
         TorqueSchedule.from_dict) or a single entry used for every flagellum."""
         d = {} if d is None else d
         _check_keys(cls, d)
         n = d.get("n_flagella", 2)
-        if isinstance(n, bool) or not isinstance(n, int) or not 1 <= n <= 1000:
+        if isinstance(n, bool) or not isinstance(n, int) or not 1 <= n <= 1000:   # a swimmer
             raise ValueError(f"SwimmerParams.n_flagella: must be an integer from 1 to 1000, got {n!r}")
         motors = d.get("motors", -0.0025)
         if isinstance(motors, (int, float, Mapping)):
