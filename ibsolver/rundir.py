@@ -145,18 +145,24 @@ class OutputLock:
 
     def _check_holder(self) -> None:
         try:
-            info = json.loads(self.path.read_text(encoding="utf-8"))
+            raw = self.path.read_bytes()
         except FileNotFoundError:
             return
-        except (OSError, ValueError):
-            info = {}
-        if isinstance(info, dict) and _holder_alive(info, self.path):
+        try:
+            info = json.loads(raw)
+        except ValueError:
+            info = None
+        if not isinstance(info, dict):           # written whole by link(): someone else's file
+            raise OutputError(f"{self.out}: its lock {self.path} is unreadable; if no run "
+                              "writes there, delete it")
+        if _holder_alive(info, self.path):
             raise OutputError(
                 f"{self.out} is in use by a running ibsolver (pid {info.get('pid')} on "
                 f"{info.get('host')}, since {info.get('since_utc')}); wait for it to finish or "
                 f"stop it (if no such run exists any more, delete {self.path})")
         try:                                     # stale: its process is gone
-            self.path.unlink()
+            if self.path.read_bytes() == raw:    # (not a lock taken meanwhile; a small window
+                self.path.unlink()               # remains between this read and the unlink)
         except FileNotFoundError:
             pass
 
