@@ -287,3 +287,13 @@ def test_resume_refuses_a_missing_or_changed_stored_case(tmp_path, capsys):
     (out / "case.toml").write_text(stored)
     assert main(["run", str(case), "--resume"]) == 0
     capsys.readouterr()
+
+
+def test_an_unreadable_lock_is_not_taken_over(tmp_path, capsys):
+    case = helix_copy(tmp_path)
+    out = tmp_path / "run"
+    assert main(["run", str(case), "--out", str(out)]) == 0
+    (out / ".ibsolver-lock").write_text("garbage")
+    assert main(["run", str(case), "--out", str(out), "--overwrite"]) == 2
+    assert "is unreadable" in capsys.readouterr().err
+    assert (out / "summary.json").is_file()
