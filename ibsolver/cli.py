@@ -123,6 +123,12 @@ def _mpi_world():
     return MPI.COMM_WORLD if MPI.COMM_WORLD.Get_size() > 1 else None
 
 
+def one_line(msg: object) -> str:
+    """A message as one printable line: control characters that came from a case or sweep file
+    (a newline in a key, a terminal escape) are shown escaped, never acted on."""
+    return "".join(c if c.isprintable() else repr(c)[1:-1] for c in str(msg).strip())
+
+
 def cmd_run(args: argparse.Namespace) -> int:
     comm = _mpi_world()
     if comm is None:
@@ -151,7 +157,7 @@ def _run_ranks(args: argparse.Namespace, comm) -> int:
                             "'mac' or 'stokeslet' solvers)")
     except CaseError as exc:
         if rank == 0:
-            print(f"ibsolver run: invalid case: {exc}", file=sys.stderr)
+            print(f"ibsolver run: invalid case: {one_line(exc)}", file=sys.stderr)
         return 2
     set_default_comm(comm)
     if rank == 0:
@@ -204,7 +210,7 @@ def _run_one(args: argparse.Namespace, comm=None, scratch: Path | None = None) -
         preflight(mod, cfg)
     except CaseError as exc:
         if not quiet:
-            print(f"ibsolver run: invalid case: {exc}", file=sys.stderr)
+            print(f"ibsolver run: invalid case: {one_line(exc)}", file=sys.stderr)
         return 2
     out = Path(args.out) if args.out else case_dir / "output"
     ok = True
@@ -219,7 +225,7 @@ def _run_one(args: argparse.Namespace, comm=None, scratch: Path | None = None) -
             else:
                 lock = prepare_output(out, args.overwrite, case_dir=case_dir)
         except (CaseError, OutputError) as exc:
-            print(f"ibsolver run: {exc}", file=sys.stderr)
+            print(f"ibsolver run: {one_line(exc)}", file=sys.stderr)
             ok = False
     if comm is not None:
         ok = comm.bcast(ok, root=0)
@@ -254,10 +260,10 @@ def _execute(args, mod, cfg, text, out, case_dir, comm, scratch) -> int:
                   f"{exc.filename or out}; free space, then "
                   f"{_where_to_resume(mod, args, out)}", file=sys.stderr)
         else:
-            print(f"ibsolver run: failed{rank}: {type(exc).__name__}: {exc}", file=sys.stderr)
+            print(f"ibsolver run: failed{rank}: {type(exc).__name__}: {one_line(exc)}", file=sys.stderr)
         return 1
     except Exception as exc:
-        print(f"ibsolver run: failed{rank}: {type(exc).__name__}: {exc}", file=sys.stderr)
+        print(f"ibsolver run: failed{rank}: {type(exc).__name__}: {one_line(exc)}", file=sys.stderr)
         return 1
     if not quiet:
         print(to_json(summary), end="")
@@ -293,7 +299,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
                         no_limits=args.no_limits)
     except CaseError as exc:
         if rank == 0:
-            print(f"ibsolver sweep: invalid sweep: {exc}", file=sys.stderr)
+            print(f"ibsolver sweep: invalid sweep: {one_line(exc)}", file=sys.stderr)
         return 2
     if rank == 0:
         print(f"sweep: {res['cases']} cases, {res['counts']}; table {res['out']}/summary.csv")

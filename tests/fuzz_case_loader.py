@@ -14,6 +14,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from hypothesis import given, settings, HealthCheck, strategies as st
 import test_case_validation as T
 from ibsolver.casefile import CaseError, read_toml
+from ibsolver.cli import one_line
 from ibsolver.runner import load_case_data, check_work
 
 N = int(sys.argv[1])
@@ -25,7 +26,8 @@ def loader(data):
         _, cfg = load_case_data(data)
         check_work(cfg)
     except CaseError as exc:
-        assert str(exc) and "\n" not in str(exc).strip(), repr(exc)
+        shown = one_line(exc)             # what the command line prints
+        assert shown and shown.isprintable(), repr(exc)
 
 d = Path(tempfile.mkdtemp())
 @settings(max_examples=N, deadline=None, suppress_health_check=list(HealthCheck), database=None)

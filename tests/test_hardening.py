@@ -300,3 +300,13 @@ def test_solver_settings_are_checked_with_the_stability_check_off(tmp_path, caps
     assert "[fluid.options] of the 'mac' solver" in err and "n:" in err, err
     assert len(err.strip().splitlines()) == 1
     assert not (case / "output").exists()
+
+
+def test_control_characters_from_a_case_file_are_shown_escaped(tmp_path, capsys):
+    case = tmp_path / "case"
+    case.mkdir()
+    (case / "case.toml").write_text('[case]\ntype = "swimmer"\n[output.field]\n"a\\nb\\u001b[31m" = 1\n')
+    assert main(["run", str(case)]) == 2
+    err = capsys.readouterr().err
+    assert len(err.strip().splitlines()) == 1 and "\x1b" not in err, repr(err)
+    assert "a\\nb\\x1b[31m: unknown key" in err, err
