@@ -6,9 +6,12 @@ arguments; nothing is written).
 from __future__ import annotations
 
 import argparse
+import errno
 import importlib
 import json
+import os
 import platform
+import re
 import shutil
 import sys
 from pathlib import Path
@@ -16,8 +19,9 @@ from typing import Callable
 
 import ibsolver
 from ibsolver.casefile import CaseError
-from ibsolver.runner import (OutputExists, check_resumable, execute, load_case, preflight,
-                             prepare_output, to_json)
+from ibsolver.runner import (MAX_MARKERS, MAX_STEPS, OutputError, check_resumable, check_work,
+                             execute, load_case, lock_for_resume, preflight, prepare_output,
+                             to_json)
 
 
 # ----------------------------------------------------------------------------------------- info
@@ -119,6 +123,12 @@ def _mpi_world():
     return MPI.COMM_WORLD if MPI.COMM_WORLD.Get_size() > 1 else None
 
 
+def one_line(msg: object) -> str:
+    """A message as one printable line: control characters that came from a case or sweep file
+    (a newline in a key, a terminal escape) are shown escaped, never acted on."""
+    return "".join(c if c.isprintable() else repr(c)[1:-1] for c in str(msg).strip())
+
+
 def cmd_run(args: argparse.Namespace) -> int:
     comm = _mpi_world()
     if comm is None:
@@ -129,7 +139,8 @@ def cmd_run(args: argparse.Namespace) -> int:
 def _run_ranks(args: argparse.Namespace, comm) -> int:
     """One case on several ranks: every rank steps the same simulation (the fluid solver is
     distributed over the ranks and returns the same velocities on each); rank 0 writes the
-    output, the others a scratch copy that is deleted. Only solvers that take a communicator
+    output, the others a scratch copy that is deleted (scratch folders of killed runs are
+    removed on the next start). Only solvers that take a communicator
     ('mac', 'stokeslet') can be shared; anything else is refused before anything is written."""
     import tempfile
 
@@ -146,16 +157,33 @@ def _run_ranks(args: argparse.Namespace, comm) -> int:
                             "'mac' or 'stokeslet' solvers)")
     except CaseError as exc:
         if rank == 0:
-            print(f"ibsolver run: invalid case: {exc}", file=sys.stderr)
+            print(f"ibsolver run: invalid case: {one_line(exc)}", file=sys.stderr)
         return 2
     set_default_comm(comm)
     if rank == 0:
         return _run_one(args, comm=comm)
-    scratch = Path(tempfile.mkdtemp(prefix=f"ibsolver-rank{rank}-"))
+    remove_stale_scratch(Path(tempfile.gettempdir()))
+    scratch = Path(tempfile.mkdtemp(prefix=f"ibsolver-rank{rank}-pid{os.getpid()}-"))
     try:
         return _run_one(args, comm=comm, scratch=scratch)
     finally:
         shutil.rmtree(scratch, ignore_errors=True)
+
+
+_SCRATCH = re.compile(r"^ibsolver-rank[0-9]+-pid([0-9]+)-")
+
+
+def remove_stale_scratch(tmpdir: Path) -> list[Path]:
+    """Delete the scratch folders (``ibsolver-rankR-pidP-*``) that secondary MPI ranks of
+    killed runs left in ``tmpdir``: those whose process P is gone; returns them."""
+    from ibsolver.rundir import process_alive
+    gone = []
+    for p in tmpdir.glob("ibsolver-rank*-pid*-*"):
+        m = _SCRATCH.match(p.name)
+        if m and p.is_dir() and not p.is_symlink() and not process_alive(int(m.group(1))):
+            shutil.rmtree(p, ignore_errors=True)
+            gone.append(p)
+    return gone
 
 
 def _run_one(args: argparse.Namespace, comm=None, scratch: Path | None = None) -> int:
@@ -177,44 +205,85 @@ def _run_one(args: argparse.Namespace, comm=None, scratch: Path | None = None) -
                 if not (0 < args.t_end < float("inf")):
                     raise CaseError(f"--t-end {args.t_end}: must be positive and finite")
                 cfg["run"]["t_end"] = args.t_end
+        if not args.no_limits:
+            check_work(cfg)           # before the preflight builds anything
         preflight(mod, cfg)
     except CaseError as exc:
         if not quiet:
-            print(f"ibsolver run: invalid case: {exc}", file=sys.stderr)
+            print(f"ibsolver run: invalid case: {one_line(exc)}", file=sys.stderr)
         return 2
     out = Path(args.out) if args.out else case_dir / "output"
     ok = True
+    lock = None      # rank 0 only: the output directory's lock while the run writes
     if not quiet:
         try:
             if args.resume:
                 if args.overwrite:
                     raise CaseError("--resume and --overwrite exclude each other")
                 check_resumable(mod, text, out)
+                lock = lock_for_resume(out)
             else:
-                prepare_output(out, args.overwrite)
-        except (CaseError, OutputExists) as exc:
-            print(f"ibsolver run: {exc}", file=sys.stderr)
+                lock = prepare_output(out, args.overwrite, case_dir=case_dir)
+        except (CaseError, OutputError) as exc:
+            print(f"ibsolver run: {one_line(exc)}", file=sys.stderr)
             ok = False
     if comm is not None:
         ok = comm.bcast(ok, root=0)
     if not ok:
         return 2
+    try:
+        return _execute(args, mod, cfg, text, out, case_dir, comm, scratch)
+    finally:
+        if lock is not None:
+            lock.release()
+
+
+def _execute(args, mod, cfg, text, out, case_dir, comm, scratch) -> int:
+    quiet = scratch is not None
     if quiet:
         if args.resume:   # the run to continue is rank 0's (checked there)
             shutil.copytree(out, scratch, dirs_exist_ok=True)
         out = scratch
     if comm is not None:
         cfg["mpi"] = {"ranks": comm.Get_size(), "shared": "fluid solver"}   # provenance
+    rank = f" on rank {comm.Get_rank()}" if quiet else ""
     try:
         summary = execute(mod, cfg, text, out, source=str(case_dir), resume=args.resume,
                           echo=not quiet)
+    except KeyboardInterrupt:
+        if not quiet:
+            print(f"ibsolver run: interrupted; {_where_to_resume(mod, args, out)}", file=sys.stderr)
+        return 130
+    except OSError as exc:
+        if exc.errno in (errno.ENOSPC, errno.EDQUOT, errno.EFBIG):
+            print(f"ibsolver run: stopped{rank}: {exc.strerror or exc} while writing "
+                  f"{exc.filename or out}; free space, then "
+                  f"{_where_to_resume(mod, args, out)}", file=sys.stderr)
+        else:
+            print(f"ibsolver run: failed{rank}: {type(exc).__name__}: {one_line(exc)}", file=sys.stderr)
+        return 1
     except Exception as exc:
-        print(f"ibsolver run: failed{f' on rank {comm.Get_rank()}' if quiet else ''}: "
-              f"{type(exc).__name__}: {exc}", file=sys.stderr)
+        print(f"ibsolver run: failed{rank}: {type(exc).__name__}: {one_line(exc)}", file=sys.stderr)
         return 1
     if not quiet:
         print(to_json(summary), end="")
     return 0
+
+
+def _where_to_resume(mod, args: argparse.Namespace, out: Path) -> str:
+    """Where the run can continue from (its last good checkpoint) and the command to do it."""
+    if not getattr(mod, "SUPPORTS_RESUME", False):
+        return "this case type has no checkpoints: run it again with --overwrite"
+    from ibsolver.io.checkpoint import load_latest_checkpoint
+    try:
+        _, meta, used, _why = load_latest_checkpoint(out / "checkpoint.h5")
+    except (OSError, ValueError):
+        return f"no usable checkpoint in {out}: run it again with --overwrite"
+    cmd = (f"ibsolver run {args.case_dir}" + (f" --out {args.out}" if args.out else "")
+           + (f" --t-end {args.t_end}" if args.t_end is not None else "")
+           + (f" --steps {args.steps}" if args.steps is not None else ""))
+    return (f"the last checkpoint ({used.name}) is at step {meta.get('step')}, "
+            f"t = {meta.get('t', float('nan')):.6e} s; continue with: {cmd} --resume")
 
 
 def cmd_sweep(args: argparse.Namespace) -> int:
@@ -226,10 +295,11 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         comm = None
     rank = 0 if comm is None else comm.Get_rank()
     try:
-        res = run_sweep(Path(args.sweep_file), comm)
+        res = run_sweep(Path(args.sweep_file), comm, allow_outside=args.allow_outside,
+                        no_limits=args.no_limits)
     except CaseError as exc:
         if rank == 0:
-            print(f"ibsolver sweep: invalid sweep: {exc}", file=sys.stderr)
+            print(f"ibsolver sweep: invalid sweep: {one_line(exc)}", file=sys.stderr)
         return 2
     if rank == 0:
         print(f"sweep: {res['cases']} cases, {res['counts']}; table {res['out']}/summary.csv")
@@ -256,9 +326,15 @@ def build_parser() -> argparse.ArgumentParser:
     dur.add_argument("--steps", type=int, help="number of time steps (t_end = steps × dt)")
     pr.add_argument("--overwrite", action="store_true", help="replace an existing run in the output directory")
     pr.add_argument("--resume", action="store_true", help="continue the run in the output directory from its last checkpoint")
+    pr.add_argument("--no-limits", action="store_true",
+                    help=f"run even above {MAX_STEPS:.0e} time steps or {MAX_MARKERS:.0e} markers")
     pr.set_defaults(func=cmd_run)
     ps = sub.add_parser("sweep", help="run a parameter sweep (mpirun -n K ibsolver sweep FILE)")
     ps.add_argument("sweep_file", help="sweep TOML file: [sweep] base/out, [grid] path = [values]")
+    ps.add_argument("--allow-outside", action="store_true",
+                    help="let [sweep] out/base point outside the sweep file's directory tree")
+    ps.add_argument("--no-limits", action="store_true",
+                    help="allow more than 10000 cases and cases above the run limits")
     ps.set_defaults(func=cmd_sweep)
     return p
 
@@ -284,8 +360,34 @@ def main(argv: list[str] | None = None) -> int:
         if args.command not in ("run", "sweep") or not extra[0].startswith("-") or extra[0].startswith("--"):
             parser.error(f"unrecognized arguments: {' '.join(extra)} (PETSc options such as "
                          "-mac_ksp_type go after the case directory of run/sweep)")
+        typo = _own_option_typo(parser, args.command, extra)
+        if typo:
+            print(f"ibsolver {args.command}: {typo}", file=sys.stderr)
+            return 2
         pass_petsc_options(extra)
-    return int(args.func(args))
+    try:
+        return int(args.func(args))
+    except KeyboardInterrupt:     # before or after a run's own handling (cmd_run)
+        print(f"ibsolver {args.command}: interrupted", file=sys.stderr)
+        return 130
+
+
+def _own_option_typo(parser: argparse.ArgumentParser, command: str, extra: list[str]) -> str | None:
+    """A single-dash word that is (nearly) one of ibsolver's own options, e.g. ``-out DIR``
+    for ``--out DIR``: it would go to PETSc silently. Returns the message, or None."""
+    import difflib
+    sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+    own = sorted({o[2:] for a in sub.choices[command]._actions for o in a.option_strings
+                  if o.startswith("--")} - {"help"})
+    for a in extra:
+        if not a.startswith("-") or a.startswith("--") or len(a) < 3:
+            continue
+        name = a[1:].split("=", 1)[0].replace("_", "-")
+        near = difflib.get_close_matches(name, own, n=1, cutoff=0.8)
+        if near:
+            return (f"{a}: not an option of ibsolver {command}; did you mean --{near[0]}? "
+                    "(single-dash options go to PETSc; nothing was run)")
+    return None
 
 
 if __name__ == "__main__":

@@ -1,24 +1,28 @@
 """Running a validated case into an output directory (used by ``ibsolver run`` and sweeps).
 
 Library code: raises exceptions, never exits. The CLI maps :class:`CaseError` and
-:class:`OutputExists` to exit code 2.
+:class:`OutputError` (ibsolver/rundir.py) to exit code 2.
 """
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 import importlib
 import json
-import shutil
+import math
 import sys
 import time
 from pathlib import Path
 from typing import Any
 
 import ibsolver
+from ibsolver import rundir as _rundir
 from ibsolver.casefile import CaseError, Field, check_table, read_case
+from ibsolver.rundir import OutputError, OutputExists, OutputLock
 
-__all__ = ["CASE_TYPES", "OutputExists", "load_case", "load_case_data", "preflight", "prepare_output",
-           "check_resumable", "execute", "to_json"]
+__all__ = ["CASE_TYPES", "OutputError", "OutputExists", "load_case", "load_case_data", "preflight",
+           "prepare_output", "check_resumable", "check_work", "lock_for_resume", "case_sha256",
+           "execute", "to_json"]
 
 # case type -> module implementing load(data) -> cfg and run(cfg, out, log) -> summary
 CASE_TYPES = {"rigid-helix": "ibsolver.cases.rigid_helix", "swimmer": "ibsolver.cases.swimmer"}
@@ -29,10 +33,6 @@ CASE_FIELDS = {
     "name": Field("", (str,)),
     "description": Field("", (str,)),
 }
-
-
-class OutputExists(RuntimeError):
-    """The output directory already holds a run and overwriting was not asked for."""
 
 
 def _jsonable(obj: Any) -> Any:
@@ -67,6 +67,54 @@ def preflight(mod: Any, cfg: dict[str, Any]) -> None:
     what they find is kept in ``cfg["preflight"]`` for the run's provenance."""
     check = getattr(mod, "preflight", None)
     cfg["preflight"] = check(cfg) if check is not None else {}
+    run = cfg.get("run")
+    if "params" in cfg and isinstance(run, dict) and run.get("check_stability") is False:
+        _build_check(mod, cfg["params"])
+
+
+def _build_check(mod: Any, params: Any) -> None:
+    """Build the swimmer and its fluid solver once (as the stability check does), so that
+    settings only the build can judge (grid sizes, kernels, solver options) are refused before
+    anything is written even when ``[run] check_stability = false``."""
+    from ibsolver.simulation import Simulation
+    names = getattr(mod, "_toml_names", str)
+    try:
+        sim = Simulation(params)
+    except (ValueError, TypeError) as exc:
+        raise CaseError(f"[fluid.options] of the {params.fluid.solver!r} solver, or the swimmer "
+                        f"it is built for: {names(str(exc))}") from None
+    close = getattr(sim.solver, "close", None)
+    if close is not None:
+        close()
+
+
+#: sane bounds on the work of one run, checked before anything is built (``--no-limits``)
+MAX_STEPS = 10_000_000
+MAX_MARKERS = 100_000
+
+
+def check_work(cfg: dict[str, Any]) -> dict[str, int]:
+    """Estimate the time steps and markers of a swimmer case from its parameters alone and
+    raise CaseError (the estimate in the message) above MAX_STEPS or MAX_MARKERS; returns the
+    estimate ({} for case types without these parameters)."""
+    params, run = cfg.get("params"), cfg.get("run")
+    if params is None or not isinstance(run, dict) or "t_end" not in run:
+        return {}
+    steps = run["t_end"] / params.integrator.dt
+    sw = params.swimmer
+    b, f = sw.body, sw.flagellum
+    area = 2 * math.pi * b.radius * (b.length - 2 * b.radius) + 4 * math.pi * b.radius ** 2
+    points = (f.hook_length + f.filament_length) / f.ds + 1
+    markers = area / b.spacing ** 2 + sw.n_flagella * points
+    if steps > MAX_STEPS:
+        raise CaseError(f"[run] t_end / [integrator] dt = {steps:.3g} time steps, more than "
+                        f"{MAX_STEPS:.0e}: it would not finish; shorten the run, raise dt, or "
+                        "pass --no-limits to run anyway")
+    if markers > MAX_MARKERS:
+        raise CaseError(f"[swimmer.body] spacing / [swimmer.flagellum] ds: about "
+                        f"{markers:.3g} markers, more than {MAX_MARKERS:.0e}; coarsen them or "
+                        "pass --no-limits to run anyway")
+    return {"steps": int(math.ceil(steps - 1e-9)), "markers": int(markers)}
 
 
 def load_case(case_dir: Path) -> tuple[Any, dict[str, Any], str]:
@@ -76,28 +124,59 @@ def load_case(case_dir: Path) -> tuple[Any, dict[str, Any], str]:
     return mod, cfg, text
 
 
-def prepare_output(out: Path, overwrite: bool) -> None:
-    """Create ``out``; an existing non-empty one is an error unless ``overwrite``."""
-    if out.exists() and not out.is_dir():
-        raise OutputExists(f"{out} exists and is not a directory")
-    if out.exists() and any(out.iterdir()):
-        if not overwrite:
-            raise OutputExists(f"{out} already holds a run; pass --overwrite to replace it "
-                               "(nothing was changed)")
-        shutil.rmtree(out)
-    out.mkdir(parents=True, exist_ok=True)
+def prepare_output(out: Path, overwrite: bool, case_dir: Path | None = None) -> OutputLock:
+    """Create ``out`` (marked and locked; see ibsolver/rundir.py); an existing non-empty one is
+    an error unless ``overwrite`` and it holds an ibsolver run. Returns the held lock."""
+    return _rundir.prepare_output(Path(out), overwrite, case_dir)
+
+
+def case_sha256(text: str) -> str:
+    """The hash of a case text stored in every checkpoint's metadata (``case_sha256``)."""
+    return hashlib.sha256(text.encode("utf-8")).hexdigest()
 
 
 def check_resumable(mod: Any, text: str, out: Path) -> None:
-    """Raise CaseError unless ``out`` holds a resumable run of this very case text."""
+    """Raise CaseError unless ``out`` holds a resumable run of this very case text: its
+    checkpoint, its stored ``case.toml`` equal to ``text``, and the checkpoint made with that
+    case (the ``case_sha256`` of its metadata; checkpoints written before it existed are
+    trusted on the stored case alone)."""
+    from ibsolver.io.checkpoint import load_latest_checkpoint
     if not getattr(mod, "SUPPORTS_RESUME", False):
         raise CaseError("--resume: this case type runs in one go and has no checkpoints")
     if not (out / "checkpoint.h5").is_file():
         raise CaseError(f"--resume: {out} holds no checkpoint.h5 to resume from")
     stored = out / "case.toml"
-    if stored.is_file() and stored.read_text(encoding="utf-8") != text:
+    if not stored.is_file():
+        raise CaseError(f"--resume: {stored} is missing, so it cannot be checked that the "
+                        "checkpoint belongs to this case; start a new run (--overwrite)")
+    try:
+        same = stored.read_text(encoding="utf-8") == text
+    except (OSError, UnicodeDecodeError) as exc:
+        raise CaseError(f"--resume: cannot read {stored} ({exc})") from None
+    if not same:
         raise CaseError(f"--resume: the case file differs from the one {out} was started with "
                         f"({stored}); resume with that file or start a new run")
+    try:
+        _, meta, used, _why = load_latest_checkpoint(out / "checkpoint.h5")
+    except (OSError, ValueError) as exc:
+        raise CaseError(f"--resume: {exc}") from None
+    if "case_sha256" in meta and meta["case_sha256"] != case_sha256(text):
+        raise CaseError(f"--resume: {used} was made with another case file "
+                        f"than {stored}; start a new run (--overwrite)")
+
+
+def lock_for_resume(out: Path) -> OutputLock:
+    """Lock ``out`` for a resume (refused while another run holds it), mark it and delete the
+    temporary checkpoint files a killed run left there."""
+    from ibsolver.io.checkpoint import remove_stale_temporaries
+    lock = OutputLock(Path(out)).acquire()
+    try:
+        _rundir.mark_run_dir(Path(out))
+        remove_stale_temporaries(Path(out) / "checkpoint.h5")   # left by a killed writer
+    except OSError as exc:
+        lock.release()
+        raise OutputError(f"{out}: cannot write here ({exc.strerror or exc})") from None
+    return lock
 
 
 def execute(mod: Any, cfg: dict[str, Any], text: str, out: Path, *, echo: bool = True,
