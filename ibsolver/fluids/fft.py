@@ -51,51 +51,12 @@ from numba import njit
 from ibsolver.fluids import ewald as _ew
 from ibsolver.fluids import kernels as _k
 from ibsolver.fluids import spreading as _s
-from ibsolver.fluids.base import Array, FluidSolver, as_points, register
+from ibsolver.fluids.base import (Array, FluidSolver, as_points, as_triple, recorded_eps, register,
+                                  scalar_eps)
 
-__all__ = ["FFTStokes", "FFTOptions", "as_triple", "scalar_eps", "recorded_eps"]
+__all__ = ["FFTStokes", "FFTOptions"]
 
 KERNELS = ("blob",) + _k.IB_KERNELS
-
-
-def as_triple(name: str, v: Any, kind: type) -> tuple:
-    """Return a scalar or 3-sequence setting as a 3-tuple of ``kind``; ValueError naming it."""
-    if np.ndim(v) == 0:
-        v = (v, v, v)
-    v = tuple(v)
-    if len(v) != 3:
-        raise ValueError(f"{name}: expected a scalar or 3 values, got {v!r}")
-    try:
-        out = tuple(kind(x) for x in v)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name}: expected numbers, got {v!r}") from None
-    if kind is int and any(int(x) != x for x in v):
-        raise ValueError(f"{name}: expected integers, got {v!r}")
-    if any(not np.isfinite(x) or x <= 0 for x in out):
-        raise ValueError(f"{name}: values must be positive, got {v!r}")
-    return out
-
-
-def scalar_eps(eps: Any) -> float:
-    """Grid solvers use one blob width: accept a scalar or an array of equal values [µm]."""
-    e = np.atleast_1d(np.asarray(eps, dtype=np.float64))
-    if e.size == 0 or not np.all(np.isfinite(e)) or np.any(e <= 0):
-        raise ValueError(f"eps: must be positive and finite, got {eps!r}")
-    if np.ptp(e) > 1e-14 * e.max():
-        raise ValueError("eps: the grid solvers support a single blob width; got several values "
-                         f"({e.min()} … {e.max()})")
-    return float(e[0])
-
-
-def recorded_eps(eps: Any) -> float | tuple[float, float] | None:
-    """IB kernels ignore the blob width; keep it for provenance: one value, or (min, max) when
-    the markers carry several (a per-marker ε is fine here, unlike for the blob)."""
-    if eps is None:
-        return None
-    e = np.atleast_1d(np.asarray(eps, dtype=np.float64))
-    if e.size == 0 or not np.all(np.isfinite(e)) or np.any(e <= 0):
-        raise ValueError(f"eps: must be positive and finite, got {eps!r}")
-    return float(e[0]) if np.ptp(e) == 0 else (float(e.min()), float(e.max()))
 
 
 @dataclass(frozen=True)

@@ -63,8 +63,8 @@ import scipy.sparse as sp
 from ibsolver.fluids import ewald as _ew
 from ibsolver.fluids import kernels as _k
 from ibsolver.fluids import spreading as _s
-from ibsolver.fluids.base import Array, FluidSolver, as_points, register
-from ibsolver.fluids.fft import as_triple, recorded_eps, scalar_eps
+from ibsolver.fluids.base import (Array, FluidSolver, as_points, as_triple, recorded_eps, register,
+                                  scalar_eps)
 
 try:
     import petsc4py
