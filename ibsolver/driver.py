@@ -1,6 +1,6 @@
 """The run loop: a :class:`~ibsolver.simulation.Simulation` stepped to t_end, with observers.
 
-Observers run at their own cadences (STYLE.md rule 9) and are the only code that writes files:
+Observers run at their own cadences and are the only code that writes files:
 
 * trajectory: one HDF5 frame (:class:`ibsolver.io.TrajectoryWriter`) every ``trajectory_every``
   seconds of simulated time, at the step whose start is closest to each target time, plus the

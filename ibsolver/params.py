@@ -86,7 +86,7 @@ class _FromDict:
 
 @dataclass(frozen=True)
 class BodyParams(_FromDict):
-    """Rigid capsule body (MODEL.md section 3).
+    """Rigid capsule body (docs/model.md §3).
 
     length, radius [um]: total length (cylinder + caps) and radius; spacing [um]: target surface
     marker spacing h_B; eps [um]: blob width of body markers; alpha [g s^-2]: penalty spring
@@ -111,7 +111,7 @@ class BodyParams(_FromDict):
 
 @dataclass(frozen=True)
 class FlagellumParams(_FromDict):
-    """One flagellum: hook + filament (MODEL.md section 2, paper eq. 4).
+    """One flagellum: hook + filament (docs/model.md §2, paper eq. 4).
 
     Lengths are arclengths [um]; helix_radius, pitch [um] of the intrinsic (and initial) helix;
     ramp_c [um^-2] of r(s) = R (1 - exp(-c (s - L_h)^2)); handedness -1 = left; ds [um]; eps [um];
@@ -155,7 +155,7 @@ class FlagellumParams(_FromDict):
 
 @dataclass(frozen=True)
 class AttachmentParams(_FromDict):
-    """Where and how stiffly the flagella are attached (MODEL.md section 4).
+    """Where and how stiffly the flagella are attached (docs/model.md §4).
 
     polar_angle_deg: angle of the attachment normals from the body axis at the flagellated pole;
     azimuth0_deg: azimuth of flagellum 0 (the others at equal steps); beta [g s^-2], gamma
@@ -177,7 +177,7 @@ class AttachmentParams(_FromDict):
 
 @dataclass(frozen=True)
 class RepulsionConfig(_FromDict):
-    """Steric repulsion (MODEL.md section 5): strength [g um s^-2] = pair force at contact,
+    """Steric repulsion (docs/model.md §5): strength [g um s^-2] = pair force at contact,
     range [um] = D; same-flagellum pairs closer than ``range`` along the arc are skipped;
     body_skip first points (s <= body_skip ds, the paper's L' = 5 ds) do not feel the body."""
 

@@ -1,7 +1,7 @@
 """The Ewald split of the periodic blob sum (ibsolver.fluids.ewald, ``fft`` with ``ewald_xi``).
 
 References that do not come from the split: the closed-form blob kernels (stokeslet.py), the
-unsplit Fourier-side blob sum resolved to ε/h = 7 (GRID.md §1: truncation ~1e−9), and the
+unsplit Fourier-side blob sum resolved to ε/h = 7 (docs/grid.md: truncation ~1e−9), and the
 split's own invariance under ξ (near and far parts change by O(1), their sum must not).
 """
 import numpy as np
@@ -69,7 +69,7 @@ def test_split_is_independent_of_xi():
 
 
 def test_split_matches_the_resolved_unsplit_sum(unsplit_ref):
-    """Against the unsplit blob at ε/h = 7 (truncation ~1e−8 in U, ~1e−7 in W: GRID.md §1),
+    """Against the unsplit blob at ε/h = 7 (truncation ~1e−8 in U, ~1e−7 in W: docs/grid.md),
     markers and passive targets."""
     L, eps = 8.0, 0.25
     X, G, M = cloud(25, L, 2.5, seed=1)

@@ -1,4 +1,4 @@
-"""Periodic FFT Stokes solver (GRID.md §1–2; VERIFICATION.md 'Grid solvers').
+"""Periodic FFT Stokes solver (docs/grid.md; docs/verification.md 'Grid solvers').
 
 References are written out here in plain numpy, independently of the solver:
 - a direct Fourier sum of periodic regularized Stokeslets/rotlets over all modes with
@@ -91,7 +91,7 @@ def test_blob_matches_direct_fourier_sum(config, method):
 
 
 def test_blob_truncation_error_at_eps_over_h_4():
-    """GRID.md §1: self-mobility truncation error 1.4e−5 at ε/h = 4 (relative to 1/(4πμε))."""
+    """docs/grid.md: self-mobility truncation error 1.4e−5 at ε/h = 4 (relative to 1/(4πμε))."""
     X, G = np.array([[0.3, 0.2, 0.7]]), np.array([[1.0, 0.0, 0.0]])
     L, eps, mu = 1.0, 0.125, 1.0
     exact = make_solver("fft", mu=mu, eps=eps, box=L, n=108, nufft="direct").velocities(X, G)[0]
@@ -115,7 +115,7 @@ def test_hasimoto_coefficient():
 
 
 def test_force_and_torque_free_cluster_matches_free_space():
-    """D/L = 0.1, ε/L = 0.05 force- and torque-free: GRID.md §2 measured 7.8e−4 (u), 3e−6 (w)
+    """D/L = 0.1, ε/L = 0.05 force- and torque-free: the design notes measured 7.8e−4 (u), 3e−6 (w)
     for its configuration; the remainder is O(D²ε/L³)."""
     rng = np.random.default_rng(0)
     mu, eps, L, n = 1.0, 1.0, 20.0, 80      # ε/h = 4: truncation 1.4e−5

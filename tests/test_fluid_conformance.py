@@ -1,9 +1,9 @@
 """Conformance: every registered fluid backend obeys the same interface and physics.
 
 One list of (backend, known-good settings); the same checks run for each entry that imports
-here (STYLE.md rule 12): linearity, reciprocity (symmetric mobility), the one-blob
+here: linearity, reciprocity (symmetric mobility), the one-blob
 self-mobility, shape/error handling, and agreement with the free-space reference for a compact
-force- and torque-free configuration within the periodic-image bound of GRID.md §2.
+force- and torque-free configuration within the periodic-image bound of docs/grid.md.
 """
 import numpy as np
 import pytest
@@ -17,7 +17,7 @@ HASIMOTO = 2.837297
 
 # backend -> (settings, one-blob translational self-mobility, its tolerance, tolerance of the
 # mobility symmetry).
-# fft: ε/h = 4, Fourier truncation error of the self-mobility 1.4e−5 (GRID.md §1), plus the
+# fft: ε/h = 4, Fourier truncation error of the self-mobility 1.4e−5 (docs/grid.md), plus the
 # O((ε/L)⁴) terms the three-term periodic expansion leaves out (2.8e−6 measured at ε/h = 6).
 ENTRIES = {
     "stokeslet": (dict(mu=MU, eps=EPS), 1 / (4 * np.pi * MU * EPS), 1e-14, 1e-13),
@@ -25,7 +25,7 @@ ENTRIES = {
             1 / (4 * np.pi * MU * EPS) - HASIMOTO / (6 * np.pi * MU * L) + EPS ** 2 / (6 * MU * L ** 3),
             3e-5, 1e-10),
     # mac, Peskin 4-point kernel: hydrodynamic radius 1.2545h on the MAC grid, varying by
-    # ~2.5e−3 over a cell (GRID.md §3); Krylov rtol 1e−10.
+    # ~2.5e−3 over a cell (docs/grid.md); Krylov rtol 1e−10.
     "mac": (dict(mu=MU, box=L, n=32, kernel="peskin4"),
             1 / (6 * np.pi * MU * 1.2545 * L / 32) - HASIMOTO / (6 * np.pi * MU * L),
             1e-2, 1e-7),
@@ -107,7 +107,7 @@ def test_shapes_and_errors(backend):
 
 
 def test_force_free_configuration_agrees_with_free_space(backend):
-    """A compact force- and torque-free cluster: |u − u_free| / |u| ≲ 1.5 (D/L)² ε/L (GRID.md §2)."""
+    """A compact force- and torque-free cluster: |u − u_free| / |u| ≲ 1.5 (D/L)² ε/L (docs/grid.md)."""
     name, solver, _, _ = backend
     if name not in BLOB:
         pytest.skip(f"{name}: IB kernel markers are not blobs of width {EPS}")

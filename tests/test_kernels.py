@@ -1,7 +1,7 @@
-"""IB delta kernels and the blob transform (GRID.md §1, §3; VERIFICATION.md 'Grid solvers').
+"""IB delta kernels and the blob transform (docs/grid.md; docs/verification.md 'Grid solvers').
 
 Reference values: moment conditions from Peskin (2002) and Bao, Kaye & Peskin (2016); the blob
-transform against a direct radial quadrature of ψ_ε; hydrodynamic radii from GRID.md §3
+transform against a direct radial quadrature of ψ_ε; hydrodynamic radii from docs/grid.md
 (spectral solver: 4-point 1.313h, 6-point 1.5196h, Gaussian √π σ).
 """
 import math

@@ -1,4 +1,4 @@
-"""Staggered (MAC) Stokes solver with PETSc (GRID.md §4–5; VERIFICATION.md 'Grid solvers').
+"""Staggered (MAC) Stokes solver with PETSc (docs/grid.md; docs/verification.md 'Grid solvers').
 
 Exact references: the closed-form discrete solution of a single Fourier mode (modified
 wavenumbers d = (2/h) sin(kh/2) at each component's staggered location), the FFT-diagonalised
@@ -28,7 +28,7 @@ def face_coords(c, n, h):
 
 def single_mode(n, L, mu, m=(1, 2, -1), a=(0.3, -1.0, 0.7), phase=0.4):
     """Forcing g_c = Re[a_c e^{i(k·x + φ)}] at the faces and its closed-form discrete solution
-    u_c = Re[ũ_c e^{i(k·x_c + φ)}], ũ = (I − d dᵀ/|d|²) a/(μ|d|²) (GRID.md §4)."""
+    u_c = Re[ũ_c e^{i(k·x_c + φ)}], ũ = (I − d dᵀ/|d|²) a/(μ|d|²) (docs/grid.md)."""
     h = tuple(L[d] / n[d] for d in range(3))
     k = np.array([2 * np.pi * m[d] / L[d] for d in range(3)])
     dd = np.array([2 / h[d] * np.sin(k[d] * h[d] / 2) for d in range(3)])
@@ -84,7 +84,7 @@ def test_krylov_equals_fft_mac_and_iterations(n, box):
 
 
 def test_iterations_flat_in_N():
-    """Default options (rtol 1e−10): iteration counts for N = 16, 32 (GRID.md §4: 7–8)."""
+    """Default options (rtol 1e−10): iteration counts for N = 16, 32 (docs/grid.md: 7–8)."""
     its = []
     rng = np.random.default_rng(0)
     for N in (16, 32):
@@ -221,7 +221,7 @@ def test_angular_velocity_is_half_curl():
 
 def test_poiseuille_walls():
     """Uniform g_x between walls at z = 0, H: u = g z(H − z)/(2μ); with the ghost u_g = −u₀
-    the discrete solution is the exact one shifted by exactly +g h²/(8μ) (GRID.md §5: the
+    the discrete solution is the exact one shifted by exactly +g h²/(8μ) (docs/grid.md: the
     parabola + c satisfies the interior equations; the ghost rule fixes c = g h²/(8μ))."""
     n, L, mu, gx = (6, 6, 16), (1.0, 1.0, 2.0), 0.7, 3.0
     s = make_solver("mac", mu=mu, box=L, n=n, walls="z", petsc={"ksp_rtol": 1e-13})
@@ -239,7 +239,7 @@ def test_poiseuille_walls():
 
 def test_manufactured_walls_second_order():
     """u = ∂ψ/∂z, w = −∂ψ/∂x, ψ = sin(ax) sin²(πz/H) (no-slip, divergence-free), p = 0,
-    g = −μΔu; max face error at N = 8, 16, 32 should fall at order ≈ 2 (GRID.md: 1.94–2.01)."""
+    g = −μΔu; max face error at N = 8, 16, 32 should fall at order ≈ 2 (design estimate: 1.94–2.01)."""
     mu, L = 1.0, (1.0, 1.0, 1.0)
     a, b = 2 * np.pi / L[0], 2 * np.pi / L[2]
 

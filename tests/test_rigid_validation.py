@@ -1,4 +1,4 @@
-"""Rigid bodies of regularized Stokeslets against analytic answers (VERIFICATION.md, Kernels)."""
+"""Rigid bodies of regularized Stokeslets against analytic answers (docs/verification.md Kernels)."""
 import numpy as np
 import pytest
 

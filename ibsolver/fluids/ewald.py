@@ -1,6 +1,6 @@
 """Ewald split of the periodic regularized Stokeslet + rotlet sum (the ``fft`` blob route).
 
-Why: the periodic blob sum resolved on the Fourier side needs modes up to εk ≈ 25 (GRID.md §1),
+Why: the periodic blob sum resolved on the Fourier side needs modes up to εk ≈ 25 (docs/grid.md),
 so a box of many swimmer lengths at the filament's ε (0.1 µm) would need ~1000 modes per side.
 Splitting the blob's Stokes symbol with the Hasimoto–Beenakker screening
 

@@ -1,11 +1,11 @@
-"""Periodic spectral (FFT) Stokes solver, registered as ``"fft"`` (GRID.md §1).
+"""Periodic spectral (FFT) Stokes solver, registered as ``"fft"`` (docs/grid.md).
 
 Solves μΔu − ∇p + g = 0, ∇·u = 0 in the periodic box [0, L₁)×[0, L₂)×[0, L₃) with, for
 point forces g_j and point torques m_j exerted on the fluid at markers X_j,
 
     g(x) = Σ_j g_j δ(x − X_j) + ½ ∇×(m_j δ(x − X_j)),
 
-where δ is the blob ψ_ε of MODEL.md §1 (``kernel="blob"``) or an IB kernel δ_h (kernels.py).
+where δ is the blob ψ_ε of docs/model.md §1 (``kernel="blob"``) or an IB kernel δ_h (kernels.py).
 In Fourier space, k = 2π m / L:
 
     û(k) = (I − k kᵀ/|k|²) ĝ(k) / (μ |k|²)   (k ≠ 0),     û(0) = 0,     ŵ = ½ i k × û.
@@ -24,7 +24,7 @@ two real components per complex transform (3 + 3 transforms for forces and torqu
 evaluated pointwise, so the result is the periodic regularized-Stokeslet sum truncated to the
 modes |m_d| < n_d/2 (Nyquist planes dropped so the mode set is conjugate-symmetric). The
 truncation error of the self-mobility is 1.4e−5 at ε/h = 4, 3e−8 at 6, 7e−11 at 8 and round-off
-from ε/h ≈ 12 on (GRID.md §1). ``n`` is then only the size of the mode set; no real-space grid
+from ε/h ≈ 12 on (docs/grid.md). ``n`` is then only the size of the mode set; no real-space grid
 is formed.
 
 ``ewald_xi`` (blob only): split the blob's Stokes symbol with the screening φ_ξ (ewald.py):

@@ -1,7 +1,7 @@
 """Immersed-boundary delta kernels and the Fourier transform of the regularized-Stokeslet blob.
 
 An IB kernel is a 1-D function φ(r) of the distance r in grid units; the 3-D discrete delta is
-δ_h(x) = Π_d φ(x_d / h_d) / h_d (GRID.md §3). Each kernel here is described by its *stencil*:
+δ_h(x) = Π_d φ(x_d / h_d) / h_d (docs/grid.md). Each kernel here is described by its *stencil*:
 for a marker at grid coordinate s (position/h, measured from the grid node with index 0) it
 touches the W nodes ``i0, i0+1, ..., i0+W-1`` with weights φ(s - i), returned by
 :func:`stencil`. Spreading (spreading.py) uses the weights divided by h³, interpolation the
@@ -25,7 +25,7 @@ Kernels
 Blob
 ----
 The blob of docs/model.md §1, ψ_ε(r) = 15ε⁴ / (8π (r² + ε²)^{7/2}), has the 3-D Fourier transform
-ψ̂(k) = ½ (εk)² K₂(εk), ψ̂(0) = 1 (GRID.md §1), see :func:`blob_hat`.
+ψ̂(k) = ½ (εk)² K₂(εk), ψ̂(0) = 1 (docs/grid.md), see :func:`blob_hat`.
 """
 from __future__ import annotations
 

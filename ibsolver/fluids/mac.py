@@ -1,6 +1,6 @@
 """Staggered-grid (MAC) Stokes solver with PETSc Krylov methods, registered as ``"mac"``.
 
-Discretisation (GRID.md §4)
+Discretisation (docs/grid.md)
 ---------------------------
 Cells (i, j, k), i in [0, n₁) …, spacing h = L/n per dimension. Unknowns: u on x-faces at
 (i h₁, (j+½) h₂, (k+½) h₃), v on y-faces, w on z-faces, p at cell centres. Torque density τ and
@@ -16,7 +16,7 @@ are interpolated with J = h³ Sᵀ and ω = ½ J_e C u. Every map is paired with
 grid mobility is symmetric (tested).
 
 Domains: periodic box (``walls=None``), or no-slip walls at z = 0 and z = L₃ (``walls="z"``).
-At the walls w = 0 on the boundary faces, tangential ghosts u_g = −u₀ (second order; GRID.md §5);
+At the walls w = 0 on the boundary faces, tangential ghosts u_g = −u₀ (second order; docs/grid.md);
 IB kernels are folded back through the walls (odd for u, v, w, even for the edge torques/ω).
 
 Periodic null space: constant p and constant u, v, w (4 vectors); MatSetNullSpace and removal
@@ -77,7 +77,7 @@ except ImportError as exc:  # registry's available() treats this backend as miss
 __all__ = ["MACStokes", "MACOptions", "mac_fft_solve", "edge_curl", "face_curl_T",
            "DEFAULT_PETSC_OPTIONS"]
 
-#: the default linear solver (GRID.md §4); every key can be overridden
+#: the default linear solver (docs/grid.md); every key can be overridden
 DEFAULT_PETSC_OPTIONS: dict[str, str] = {
     "ksp_type": "fgmres",
     "ksp_rtol": "1e-10",
@@ -161,7 +161,7 @@ def face_curl_T(tx: Array, ty: Array, tz: Array, h, m: int,
 
 
 def mac_fft_solve(g: Array, h, mu: float) -> tuple[Array, Array]:
-    """Exact solution of the periodic MAC system by FFT diagonalisation (GRID.md §4).
+    """Exact solution of the periodic MAC system by FFT diagonalisation (docs/grid.md).
 
     Parameters
     ----------

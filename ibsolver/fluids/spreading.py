@@ -13,7 +13,7 @@ in the grid inner product ⟨a, b⟩_h = h³ Σ_i a_i b_i, so grid mobilities J 
 whenever the grid operator L is (tested).
 
 Per dimension the grid is periodic, or bounded by walls (``fold``): nodes that fall outside
-[0, n) are reflected back into the domain with the sign of the boundary condition (GRID.md §5).
+[0, n) are reflected back into the domain with the sign of the boundary condition (docs/grid.md).
 For a wall at the node plane i = 0 (a w-face, value fixed at 0) use fold = ("node", −1): node −i
 maps to +i with weight sign −1, and node 0 itself receives nothing (it is the Dirichlet value).
 For edges lying on the wall planes (kept as unknowns) use fold = ("edge", s): the same mirror
@@ -21,7 +21,7 @@ without dropping planes 0 and n. For a wall half-way between nodes (u, v, p at c
 wall at i = −½) use fold = ("cell", s): node −1−i maps to i with sign s (−1 for the no-slip
 tangential velocity, +1 for pressure).
 
-Blob (Fourier side, GRID.md §1)
+Blob (Fourier side, docs/grid.md)
 -------------------------------
 The blob must not be sampled on the grid. The periodic solvers instead need, for the mode set
 k = 2π m / L with |m_d| < n_d/2,

@@ -6,7 +6,7 @@ along the capsule axis. Helix markers carry random forces and torques; the body 
 forces and torques that cancel the helix's net force and net torque (about the origin), so the
 whole configuration exerts no net force and no net torque on the fluid, like a swimmer.
 
-Measured (GRID.md §2, VERIFICATION.md 'Swimmer cross-check'):
+Measured (docs/grid.md, docs/verification.md 'Swimmer cross-check'):
 1. box size: for L = 2D … 4D at fixed ε/h, the relative difference of (U, W) between the FFT solver
    and the free-space sum, which should fall as O((D/L)² ε/L) (slope −3 in L);
 2. a configuration WITH a net force (the helix alone): raw difference O(1/L), and after the

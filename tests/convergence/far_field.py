@@ -1,4 +1,4 @@
-"""IB-kernel markers vs regularized-Stokeslet blobs in the far field (GRID.md §3).
+"""IB-kernel markers vs regularized-Stokeslet blobs in the far field (docs/grid.md).
 
 No single ε makes an IB marker equal a blob; BKP6 matches the blob's far field at ε ≈ 1.69h.
 In one periodic box (L = 64h) this compares, at 40 random directions at distance r from a
