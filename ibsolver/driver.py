@@ -149,12 +149,18 @@ class OutputParams:
             raise ValueError(f"output.max_stretch = {self.max_stretch!r}: must lie in (0, 1)")
 
 
+_BLOWUP_HINT = ("the step is likely above the integrator's stability limit: lower [integrator] dt, "
+                "or set [run] check_stability = true to have the limit estimated before the run "
+                "(docs/stability.md)")
+
+
 def _health(sim: Simulation, max_stretch: float, step: int) -> None:
     """Raise RunAborted naming the first sign of a blow-up in the current state."""
     X, lay = sim.X, sim.model.layout
     if not np.all(np.isfinite(X)):
         i = int(np.argwhere(~np.isfinite(X))[0, 0])
-        raise RunAborted(f"non-finite position at marker {i} at step {step}, t = {sim.t:.6e} s")
+        raise RunAborted(f"non-finite position at marker {i} at step {step}, t = {sim.t:.6e} s; "
+                         f"{_BLOWUP_HINT}")
     ds = sim.model.rod.ds
     for n in range(lay.n_flagella):
         P = X[lay.flagellum(n)]
@@ -297,8 +303,9 @@ def drive(params: SimulationParams, out: Path, t_end: float, output: OutputParam
             t, X, D, step = sim.t, sim.X, sim.D, sim.n_steps
             try:
                 G, T, rep = sim.step(dt)
-            except FloatingPointError as exc:
-                raise RunAborted(str(exc)) from None
+            except (FloatingPointError, RuntimeError) as exc:   # non-finite step, rigid solve
+                raise RunAborted(f"blew up in step {step} (t = {t:.6e} s, dt = {dt:.3e} s, "
+                                 f"{params.integrator.method}): {exc}; {_BLOWUP_HINT}") from None
             if t >= clock.traj - 0.5 * dt:
                 write_frame(t, step, X, D, G, T, rep)
                 clock.traj += output.trajectory_every

@@ -310,3 +310,28 @@ def test_control_characters_from_a_case_file_are_shown_escaped(tmp_path, capsys)
     err = capsys.readouterr().err
     assert len(err.strip().splitlines()) == 1 and "\x1b" not in err, repr(err)
     assert "a\\nb\\x1b[31m: unknown key" in err, err
+
+
+def test_a_failing_step_says_where_when_and_what_to_try(tmp_path, capsys, monkeypatch):
+    """A rigid solve that stops converging (as a too-large step makes it) stops the run with
+    one line naming the step, the time, dt and the integrator, plus the hint; the last good
+    checkpoint stays readable (formerly: "solve_body_attached: no convergence" alone)."""
+    from ibsolver.structures import body
+    real, calls = body.solve_rigid, {"n": 0}
+
+    def failing(*a, **kw):
+        calls["n"] += 1
+        if calls["n"] > 12:
+            raise RuntimeError("solve_rigid: no convergence in 60 iterations (residual 1e-3)")
+        return real(*a, **kw)
+    monkeypatch.setattr(body, "solve_rigid", failing)
+    case = tiny_case(tmp_path, t_end=2.0e-5, ckpt=2)
+    (case / "case.toml").write_text((case / "case.toml").read_text()
+                                    .replace("[run]\n", "[run]\ncheck_stability = false\n"))
+    assert main(["run", str(case)]) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    line = err[-1]
+    assert "blew up in step" in line and "t = " in line and "dt = 1.000e-06 s, euler" in line, err
+    assert "no convergence" in line and "lower [integrator] dt" in line, line
+    state, _ = load_checkpoint(case / "output" / "checkpoint.h5")
+    assert np.all(np.isfinite(state["X"]))
