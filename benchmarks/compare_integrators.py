@@ -33,8 +33,8 @@ def one(cfg: str, t_end: float, window: float, tau: float) -> dict:
     axis = a["R"][i0:, :, 2].mean(0)
     axis /= np.linalg.norm(axis)
     s = summary(h)
-    from ibsolver.simulation import _base_angles
-    ang = _base_angles(a["R"], a["base_frames"], h.E_ref)
+    from ibsolver.kinematics import base_angles
+    ang = base_angles(a["R"], a["base_frames"], h.E_ref)
     s.update({
         "config": cfg,
         "window_speed_um_per_s": float((a["C"][-1] - a["C"][i0]) @ axis / (t[-1] - t[i0])),

@@ -26,7 +26,8 @@ from _machine import machine  # noqa: E402
 from integrator_accuracy import parse_spec, window  # noqa: E402
 
 from ibsolver.params import FlagellumParams, SimulationParams, SwimmerParams  # noqa: E402
-from ibsolver.simulation import _base_angles, run  # noqa: E402
+from ibsolver.kinematics import base_angles  # noqa: E402
+from ibsolver.simulation import run  # noqa: E402
 from ibsolver.structures.motor import TorqueSchedule  # noqa: E402
 from ibsolver.structures.swimmer import build_model  # noqa: E402
 
@@ -56,7 +57,7 @@ def main(t_end: float, spec: str, kv: dict) -> dict:
         k = int(np.argmax(P[1:]) + 1)
         peaks.append({"freq_hz": float(f[k]), "amplitude": float(P[k]),
                       "rms": float(np.sqrt(np.mean(np.abs(z) ** 2)))})
-    ang = _base_angles(a["R"], a["base_frames"], h.E_ref)
+    ang = base_angles(a["R"], a["base_frames"], h.E_ref)
     return {"spec": spec, "tau": tau, "flagellum": kv, "t_end": t_end, "wall_s": wall,
             "n_evals": h.n_evals, "tilt_deg_mean": tilt.mean(axis=0).tolist(),
             "tilt_deg_max": tilt.max(axis=0).tolist(), "transverse_peak": peaks,

@@ -26,7 +26,8 @@ from _machine import machine  # noqa: E402
 
 from ibsolver.params import IntegratorParams, SimulationParams, SwimmerParams  # noqa: E402
 from ibsolver.rotations import rotation_vector  # noqa: E402
-from ibsolver.simulation import _base_angles, run  # noqa: E402
+from ibsolver.kinematics import base_angles  # noqa: E402
+from ibsolver.simulation import run  # noqa: E402
 from ibsolver.structures.motor import TorqueSchedule  # noqa: E402
 
 
@@ -60,7 +61,7 @@ def one(spec: str, tau: float, t_end: float, windows, save: str | None) -> dict:
     h = run(p, t_end, record_every=1e-5)
     wall = time.perf_counter() - w0
     a = h.arrays()
-    ang = _base_angles(a["R"], a["base_frames"], h.E_ref)
+    ang = base_angles(a["R"], a["base_frames"], h.E_ref)
     if save:
         os.makedirs(save, exist_ok=True)
         np.savez_compressed(os.path.join(save, f"{tau:+.4f}_{spec.replace(':', '_')}.npz"),

@@ -18,14 +18,15 @@ import sys
 import numpy as np
 
 from ibsolver.params import FlagellumParams, IntegratorParams, SimulationParams, SwimmerParams
-from ibsolver.simulation import _base_angles, run, summary
+from ibsolver.kinematics import base_angles
+from ibsolver.simulation import run, summary
 from ibsolver.structures.motor import TorqueSchedule
 
 
 def windows(h, width=5e-3):
     a = h.arrays()
     t, C, R = a["t"], a["C"], a["R"]
-    ang = _base_angles(R, a["base_frames"], h.E_ref)
+    ang = base_angles(R, a["base_frames"], h.E_ref)
     out = []
     t0 = 0.0
     while t0 + width <= t[-1] + 1e-12:

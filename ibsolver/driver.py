@@ -35,7 +35,8 @@ import numpy as np
 from ibsolver import io
 from ibsolver.io.checkpoint import load_latest_checkpoint
 from ibsolver.params import SimulationParams
-from ibsolver.simulation import History, Simulation, _base_angles, summary
+from ibsolver.kinematics import base_angles
+from ibsolver.simulation import History, Simulation, summary
 from ibsolver.structures import rod
 from ibsolver.structures.swimmer import net_force_torque, total_energy
 
@@ -263,7 +264,7 @@ def drive(params: SimulationParams, out: Path, t_end: float, output: OutputParam
 
     def write_frame(t: float, step: int, X: np.ndarray, D: np.ndarray, G, T, rep) -> None:
         nonlocal speed, rates, last_frame
-        angle = _base_angles(rep.R[None], D[None, :, 0], sim.model.E_ref)[0]
+        angle = base_angles(rep.R[None], D[None, :, 0], sim.model.E_ref)[0]
         extra = {"motor_torque": np.asarray(rep.tau, dtype=float), "motor_angle": angle,
                  **_rod_observables(sim, X, D)}
         if tracers is not None:
@@ -282,7 +283,7 @@ def drive(params: SimulationParams, out: Path, t_end: float, output: OutputParam
         if last_frame is not None and t > last_frame[0]:
             t0, C0_, R0, D0 = last_frame
             speed = float((rep.C - C0_) @ rep.R[:, 2] / (t - t0))
-            ang = _base_angles(np.stack([R0, rep.R]), np.stack([D0, D[:, 0]]), sim.model.E_ref)
+            ang = base_angles(np.stack([R0, rep.R]), np.stack([D0, D[:, 0]]), sim.model.E_ref)
             rates = -(ang[1] - ang[0]) / (2 * np.pi * (t - t0))  # sign as in summary()
         last_frame = (t, rep.C.copy(), rep.R.copy(), D[:, 0].copy())
 

@@ -19,11 +19,10 @@ from typing import Any, Callable
 import numpy as np
 from numpy.typing import NDArray
 
-from ibsolver import integrators
+from ibsolver import integrators, kinematics
 from ibsolver.fluids import make_solver
 from ibsolver.implicit import RosenbrockW
 from ibsolver.params import SimulationParams
-from ibsolver.rotations import rotation_vector
 from ibsolver.structures.swimmer import (ForceReport, build_model, forces_on_fluid, initial_state,
                                          net_force_torque)
 
@@ -180,20 +179,9 @@ def run(params: SimulationParams, t_end: float, *, record_every: float = 1e-4,
     return hist
 
 
-def _base_angles(R: Array, frames: Array, E_ref: Array) -> Array:
-    """Angle (K, n_F) [rad] of each base's director D^1, in the body frame, about E_ref (unwrapped)."""
-    v = np.einsum("kba,knb->kna", R, frames[:, :, 0, :])  # R^T d1
-    out = np.empty(v.shape[:2])
-    for n, E in enumerate(E_ref):
-        e1 = np.cross(E, [0.0, 0.0, 1.0]) if abs(E[2]) < 0.9 else np.cross(E, [1.0, 0.0, 0.0])
-        e1 /= np.linalg.norm(e1)
-        e2 = np.cross(E, e1)
-        out[:, n] = np.unwrap(np.arctan2(v[:, n] @ e2, v[:, n] @ e1))
-    return out
-
-
 def summary(hist: History, turns: float = 5.0) -> dict[str, Any]:
-    """Kinematics averaged over the last ``turns`` motor turns (at most the last half of the run).
+    """Kinematics averaged over the last ``turns`` motor turns (at most the last half of the run;
+    :mod:`ibsolver.kinematics`, the definitions postprocess uses too).
 
     Returns a dict with
       t               final time [s]
@@ -211,31 +199,14 @@ def summary(hist: History, turns: float = 5.0) -> dict[str, Any]:
     t, C, R = a["t"], a["C"], a["R"]
     if len(t) < 3:
         raise ValueError("summary: need at least 3 samples")
-    ang = _base_angles(R, a["base_frames"], hist.E_ref)
-
-    def window_start(width: float) -> int:
-        return int(np.searchsorted(t, t[-1] - width, side="left"))
-
-    i0 = window_start(0.5 * t[-1])
-    dt_w = t[-1] - t[i0]
-    rates = -(ang[-1] - ang[i0]) / (2 * np.pi * dt_w)
-    mean_rate = float(np.mean(np.abs(rates))) if len(rates) else 0.0
-    if mean_rate > 0 and turns / mean_rate < 0.5 * t[-1]:
-        i0 = window_start(turns / mean_rate)
-        dt_w = t[-1] - t[i0]
-        rates = -(ang[-1] - ang[i0]) / (2 * np.pi * dt_w)
-    axis = R[i0:, :, 2].mean(axis=0)
-    axis /= np.linalg.norm(axis)
-    speed = float((C[-1] - C[i0]) @ axis / dt_w)
-    rel = np.einsum("kij,kmj->kim", R[i0 + 1:], R[i0:-1])  # R_{k+1} R_k^T
-    dth = rotation_vector(rel)
-    body_rate = float(np.einsum("ki,ki->", dth, R[i0 + 1:, :, 2]) / (2 * np.pi * dt_w))
+    ang = kinematics.base_angles(R, a["base_frames"], hist.E_ref)
+    w = kinematics.window_means(t, C, R, ang, kinematics.steady_window(t, ang, turns))
     return {
         "t": float(t[-1]),
-        "speed_um_per_s": speed,
-        "motor_rate_hz": [float(r) for r in rates],
-        "body_rate_hz": body_rate,
-        "window_s": float(dt_w),
+        "speed_um_per_s": w["speed_um_per_s"],
+        "motor_rate_hz": w["motor_rate_hz"],
+        "body_rate_hz": w["body_rate_hz"],
+        "window_s": w["duration_s"],
         "max_net_force": float(np.max(a["net_force"])),
         "max_net_torque": float(np.max(a["net_torque"])),
         "n_steps": hist.n_steps,

@@ -1,7 +1,7 @@
 """Swimming kinematics: velocity along the body axis, motor and body rotation rates, trajectory,
 steady-state window and turning angle.
 
-Sign conventions (those of :func:`ibsolver.simulation.summary`):
+Definitions: :mod:`ibsolver.kinematics` (shared with the runner's summary.json); sign conventions:
   speed     body-centroid velocity along the body axis R e_z, + = body-first (push) [um/s]
   motor     rotation of each base triad relative to the body about its attachment normal E,
             signed like tau: > 0 clockwise seen from the distal end (about -E), < 0 CCW [Hz]
@@ -13,7 +13,7 @@ from __future__ import annotations
 import numpy as np
 
 from ibsolver.rotations import rotation_vector
-from ibsolver.simulation import _base_angles
+from ibsolver import kinematics as _kin
 
 from postprocess.data import RunData
 
@@ -31,7 +31,7 @@ def body_axis(run: RunData) -> np.ndarray:
 def motor_angles(run: RunData) -> np.ndarray:
     """Unwrapped angle (T, n_F) [rad] of each base director D1 about E_ref, body frame
     (increasing angle = CCW seen from the distal end)."""
-    return _base_angles(run.R, run.base_frames, run.E_ref)
+    return _kin.base_angles(run.R, run.base_frames, run.E_ref)
 
 
 def _mid(t: np.ndarray) -> np.ndarray:
@@ -79,40 +79,18 @@ def axial_velocity(run: RunData) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
 def window(run: RunData, turns: float = 5.0) -> int:
     """Index i0 of the steady-state window [t[i0], t[-1]]: the last ``turns`` turns at the
-    motors' mean |rate|, at most the last half of the run (as ibsolver.simulation.summary)."""
-    t = run.t
-    i0 = int(np.searchsorted(t, t[-1] - 0.5 * (t[-1] - t[0]), side="left"))
-    ang = motor_angles(run)
-    dt = t[-1] - t[i0]
-    if dt > 0:  # mean |rate| of the motors, as ibsolver.simulation.summary
-        rate = float(np.mean(np.abs(ang[-1] - ang[i0])) / (TWO_PI * dt))
-        if rate > 0 and turns / rate < 0.5 * (t[-1] - t[0]):
-            i0 = int(np.searchsorted(t, t[-1] - turns / rate, side="left"))
-    return min(i0, len(t) - 2)
+    motors' mean |rate|, at most the last half of the run (:func:`ibsolver.kinematics.steady_window`,
+    as summary.json)."""
+    return _kin.steady_window(run.t, motor_angles(run), turns)
 
 
 def window_means(run: RunData, i0: int, i1: int | None = None) -> dict[str, object]:
     """Means over frames i0 .. i1 (inclusive; default the last): speed, velocity, motor and body
-    rates from end-point differences (exact for any sampling without aliasing), torques."""
+    rates from end-point differences (:func:`ibsolver.kinematics.window_means`), and torques."""
+    out = _kin.window_means(run.t, run.C, run.R, motor_angles(run), i0, i1)
     i1 = len(run.t) - 1 if i1 is None else i1 % len(run.t)
-    t = run.t
-    dt = t[i1] - t[i0]
-    if dt <= 0:
-        raise ValueError(f"window {i0}..{i1}: zero duration")
-    ax = body_axis(run)[i0:i1 + 1].mean(axis=0)
-    ax /= np.linalg.norm(ax)
-    disp = run.C[i1] - run.C[i0]
-    ang = motor_angles(run)
-    rates = -(ang[i1] - ang[i0]) / (TWO_PI * dt)
-    _, wb = body_rates(run)
-    w = np.diff(t)[i0:i1]
-    return {"t0": float(t[i0]), "t1": float(t[i1]), "duration_s": float(dt),
-            "speed_um_per_s": float(disp @ ax / dt),
-            "velocity_um_per_s": (disp / dt).tolist(),
-            "motor_rate_hz": rates.tolist(),
-            "motor_turns": (np.abs(ang[i1] - ang[i0]) / TWO_PI).tolist(),
-            "body_rate_hz": float(np.sum(wb[i0:i1] * w) / dt),
-            "motor_torque": run.tau[i0:i1 + 1].mean(axis=0).tolist()}
+    out["motor_torque"] = run.tau[i0:i1 + 1].mean(axis=0).tolist()
+    return out
 
 
 def direction(run: RunData, t0: float, t1: float, use: str = "displacement") -> np.ndarray:

@@ -91,7 +91,7 @@ def write_run(path: str | os.PathLike, shape: Callable[[float], np.ndarray], *, 
                             static={"Z": Z, "ZF": ZF, "E_ref": E}, extra_series=extra)
     C = np.zeros(3)
     e_loc = []
-    for n in range(nf):  # the basis _base_angles uses
+    for n in range(nf):  # the basis ibsolver.kinematics.base_angles uses
         e1 = np.cross(E[n], [0.0, 0.0, 1.0]) if abs(E[n, 2]) < 0.9 else np.cross(E[n], [1.0, 0, 0])
         e1 /= np.linalg.norm(e1)
         e_loc.append((e1, np.cross(E[n], e1)))

@@ -113,10 +113,10 @@ def test_real_tiny_run_agrees_with_the_driver_summary(tmp_path, capsys):
     capsys.readouterr()
     assert main(["summary", str(out), "--json"]) == 0
     s = json.loads(capsys.readouterr().out)
-    # same window and formulas as ibsolver.simulation.summary
-    assert s["speed_um_per_s"] == pytest.approx(ref["speed_um_per_s"], rel=1e-12)
-    assert s["motor_rate_hz"] == pytest.approx(ref["motor_rate_hz"], rel=1e-12)
-    assert s["body_rate_hz"] == pytest.approx(ref["body_rate_hz"], rel=1e-4)  # midpoint axis
+    # one definition (ibsolver.kinematics) for summary.json and postprocess: the same numbers
+    assert s["speed_um_per_s"] == pytest.approx(ref["speed_um_per_s"], rel=1e-13)
+    assert s["motor_rate_hz"] == pytest.approx(ref["motor_rate_hz"], rel=1e-13)
+    assert s["body_rate_hz"] == pytest.approx(ref["body_rate_hz"], rel=1e-13)
     assert s["n_frames"] == 13 and s["mode"] == "transient"     # 13 frames, << 10 turns
     assert "turns" in s["mode_reason"]
     E = np.array([[e[k] for k in ("bending", "twist", "shear", "stretch")]
