@@ -128,6 +128,16 @@ class TracerSpec:
         return pts + center
 
 
+def outside_capsule(P: np.ndarray, C: np.ndarray, axis: np.ndarray, length: float,
+                    radius: float) -> tuple[np.ndarray, int]:
+    """(the points of P (K, 3) outside the capsule of total ``length`` and ``radius`` centred at
+    C along the unit ``axis``, how many were inside)."""
+    r = P - C
+    s = np.clip(r @ axis, -(0.5 * length - radius), 0.5 * length - radius)
+    out = np.linalg.norm(r - s[:, None] * axis, axis=1) > radius
+    return P[out], int((~out).sum())
+
+
 @dataclass(frozen=True)
 class OutputParams:
     """What a run writes and how often (simulated seconds, or steps for checkpoints)."""
@@ -221,7 +231,16 @@ def drive(params: SimulationParams, out: Path, t_end: float, output: OutputParam
     n_total = int(math.ceil(t_end / dt - 1e-9))
     h5, ckpt = out / "run.h5", out / "checkpoint.h5"
     C0 = sim.C.copy()                      # initial centroid: origin of tracer and field boxes
-    tracers = output.tracers.seeds(C0) if output.tracers is not None else None
+    tracers = None
+    if output.tracers is not None:
+        bp = params.swimmer.body
+        tracers, inside = outside_capsule(output.tracers.seeds(C0), C0, sim.R[:, 2], bp.length,
+                                          bp.radius)
+        if inside:
+            log(f"[output.tracers]: {inside} of {inside + len(tracers)} seeds lie inside the body "
+                "and are left out")
+        if not len(tracers):
+            raise ValueError("[output.tracers]: every seed lies inside the body; move the plane")
     clock = _Clock()
     text = (provenance or {}).get("case_text")
     case_hash = hashlib.sha256(text.encode("utf-8")).hexdigest() if text is not None else None

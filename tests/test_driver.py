@@ -183,3 +183,20 @@ def test_summary_turns_sets_the_averaging_window(tmp_path):
     # half (the motors slow down as the run goes on), the rates reported are the window's own
     assert 0.75 * 0.5 / rates.max() <= w_half <= 1.25 * 0.5 / rates.min(), windows
     assert windows[5.0][0] == pytest.approx(2.0e-3, abs=1e-4)  # 5 turns > half the run: half
+
+
+def test_tracer_seeds_inside_the_body_are_left_out(tmp_path):
+    """A seeding line through the tiny body (radius 0.4 µm, length 1.6 µm): the seed at x = 0
+    lies inside the capsule and is left out (and said so); the four outside are advected."""
+    case = tiny_case(tmp_path, t_end=4.0e-6, extra="[output.tracers]\norigin = [-1.0, 0.0, 0.0]\n"
+                     "u = [2.0, 0.0, 0.0]\nv = [0.0, 0.0, 1.0]\ncounts = [5, 1]")
+    assert main(["run", str(case)]) == 0
+    out = case / "output"
+    assert "1 of 5 seeds lie inside the body" in (out / "run.log").read_text()
+    with io.RunReader(out / "run.h5") as r:
+        P = r.series("tracers")
+    assert P.shape[1] == 4 and np.allclose(np.sort(np.abs(P[0, :, 0])), [0.5, 0.5, 1.0, 1.0])
+    from ibsolver.driver import outside_capsule
+    pts = np.array([[0.0, 0.0, 0.79], [0.0, 0.0, 0.81], [0.39, 0.0, 0.0], [0.0, 0.41, 0.0]])
+    kept, inside = outside_capsule(pts, np.zeros(3), np.array([0.0, 0.0, 1.0]), 1.6, 0.4)
+    assert inside == 2 and np.allclose(kept, pts[[1, 3]])
