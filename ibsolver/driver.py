@@ -32,7 +32,7 @@ from typing import Any, Callable
 
 import numpy as np
 
-from ibsolver import io
+from ibsolver import geometry, io
 from ibsolver.io.checkpoint import load_latest_checkpoint
 from ibsolver.params import SimulationParams
 from ibsolver.kinematics import base_angles
@@ -126,16 +126,6 @@ class TracerSpec:
         pts = (np.asarray(self.origin) + A.ravel()[:, None] * np.asarray(self.u)
                + B.ravel()[:, None] * np.asarray(self.v))
         return pts + center
-
-
-def outside_capsule(P: np.ndarray, C: np.ndarray, axis: np.ndarray, length: float,
-                    radius: float) -> tuple[np.ndarray, int]:
-    """(the points of P (K, 3) outside the capsule of total ``length`` and ``radius`` centred at
-    C along the unit ``axis``, how many were inside)."""
-    r = P - C
-    s = np.clip(r @ axis, -(0.5 * length - radius), 0.5 * length - radius)
-    out = np.linalg.norm(r - s[:, None] * axis, axis=1) > radius
-    return P[out], int((~out).sum())
 
 
 @dataclass(frozen=True)
@@ -234,7 +224,7 @@ def drive(params: SimulationParams, out: Path, t_end: float, output: OutputParam
     tracers = None
     if output.tracers is not None:
         bp = params.swimmer.body
-        tracers, inside = outside_capsule(output.tracers.seeds(C0), C0, sim.R[:, 2], bp.length,
+        tracers, inside = geometry.outside_capsule(output.tracers.seeds(C0), C0, sim.R[:, 2], bp.length,
                                           bp.radius)
         if inside:
             log(f"[output.tracers]: {inside} of {inside + len(tracers)} seeds lie inside the body "

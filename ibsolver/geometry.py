@@ -13,7 +13,7 @@ from numpy.typing import NDArray
 Array = NDArray[np.float64]
 
 __all__ = ["capsule_markers", "attachment_points", "helix_centerline", "flagellum_shape",
-           "helix_strains", "rotation_taking"]
+           "helix_strains", "rotation_taking", "outside_capsule"]
 
 
 def capsule_markers(length: float, radius: float, spacing: float) -> Array:
@@ -157,3 +157,13 @@ def flagellum_shape(base: Array, normal: Array, *, hook_length: float, filament_
     X = np.asarray(base, float) + P @ Q.T
     D = np.einsum("jik,lk->jil", Dloc, Q)
     return X, D
+
+
+def outside_capsule(P: np.ndarray, C: np.ndarray, axis: np.ndarray, length: float,
+                    radius: float) -> tuple[np.ndarray, int]:
+    """(the points of P (K, 3) outside the capsule of total ``length`` and ``radius`` centred at
+    C along the unit ``axis``, how many were inside)."""
+    r = P - C
+    s = np.clip(r @ axis, -(0.5 * length - radius), 0.5 * length - radius)
+    out = np.linalg.norm(r - s[:, None] * axis, axis=1) > radius
+    return P[out], int((~out).sum())

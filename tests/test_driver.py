@@ -196,7 +196,7 @@ def test_tracer_seeds_inside_the_body_are_left_out(tmp_path):
     with io.RunReader(out / "run.h5") as r:
         P = r.series("tracers")
     assert P.shape[1] == 4 and np.allclose(np.sort(np.abs(P[0, :, 0])), [0.5, 0.5, 1.0, 1.0])
-    from ibsolver.driver import outside_capsule
+    from ibsolver.geometry import outside_capsule
     pts = np.array([[0.0, 0.0, 0.79], [0.0, 0.0, 0.81], [0.39, 0.0, 0.0], [0.0, 0.41, 0.0]])
     kept, inside = outside_capsule(pts, np.zeros(3), np.array([0.0, 0.0, 1.0]), 1.6, 0.4)
     assert inside == 2 and np.allclose(kept, pts[[1, 3]])

@@ -204,11 +204,15 @@ def _load(C, R, f_ext, n_ext, ZA, EA, X0, D3, tau, beta, gamma):
 def body_load(C: Array, R: Array, anchors: AnchorLoad | None = None, f_ext: Array | None = None,
               n_ext: Array | None = None) -> tuple[Array, Array]:
     """(f^B (3,), n^B (3,) about C): the load that :func:`solve_rigid` balances at (C, R)."""
+    return _load(np.asarray(C, float), np.asarray(R, float), *_load_args(anchors, f_ext, n_ext))
+
+
+def _load_args(anchors: AnchorLoad | None, f_ext: Array | None, n_ext: Array | None) -> tuple:
+    """The load's arguments of the compiled kernels: f_ext, n_ext, then the anchor arrays."""
     z = np.zeros(3)
-    return _load(np.asarray(C, float), np.asarray(R, float),
-                 z if f_ext is None else np.asarray(f_ext, float),
-                 z if n_ext is None else np.asarray(n_ext, float),
-                 *(_NO_ANCHORS if anchors is None else anchors.arrays()))
+    return (z if f_ext is None else np.asarray(f_ext, dtype=np.float64),
+            z if n_ext is None else np.asarray(n_ext, dtype=np.float64),
+            *(_NO_ANCHORS if anchors is None else anchors.arrays()))
 
 
 def solve_rigid(XB: Array, Z: Array, alpha: float, C0: Array, R0: Array, *,
@@ -231,13 +235,10 @@ def solve_rigid(XB: Array, Z: Array, alpha: float, C0: Array, R0: Array, *,
     iteration converges in a few steps even when the load is stiff. The residual is summed from
     the deviations X^B - Y^B, so its round-off is that of the spring forces, not the positions.
     """
-    z = np.zeros(3)
     C, R, it, res, scale = _solve_kernel(
         np.ascontiguousarray(XB, dtype=np.float64), np.ascontiguousarray(Z, dtype=np.float64),
         float(alpha), np.array(C0, dtype=np.float64), np.array(R0, dtype=np.float64),
-        float(rtol), int(max_iter), z if f_ext is None else np.asarray(f_ext, dtype=np.float64),
-        z if n_ext is None else np.asarray(n_ext, dtype=np.float64),
-        *(_NO_ANCHORS if anchors is None else anchors.arrays()))
+        float(rtol), int(max_iter), *_load_args(anchors, f_ext, n_ext))
     if it < 0:
         raise RuntimeError(f"solve_rigid: no convergence in {max_iter} iterations "
                            f"(residual {res:.3e}, scale {scale:.3e})")
