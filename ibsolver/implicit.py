@@ -64,7 +64,7 @@ from numpy.typing import NDArray
 from scipy.spatial import cKDTree
 
 from ibsolver.fluids.ewald import NearTable, closed_form_coefficients, near_table
-from ibsolver.fluids.stokeslet import mobility_matrix
+from ibsolver.fluids.stokeslet import cross_mobility, mobility_matrix
 from ibsolver.rotations import rodrigues1, rotate_frames, skew
 from ibsolver.structures import contact, rod
 from ibsolver.structures.swimmer import SwimmerModel
@@ -353,11 +353,20 @@ class RosenbrockW:
 
     def __init__(self, model: SwimmerModel, mu: float, *, order: int = 2,
                  max_displacement: float = 1.0, max_rotation: float = 0.3, max_halvings: int = 10,
-                 jacobian: str = "local", near_xi: float = 0.0) -> None:
+                 jacobian: str = "local", near_xi: float = 0.0,
+                 body_coupling: str = "none", coupling_every: int = 1) -> None:
         if order not in (1, 2):
             raise ValueError(f"imex order: 1 or 2, got {order!r}")
         if jacobian not in ("local", "model"):
             raise ValueError(f"imex jacobian: 'local' or 'model', got {jacobian!r}")
+        if body_coupling not in ("none", "full"):
+            raise ValueError(f"imex body_coupling: 'none' or 'full', got {body_coupling!r}")
+        if body_coupling == "full" and near_xi > 0:
+            raise ValueError("imex: body_coupling = 'full' already couples every body marker; "
+                             "near_xi must be 0 with it")
+        self.body_coupling = body_coupling
+        self.coupling_every = int(coupling_every)
+        self._coupling: tuple[float, int, Array] | None = None     # (h, step made, C)
         self.model, self.mu, self.order, self.jacobian = model, float(mu), int(order), jacobian
         self.gamma = 1.0 + 1.0 / np.sqrt(2.0) if order == 2 else 1.0
         self.max_dx = float(max_displacement) * model.rod.ds
@@ -371,6 +380,8 @@ class RosenbrockW:
         self._MZ = mobility_matrix(model.Z, model.params.body.eps, self.mu, rotlets=False) \
             if self.nB else None
         self._body: dict[float, tuple[Array, Array]] = {}
+        self._body_sqrt: dict[float, Array] = {}
+        self._MZ_eig = None
         # candidate repulsion pairs of flagellar points, as in contact.repulsion_forces:
         # different flagella and, unless the Gauss-Newton rod block has them, one's own beyond
         # the excluded neighbours (fixed: computed once, not every step)
@@ -403,6 +414,19 @@ class RosenbrockW:
                                       np.zeros((self.nF, 3)))
             self._body[h] = (Pinv, Pinv @ (h * (self._MZ @ UBZ.reshape(-1, 6))))
         return self._body[h]
+
+    def _body_root(self, h: float) -> Array:
+        """L (3 n_B, 3 n_B) float32 with L Lᵀ = h α (I + h α M_Z)⁻¹, body frame, once per h:
+        from the eigenvectors of M_Z (computed once), L = V diag(h α / (1 + h α λ))^½."""
+        if h not in self._body_sqrt:
+            if self._MZ_eig is None:
+                self._MZ_eig = np.linalg.eigh(self._MZ)
+            lam, V = self._MZ_eig
+            ha = h * self.model.params.body.alpha
+            if len(self._body_sqrt) >= 4:
+                self._body_sqrt.pop(next(iter(self._body_sqrt)))
+            self._body_sqrt[h] = (V * np.sqrt(ha / (1.0 + ha * lam))).astype(np.float32)
+        return self._body_sqrt[h]
 
     def _stiffness(self, X: Array, D: Array, rep: Any) -> sp.csc_matrix:
         """K_F of all flagella, [x of all points; θ of all points]: each flagellum's own
@@ -462,7 +486,20 @@ class RosenbrockW:
         fl = self.model.layout.flagella
         AF = mobility_matrix(X[fl], self.model.eps[fl], self.mu)
         AFe, G, N3 = AF, np.zeros((AF.shape[0], 0)), np.zeros(0, dtype=np.int64)
-        if self._near_tab is not None:
+        if self.body_coupling == "full" and self.nB:
+            body = self.model.layout.body
+            G = cross_mobility(X[fl], self.model.eps[fl], X[body], self.model.eps[body], self.mu)
+            N3 = np.arange(3 * self.nB)
+            # h α G P_B⁻¹ Gᵀ = (G R L)(G R L)ᵀ with h α P_Z⁻¹ = L Lᵀ fixed in the body frame
+            GR = (G.reshape(-1, 3) @ rep.R).reshape(G.shape)     # columns: body-frame forces
+            cached = self._coupling
+            if (cached is None or cached[0] != h
+                    or self.stats.steps - cached[1] >= self.coupling_every):
+                T = GR.astype(np.float32) @ self._body_root(h)
+                C = sla.blas.ssyrk(1.0, T)                      # its upper triangle
+                self._coupling = cached = (h, self.stats.steps, np.triu(C) + np.triu(C, 1).T)
+            AFe = AF - cached[2]
+        elif self._near_tab is not None:
             G, N = near_cross_mobility(X[fl], X[self.model.layout.body], self._near_tab)
             N3 = (3 * N[:, None] + np.arange(3)).ravel()
             if len(N):
@@ -514,7 +551,7 @@ class RosenbrockW:
         Qt = np.kron(np.eye(2), R.T)                             # 6 x 6: lab q -> body-frame q
         if self.nB:
             PinvZ, YZ = self._body_blocks(h)
-            PinvZN = PinvZ[:, N3]
+            PinvZN = PinvZ if len(N3) == 3 * self.nB else PinvZ[:, N3]   # "full": every marker
 
         def body_inv(v: Array) -> Array:                         # P_B⁻¹ v, v (3 nB,) or (3 nB, c)
             return _rot3(PinvZ @ _rot3(v, R.T), R)

@@ -395,6 +395,7 @@ class IntegratorParams(_FromDict):
     max_rotation: float = 0.3
     jacobian: str = "local"
     near_xi: float = 0.0
+    body_coupling: str = "none"
 
     def __post_init__(self) -> None:
         if self.method not in ("euler", "rkc", "imex"):
@@ -408,6 +409,12 @@ class IntegratorParams(_FromDict):
         _integer(self, "order", "1 or 2 (imex)", lambda v: v in (1, 2))
         if not (_number(self.near_xi) and 0 <= self.near_xi < 10):
             raise ParamError("IntegratorParams", "near_xi", f"a width in [0, 10) um, got {self.near_xi!r}")
+        if self.body_coupling not in ("none", "full"):
+            raise ParamError("IntegratorParams", "body_coupling",
+                             f"'none' or 'full', got {self.body_coupling!r}")
+        if self.body_coupling == "full" and self.near_xi > 0:
+            raise ParamError("IntegratorParams", "near_xi", "must be 0 with body_coupling = "
+                             "'full' (which couples every body marker already)")
 
 
 @dataclass(frozen=True)

@@ -72,7 +72,7 @@ class Simulation:
             self.implicit = RosenbrockW(self.model, params.fluid.mu, order=ip.order,
                                         max_displacement=ip.max_displacement,
                                         max_rotation=ip.max_rotation, jacobian=ip.jacobian,
-                                        near_xi=ip.near_xi)
+                                        near_xi=ip.near_xi, body_coupling=ip.body_coupling)
             self._step = self.implicit.step
         else:
             self._step = lambda rhs, X, D, t, dt: integrators.rkc_step(

@@ -262,15 +262,16 @@ def test_imex_any_number_of_flagella(n_flagella):
     assert np.all(np.isfinite(sim.X)) and sim.implicit.stats.steps >= 10
 
 
-@pytest.mark.parametrize("near_xi", [0.0, 0.15])
-def test_direct_solve_equals_the_assembled_W(near_xi):
+@pytest.mark.parametrize("near_xi, coupling", [(0.0, "none"), (0.15, "none"), (0.0, "full")])
+def test_direct_solve_equals_the_assembled_W(near_xi, coupling):
     """The block / Schur / Woodbury solve reproduces W⁻¹ b of W = I + h A K assembled densely
     (A = the body and all-flagella blocks, with near_xi their near coupling computed here from
-    the split's quadrature, not the code's table; K with the body pose eliminated)."""
+    the split's quadrature, not the code's table, or with body_coupling = "full" the whole
+    cross blocks of the mobility of all markers; K with the body pose eliminated)."""
     from ibsolver.fluids.ewald import closed_form_coefficients, far_symbol, radial_coefficients
     from ibsolver.fluids.stokeslet import mobility_matrix
     from ibsolver.rotations import skew
-    sim = _start(_small(method="imex", dt=5e-5, near_xi=near_xi), t0=2e-4)
+    sim = _start(_small(method="imex", dt=5e-5, near_xi=near_xi, body_coupling=coupling), t0=2e-4)
     imp, lay, m = sim.implicit, sim.model.layout, sim.model
     X, D = sim.X, sim.D
     _, _, (G, T, rep) = sim.velocities(X, D, sim.t)
@@ -285,6 +286,14 @@ def test_direct_solve_equals_the_assembled_W(near_xi):
     A[:3 * nB, :3 * nB] = Rb @ imp._MZ @ Rb.T                      # the body at its rigid copy
     A[3 * nB:, 3 * nB:] = AF
     n_near = 0
+    if coupling == "full":     # the cross blocks of the whole mobility, body forces only
+        n_all = nB + XF.shape[0]
+        Mall = mobility_matrix(np.concatenate([X[:nB], XF]),
+                               np.concatenate([m.eps[:nB], m.eps[lay.flagella]]), mu)
+        rows = np.r_[3 * nB:3 * n_all, 3 * n_all + 3 * nB:6 * n_all]
+        A[3 * nB:, :3 * nB] = Mall[np.ix_(rows, np.arange(3 * nB))]
+        A[:3 * nB, 3 * nB:] = A[3 * nB:, :3 * nB].T
+        n_near = nB
     if near_xi:
         eps = m.params.body.eps
         r = XF[:, None, :] - X[None, :nB, :]                         # (m, nB, 3)
@@ -308,9 +317,9 @@ def test_direct_solve_equals_the_assembled_W(near_xi):
     W = np.eye(n) + h * A @ K
     b = np.random.default_rng(7).normal(size=n)
     xe = np.linalg.solve(W, b)
-    assert (n_near > 0) == (near_xi > 0)
+    assert (n_near > 0) == (near_xi > 0 or coupling == "full")
     assert np.abs(solve(b) - xe).max() < 2e-4 * np.abs(xe).max()   # single-precision LU
-    if near_xi:   # and the coupling matters: without it the solve is far off
+    if n_near:   # and the coupling matters: without it the solve is far off
         A0 = A.copy()
         A0[:3 * nB, 3 * nB:] = 0.0
         A0[3 * nB:, :3 * nB] = 0.0

@@ -267,6 +267,46 @@ def _mobility_kernel(X, e2h, inv_mu, rotlets, out):
                 out[o + 3 * i + a, 3 * k + a] = 0.0
 
 
+def cross_mobility(T: Array, eps_t: Any, S: Array, eps_s: Any, mu: float) -> Array:
+    """Dense (6K, 3N) block of the mobility from point forces at N sources S to the velocities
+    and angular velocities [U; W] of K targets T (rows: all u, then all w, target by target;
+    columns source by source): the cross block of :func:`mobility_matrix` between two sets of
+    markers without building the whole matrix (the implicit integrator's body–flagella
+    coupling, ibsolver/implicit.py). Same pair rule for ε."""
+    T, S = as_points("T", T), as_points("S", S)
+    out = np.empty((6 * T.shape[0], 3 * S.shape[0]))
+    _cross_kernel(T=T, e2t=0.5 * _eps_array(eps_t, T.shape[0]) ** 2, S=S,
+                  e2s=0.5 * _eps_array(eps_s, S.shape[0]) ** 2, inv_mu=1.0 / _check_mu(mu), out=out)
+    return out
+
+
+@numba.njit(cache=True, parallel=True)
+def _cross_kernel(T, e2t, S, e2s, inv_mu, out):
+    K, N = T.shape[0], S.shape[0]
+    c = inv_mu * _INV8PI
+    for i in numba.prange(K):
+        r = np.empty(3)
+        for k in range(N):
+            for a in range(3):
+                r[a] = T[i, a] - S[k, a]
+            h1, h2, q, d1, d2 = blob_coefficients(r[0] * r[0] + r[1] * r[1] + r[2] * r[2],
+                                                  e2t[i] + e2s[k])
+            for a in range(3):
+                for b in range(3):
+                    out[3 * i + a, 3 * k + b] = c * (h2 * r[a] * r[b] + (h1 if a == b else 0.0))
+            # w = ½Q (g × r) = −½Q [r]_x g
+            o = 3 * K + 3 * i
+            out[o, 3 * k] = 0.0
+            out[o + 1, 3 * k + 1] = 0.0
+            out[o + 2, 3 * k + 2] = 0.0
+            out[o, 3 * k + 1] = c * q * r[2]
+            out[o, 3 * k + 2] = -c * q * r[1]
+            out[o + 1, 3 * k] = -c * q * r[2]
+            out[o + 1, 3 * k + 2] = c * q * r[0]
+            out[o + 2, 3 * k] = c * q * r[1]
+            out[o + 2, 3 * k + 1] = -c * q * r[0]
+
+
 def _split(n: int, size: int, rank: int) -> tuple[int, int]:
     """Contiguous block [a, b) of n items owned by ``rank`` of ``size``."""
     q, r = divmod(n, size)
