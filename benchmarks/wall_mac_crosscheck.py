@@ -38,85 +38,19 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import os
 import sys
 import time
 
 import numpy as np
 
-from ibsolver.fluids import make_solver
+from ibsolver.fluids import make_solver  # noqa: E402
 
-MU = 1e-6                       # g µm⁻¹ s⁻¹ (water)
-HASIMOTO = 2.837297
-BKP6_K = 59 / 60 - math.sqrt(29) / 20
-EPS_PER_H = 2 * math.sqrt(BKP6_K)          # 1.690: the blob with BKP6's second moment (twice)
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "tests"))
+from test_wall_mac import (EPS_PER_H, MU, cluster, mac_free, mac_walls, rel,  # noqa: E402
+                           stokeslet_wall_effect)
+
 LP = 24.0                                  # the periodic reference cube [µm]
-
-
-def cluster(K: int = 6, seed: int = 1, moment_free: bool = True):
-    """Markers P (K, 3) [µm] above the wall z = 0, forces G [g µm s⁻²] and torques M on the
-    fluid: Σ G∥ = 0, (Σ G∥ z = 0 if ``moment_free``), Σ G_z = 0.5·K/6 ×1e-6, random torques."""
-    rng = np.random.default_rng(seed)
-    P = np.column_stack([rng.uniform(-0.5, 0.5, K), rng.uniform(-0.5, 0.5, K),
-                         rng.uniform(1.0, 2.0, K)])
-    G = rng.standard_normal((K, 3))
-    A = np.column_stack([np.ones(K), P[:, 2]]) if moment_free else np.ones((K, 1))
-    for c in (0, 1):
-        G[:, c] -= A @ np.linalg.lstsq(A, G[:, c], rcond=None)[0]
-    G[:, 2] += 0.5
-    M = 0.3 * rng.standard_normal((K, 3))
-    return P, 1e-6 * G, 1e-6 * M
-
-
-def _cells(length: float, h: float, what: str) -> int:
-    n = int(round(length / h))
-    if abs(n * h - length) > 1e-9 * length or n % 2:
-        raise ValueError(f"{what} = {length} is not an even number of cells h = {h}")
-    return n
-
-
-def mac_walls(P, G, M, L: float, H: float, h: float, kernel: str = "bkp6", rtol: float = 1e-10):
-    """(U, W) (K, 6) at the markers in the walled MAC channel L × L × H (walls z = 0, H)."""
-    n = _cells(L, h, "L")
-    s = make_solver("mac", mu=MU, box=(L, L, H), n=(n, n, _cells(H, h, "H")), kernel=kernel,
-                    walls="z", petsc={"ksp_rtol": rtol})
-    try:
-        U, W = s.velocities(P + [L / 2, L / 2, 0.0], G, M)
-        its = s.last_iterations
-    finally:
-        s.close()
-    return np.hstack([U, W]), its
-
-
-def mac_free(P, G, M, Lp: float, h: float, kernel: str = "bkp6"):
-    """(U, W) at the markers in free space from the periodic MAC cube Lp (exact FFT-MAC solve),
-    the cluster moved by whole cells (same subcell positions as in the channel), corrected for
-    the net force (Hasimoto) and the net torque (−ΣM/(6μLp³)); remainder O(Lp⁻³)."""
-    n = _cells(Lp, h, "Lp")
-    s = make_solver("mac", mu=MU, box=Lp, n=n, kernel=kernel, linear_solver="fft")
-    try:
-        U, W = s.velocities(P + [Lp / 2, Lp / 2, (n // 2) * h], G, M)
-    finally:
-        s.close()
-    U = U + HASIMOTO / (6 * math.pi * MU * Lp) * G.sum(0)
-    W = W + M.sum(0) / (6 * MU * Lp**3)
-    return np.hstack([U, W])
-
-
-def stokeslet_wall_effect(P, G, M, eps: float):
-    """Δ_S: the Stokeslet backend with the wall z0 = 0 minus free space, same ε, (K, 6)."""
-    sw = make_solver("stokeslet", mu=MU, eps=eps, wall=0.0)
-    sf = make_solver("stokeslet", mu=MU, eps=eps)
-    Uw, Ww = sw.velocities(P, G, M)
-    Uf, Wf = sf.velocities(P, G, M)
-    return np.hstack([Uw - Uf, Ww - Wf])
-
-
-def rel(a, b):
-    """max|a − b| / max|b| over the U columns and over the W columns."""
-    return (float(np.abs(a[:, :3] - b[:, :3]).max() / np.abs(b[:, :3]).max()),
-            float(np.abs(a[:, 3:] - b[:, 3:]).max() / np.abs(b[:, 3:]).max()))
 
 
 def row(study, P, G, M, L, H, h, Lp, kernel="bkp6", **extra):
@@ -141,11 +75,105 @@ def row(study, P, G, M, L, H, h, Lp, kernel="bkp6", **extra):
     return out
 
 
+def _order(e1, e2, q):
+    """Observed order from errors e1, e2 at parameters whose ratio is q > 1."""
+    return float(np.log(e1 / e2) / np.log(q)) if e1 > 0 and e2 > 0 else None
+
+
+def summarise(path):
+    """Derived numbers for docs/wall.md from the study rows in ``path`` (one JSON line each):
+    box convergence against the largest box, the grid errors raw and with the box and
+    reference parts (measured at h = 0.25) removed, observed orders, and the h → 0 limit."""
+    rows = [json.loads(x) for x in open(path) if '"delta_mac"' in x]
+    P, G, M = cluster()
+    S0 = stokeslet_wall_effect(P, G, M, 1e-3)
+    su, sw = np.abs(S0[:, :3]).max(), np.abs(S0[:, 3:]).max()
+
+    def norm(v):
+        return float(np.abs(v[:, :3]).max() / su), float(np.abs(v[:, 3:]).max() / sw)
+
+    def pick(study, **kw):
+        return [r for r in rows if r["study"] == study
+                and all(abs(r[k] - v) < 1e-12 for k, v in kw.items())]
+
+    box = pick("box", h=0.25)
+    big = max(r["L"] for r in box)
+    Dbig = np.array(pick("box", h=0.25, L=big, H=big)[0]["delta_mac"])
+    out = []
+    for r in box:
+        cu, cw = norm(np.array(r["delta_mac"]) - Dbig)
+        out.append(dict(summary="box", L=r["L"], H=r["H"], change_vs_largest_U=cu,
+                        change_vs_largest_W=cw, largest=big))
+    cub = sorted((r for r in box if r["L"] == r["H"] and r["L"] < big), key=lambda r: r["L"])
+    for a, b, c in zip(cub, cub[1:], cub[2:]):
+        d1 = np.array(a["delta_mac"]) - np.array(b["delta_mac"])
+        d2 = np.array(b["delta_mac"]) - np.array(c["delta_mac"])
+        # successive differences of C L^-p: (La^-p − Lb^-p)/(Lb^-p − Lc^-p); solve for p
+        from scipy.optimize import brentq
+        res = {}
+        for k, sl in (("U", slice(0, 3)), ("W", slice(3, 6))):
+            ratio = np.abs(d1[:, sl]).max() / np.abs(d2[:, sl]).max()
+            f = lambda p: ((a["L"] ** -p - b["L"] ** -p) / (b["L"] ** -p - c["L"] ** -p)  # noqa: E731
+                           - ratio)
+            res[k] = float(brentq(f, 0.1, 12.0)) if f(0.1) * f(12.0) < 0 else None
+        out.append(dict(summary="box_order", L=[a["L"], b["L"], c["L"]], order_U=res["U"],
+                        order_W=res["W"]))
+    grid = sorted(pick("grid"), key=lambda r: -r["h"])
+    if grid:
+        L = grid[0]["L"]
+        cbox = (np.array(pick("box", h=0.25, L=L, H=L)[0]["delta_mac"]) - Dbig)
+        cref = mac_free(P, G, M, LP, 0.25) - mac_free(P, G, M, 40.0, 0.25)
+        # Δ_M = walls − free; an excess of the reference (free) lowers Δ_M: add it back
+        corr = -cbox + cref
+        prev = None
+        Ds = []
+        for r in grid:
+            D = np.array(r["delta_mac"])
+            Dc = D + corr
+            Ds.append((r["h"], Dc))
+            e = {}
+            for tag, eps in (("matched", EPS_PER_H * r["h"]), ("eps0", 1e-3)):
+                S = stokeslet_wall_effect(P, G, M, eps)
+                e[tag] = (rel(D, S), rel(Dc, S))
+            row_ = dict(summary="grid", h=r["h"], L=L,
+                        raw_U_matched=e["matched"][0][0], raw_W_matched=e["matched"][0][1],
+                        corrected_U_matched=e["matched"][1][0],
+                        corrected_W_matched=e["matched"][1][1],
+                        raw_U_eps0=e["eps0"][0][0], raw_W_eps0=e["eps0"][0][1],
+                        corrected_U_eps0=e["eps0"][1][0], corrected_W_eps0=e["eps0"][1][1])
+            if prev is not None:
+                q = prev[0] / r["h"]
+                for k in ("corrected_U_matched", "corrected_W_matched", "corrected_U_eps0",
+                          "corrected_W_eps0"):
+                    row_["order_" + k] = _order(prev[1][k], row_[k], q)
+            prev = (r["h"], row_)
+            out.append(row_)
+        # self-convergence of the MAC wall effect and its h² extrapolation
+        for (h1, D1), (h2, D2), (h3, D3) in zip(Ds, Ds[1:], Ds[2:]):
+            a_, b_ = norm(D1 - D2), norm(D2 - D3)
+            out.append(dict(summary="grid_cauchy", h=[h1, h2, h3],
+                            diff_U=[a_[0], b_[0]], diff_W=[a_[1], b_[1]]))
+        (h1, D1), (h2, D2) = Ds[-2], Ds[-1]
+        Dx = D2 + (D2 - D1) * h2 ** 2 / (h1 ** 2 - h2 ** 2)
+        eu, ew = rel(Dx, S0)
+        out.append(dict(summary="h_to_0", from_h=[h1, h2], vs_eps0_U=eu, vs_eps0_W=ew,
+                        note="h^2 extrapolation of the box- and reference-corrected MAC wall "
+                             "effect against the kernel at eps = 1e-3 um"))
+    for o in out:
+        print(json.dumps(o), flush=True)
+    return out
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--summary", metavar="JSONL",
+                    help="print the derived numbers (orders, corrected errors) of a study file")
     ap.add_argument("--study", nargs="+", default=["ref", "box", "grid", "moment"],
                     choices=["ref", "box", "grid", "moment"])
     a = ap.parse_args(argv)
+    if a.summary:
+        summarise(a.summary)
+        return 0
     P, G, M = cluster()
     print(json.dumps(dict(config=dict(P=P.tolist(), G=G.tolist(), M=M.tolist(), mu=MU),
                           net_force=G.sum(0).tolist(),
