@@ -164,15 +164,56 @@ def summarise(path):
     return out
 
 
+def plot(summary, png):
+    """Two panels: the corrected grid errors against h, the box change against L."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    g = [o for o in summary if o["summary"] == "grid"]
+    b = sorted((o for o in summary if o["summary"] == "box" and o["L"] == o["H"]
+                and o["change_vs_largest_U"] > 0), key=lambda o: o["L"])
+    fig, ax = plt.subplots(1, 2, figsize=(9, 3.8))
+    h = np.array([o["h"] for o in g])
+    for key, lab, st in (("corrected_U_matched", "U, kernel at ε = 1.69h", "o-"),
+                         ("corrected_W_matched", "W, kernel at ε = 1.69h", "s-"),
+                         ("corrected_U_eps0", "U, kernel at ε = 1e−3 µm", "o--"),
+                         ("corrected_W_eps0", "W, kernel at ε = 1e−3 µm", "s--")):
+        ax[0].loglog(h, [o[key] for o in g], st, label=lab)
+    ax[0].loglog(h, 0.3 * h ** 2, "k:", label="∝ h²")
+    ax[0].set_xlabel("MAC grid spacing h [µm]")
+    ax[0].set_ylabel("|Δ_MAC − Δ_Stokeslet| / max|Δ|")
+    ax[0].set_title("wall effect, box 12 µm (box part removed)", fontsize=9)
+    ax[0].legend(fontsize=7)
+    L = np.array([o["L"] for o in b])
+    ax[1].loglog(L, [o["change_vs_largest_U"] for o in b], "o-", label="U")
+    ax[1].loglog(L, [o["change_vs_largest_W"] for o in b], "s-", label="W")
+    ax[1].loglog(L, 0.013 * (L / 8) ** -4, "k:", label="∝ L⁻⁴")
+    ax[1].set_xlabel("channel L = H [µm] (h = 0.25 µm)")
+    ax[1].set_ylabel("change of Δ_MAC to L = 20 µm, / max|Δ|")
+    ax[1].set_title("far boundaries (periodic sides, top wall)", fontsize=9)
+    ax[1].legend(fontsize=7)
+    from matplotlib.ticker import FixedLocator, NullFormatter, NullLocator
+    for a_, ticks in ((ax[0], h), (ax[1], L)):
+        a_.xaxis.set_minor_locator(NullLocator())
+        a_.xaxis.set_minor_formatter(NullFormatter())
+        a_.xaxis.set_major_locator(FixedLocator(ticks))
+        a_.set_xticklabels([f"{t:.3g}" for t in ticks])
+    fig.tight_layout()
+    fig.savefig(png, dpi=120)
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--summary", metavar="JSONL",
                     help="print the derived numbers (orders, corrected errors) of a study file")
     ap.add_argument("--study", nargs="+", default=["ref", "box", "grid", "moment"],
                     choices=["ref", "box", "grid", "moment"])
+    ap.add_argument("--plot", metavar="PNG", help="with --summary: write the figure")
     a = ap.parse_args(argv)
     if a.summary:
-        summarise(a.summary)
+        out = summarise(a.summary)
+        if a.plot:
+            plot(out, a.plot)
         return 0
     P, G, M = cluster()
     print(json.dumps(dict(config=dict(P=P.tolist(), G=G.tolist(), M=M.tolist(), mu=MU),
