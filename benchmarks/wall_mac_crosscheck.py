@@ -18,8 +18,8 @@ singular Blake image system, the limit of both as h → 0).
 Configuration (fixed seed): K = 6 markers, heights 1–2 µm, lateral ±0.5 µm, random forces and
 torques, the parallel forces projected so that Σ F∥ = 0 (a net parallel force drives a mean flow
 through the laterally periodic channel that does not decay with the box) and Σ F∥ z = 0 (the
-wall stresslet F∥ z of a parallel force has the slowest far field, r⁻², and makes the lateral
-images converge slowly: study "moment" shows it), a net normal force Σ F_z ≠ 0 (the walls carry
+wall stresslet F∥ z of a parallel force has the slowest far field; study "moment" measures
+its box error, 2× larger at L = 12), a net normal force Σ F_z ≠ 0 (the walls carry
 it; the periodic reference is corrected by Hasimoto's 2.837297/(6πμLp) Σ G and the rotational
 ΣM/(6μLp³)).
 
@@ -27,12 +27,17 @@ Errors: max over markers and components |Δ_M − Δ_S| / max |Δ_S|, separately
 Studies (one JSON object per line on stdout; docs/data/wall_mac_crosscheck.jsonl):
   ref    the periodic reference in cubes Lp = 16, 24, 32 against Lp = 40 (h = 0.25)
   box    walled boxes L = H = 8, 12, 16, 20 and (L, H) = (16, 8), (8, 16) at h = 0.25
-  grid   h = 0.25, 0.2, 1/6, 0.125 at L = H = 12
-(the reference is the cube Lp = 24 everywhere)
+  grid   h = 0.25, 0.2, 1/6, 0.125 at L = H = 12 (the reference cube is Lp = 24 in all rows)
   moment the box study (L = H = 8, 12, 16) without the Σ F∥ z = 0 projection
-  flip   (not a study) nothing; the sign checks are done by editing wall.py locally
+  peskin the grid study (h = 0.25, 0.2, 1/6) with Peskin's 4-point kernel instead of BKP6
+         ("matched" there still means ε = 1.69h, BKP6's width: compare the ε → 0 columns)
+--summary FILE [--plot PNG] prints the derived numbers (orders, corrected errors, h → 0 limit).
 
-Run:  NUMBA_NUM_THREADS=1 .venv/bin/python benchmarks/wall_mac_crosscheck.py --study box grid
+Run (≈ 10 min on one thread):
+    NUMBA_NUM_THREADS=1 .venv/bin/python benchmarks/wall_mac_crosscheck.py > OUT.jsonl
+    .venv/bin/python benchmarks/wall_mac_crosscheck.py --summary OUT.jsonl --plot PNG
+The functions (cluster, MAC channel, periodic reference, kernel wall effect) are those of the
+test, tests/test_wall_mac.py.
 """
 from __future__ import annotations
 
@@ -207,7 +212,7 @@ def main(argv=None):
     ap.add_argument("--summary", metavar="JSONL",
                     help="print the derived numbers (orders, corrected errors) of a study file")
     ap.add_argument("--study", nargs="+", default=["ref", "box", "grid", "moment"],
-                    choices=["ref", "box", "grid", "moment"])
+                    choices=["ref", "box", "grid", "moment", "peskin"])
     ap.add_argument("--plot", metavar="PNG", help="with --summary: write the figure")
     a = ap.parse_args(argv)
     if a.summary:
@@ -248,6 +253,9 @@ def main(argv=None):
         Pm, Gm, Mm = cluster(moment_free=False)
         for L in (8.0, 12.0, 16.0):
             row("moment", Pm, Gm, Mm, L, L, 0.25, LP, moment_free=False)
+    if "peskin" in a.study:
+        for h in (0.25, 0.2, 1 / 6):
+            row("peskin", P, G, M, 12.0, 12.0, h, LP, kernel="peskin4")
     return 0
 
 
