@@ -93,12 +93,12 @@ def rel(a, b):
 
 
 def test_mac_wall_effect_matches_the_stokeslet_wall():
-    """Channel 8 × 8 × 8 µm, h = 0.25 µm (BKP6, 32³ cells), reference cube 16 µm: measured
-    1.26 % (U) and 3.1 % (W) of the wall effect against the kernel at ε = 1.69h (the study:
-    O(h²) grid part, box part 1.3 % / 2.3 % at L = 8, see docs/wall.md). Locally flipping a
-    term of the image system raised the difference to 46 % (potential dipole), 290 %
-    (Stokes doublet), 420 % (Stokeslet image), 100 % (no images), and the Smith sign of the
-    ε² rotlet term to 1.7 % / 6.7 % — so W is asserted below 4.5 %."""
+    """Channel 8 × 8 × 8 µm, h = 0.25 µm (BKP6, 32³ cells), reference cube 16 µm, kernel at
+    ε = 1.69h: measured 1.22 % (U) and 3.47 % (W) of the wall effect (the study: an O(h²)
+    grid part and a box part of 1.3 % / 2.3 % at L = 8, docs/wall.md). With one term of the
+    image system edited (locally, sympy): no images 99 / 97 %, the Stokeslet image's sign
+    130 / 64 %, the potential dipole's 85 / 5.9 %, the Stokes doublet's 152 / 138 %, the ε²
+    rotlet term with the uncorrected (Ainley et al.) sign 1.6 / 7.1 % — each fails below."""
     P, G, M = cluster()
     h = 0.25
     Dw, its = mac_walls(P, G, M, 8.0, 8.0, h)
