@@ -123,11 +123,16 @@ def summarise(path):
             res[k] = float(brentq(f, 0.1, 12.0)) if f(0.1) * f(12.0) < 0 else None
         out.append(dict(summary="box_order", L=[a["L"], b["L"], c["L"]], order_U=res["U"],
                         order_W=res["W"]))
-    grid = sorted(pick("grid"), key=lambda r: -r["h"])
-    if grid:
+    for study in ("grid", "peskin"):
+        grid = sorted(pick(study), key=lambda r: -r["h"])
+        if not grid:
+            continue
+        kernel = grid[0]["kernel"]
         L = grid[0]["L"]
+        # the box part is the BKP6 one measured at h = 0.25 (a smooth far field: the same for
+        # Peskin's kernel to O(h²)); the reference's part is computed with the study's kernel
         cbox = (np.array(pick("box", h=0.25, L=L, H=L)[0]["delta_mac"]) - Dbig)
-        cref = mac_free(P, G, M, LP, 0.25) - mac_free(P, G, M, 40.0, 0.25)
+        cref = mac_free(P, G, M, LP, 0.25, kernel) - mac_free(P, G, M, 40.0, 0.25, kernel)
         # Δ_M = walls − free; an excess of the reference (free) lowers Δ_M: add it back
         corr = -cbox + cref
         prev = None
@@ -140,7 +145,7 @@ def summarise(path):
             for tag, eps in (("matched", EPS_PER_H * r["h"]), ("eps0", 1e-3)):
                 S = stokeslet_wall_effect(P, G, M, eps)
                 e[tag] = (rel(D, S), rel(Dc, S))
-            row_ = dict(summary="grid", h=r["h"], L=L,
+            row_ = dict(summary=study, kernel=kernel, h=r["h"], L=L,
                         raw_U_matched=e["matched"][0][0], raw_W_matched=e["matched"][0][1],
                         corrected_U_matched=e["matched"][1][0],
                         corrected_W_matched=e["matched"][1][1],
@@ -156,12 +161,13 @@ def summarise(path):
         # self-convergence of the MAC wall effect and its h² extrapolation
         for (h1, D1), (h2, D2), (h3, D3) in zip(Ds, Ds[1:], Ds[2:]):
             a_, b_ = norm(D1 - D2), norm(D2 - D3)
-            out.append(dict(summary="grid_cauchy", h=[h1, h2, h3],
+            out.append(dict(summary=study + "_cauchy", kernel=kernel, h=[h1, h2, h3],
                             diff_U=[a_[0], b_[0]], diff_W=[a_[1], b_[1]]))
         (h1, D1), (h2, D2) = Ds[-2], Ds[-1]
         Dx = D2 + (D2 - D1) * h2 ** 2 / (h1 ** 2 - h2 ** 2)
         eu, ew = rel(Dx, S0)
-        out.append(dict(summary="h_to_0", from_h=[h1, h2], vs_eps0_U=eu, vs_eps0_W=ew,
+        out.append(dict(summary=study + "_h_to_0", kernel=kernel, from_h=[h1, h2],
+                        vs_eps0_U=eu, vs_eps0_W=ew,
                         note="h^2 extrapolation of the box- and reference-corrected MAC wall "
                              "effect against the kernel at eps = 1e-3 um"))
     for o in out:
