@@ -98,7 +98,9 @@ def test_mac_wall_effect_matches_the_stokeslet_wall():
     grid part and a box part of 1.3 % / 2.3 % at L = 8, docs/wall.md). With one term of the
     image system edited (locally, sympy): no images 99 / 97 %, the Stokeslet image's sign
     130 / 64 %, the potential dipole's 85 / 5.9 %, the Stokes doublet's 152 / 138 %, the ε²
-    rotlet term with the uncorrected (Ainley et al.) sign 1.6 / 7.1 % — each fails below."""
+    rotlet term with the uncorrected (Ainley et al.) sign 1.6 / 7.1 %; the image part of one
+    block negated: u from torques 2.9 / 3.5 %, ω from torques 1.2 / 32 %, ω from forces
+    1.2 / 170 % — each fails below."""
     P, G, M = cluster()
     h = 0.25
     Dw, its = mac_walls(P, G, M, 8.0, 8.0, h)
