@@ -31,6 +31,8 @@ Studies (one JSON object per line on stdout; docs/data/wall_mac_crosscheck.jsonl
   moment the box study (L = H = 8, 12, 16) without the Σ F∥ z = 0 projection
   peskin the grid study (h = 0.25, 0.2, 1/6) with Peskin's 4-point kernel instead of BKP6
          ("matched" there still means ε = 1.69h, BKP6's width: compare the ε → 0 columns)
+  additive  the channel L = H = 16 at h = 1/6: is the box part (L = 12 → 16) the same at
+         h = 1/6 as at h = 0.25? (the "corrected" grid errors assume so)
 --summary FILE [--plot PNG] prints the derived numbers (orders, corrected errors, h → 0 limit).
 
 Run (≈ 10 min on one thread):
@@ -170,6 +172,16 @@ def summarise(path):
                         vs_eps0_U=eu, vs_eps0_W=ew,
                         note="h^2 extrapolation of the box- and reference-corrected MAC wall "
                              "effect against the kernel at eps = 1e-3 um"))
+    add = pick("additive")
+    if add:
+        h = add[0]["h"]
+        fine = np.array(add[0]["delta_mac"]) - np.array(pick("grid", h=h)[0]["delta_mac"])
+        coarse = (np.array(pick("box", h=0.25, L=16.0, H=16.0)[0]["delta_mac"])
+                  - np.array(pick("box", h=0.25, L=12.0, H=12.0)[0]["delta_mac"]))
+        bu, bw = norm(fine)
+        du, dw = norm(fine - coarse)
+        out.append(dict(summary="additive", h=h, box_part_12_to_16_U=bu, box_part_12_to_16_W=bw,
+                        differs_from_h025_U=du, differs_from_h025_W=dw))
     for o in out:
         print(json.dumps(o), flush=True)
     return out
@@ -218,7 +230,7 @@ def main(argv=None):
     ap.add_argument("--summary", metavar="JSONL",
                     help="print the derived numbers (orders, corrected errors) of a study file")
     ap.add_argument("--study", nargs="+", default=["ref", "box", "grid", "moment"],
-                    choices=["ref", "box", "grid", "moment", "peskin"])
+                    choices=["ref", "box", "grid", "moment", "peskin", "additive"])
     ap.add_argument("--plot", metavar="PNG", help="with --summary: write the figure")
     a = ap.parse_args(argv)
     if a.summary:
@@ -259,6 +271,8 @@ def main(argv=None):
         Pm, Gm, Mm = cluster(moment_free=False)
         for L in (8.0, 12.0, 16.0):
             row("moment", Pm, Gm, Mm, L, L, 0.25, LP, moment_free=False)
+    if "additive" in a.study:
+        row("additive", P, G, M, 16.0, 16.0, 1 / 6, LP)
     if "peskin" in a.study:
         for h in (0.25, 0.2, 1 / 6):
             row("peskin", P, G, M, 12.0, 12.0, h, LP, kernel="peskin4")
