@@ -396,6 +396,7 @@ class IntegratorParams(_FromDict):
     jacobian: str = "local"
     near_xi: float = 0.0
     body_coupling: str = "none"
+    coupling_every: int = 4
 
     def __post_init__(self) -> None:
         if self.method not in ("euler", "rkc", "imex"):
@@ -412,6 +413,8 @@ class IntegratorParams(_FromDict):
         if self.body_coupling not in ("none", "full"):
             raise ParamError("IntegratorParams", "body_coupling",
                              f"'none' or 'full', got {self.body_coupling!r}")
+        _integer(self, "coupling_every", "a whole number of steps from 1 to 1000",
+                 lambda v: 1 <= v <= 1000)
         if self.body_coupling == "full" and self.near_xi > 0:
             raise ParamError("IntegratorParams", "near_xi", "must be 0 with body_coupling = "
                              "'full' (which couples every body marker already)")

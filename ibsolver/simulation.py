@@ -72,7 +72,8 @@ class Simulation:
             self.implicit = RosenbrockW(self.model, params.fluid.mu, order=ip.order,
                                         max_displacement=ip.max_displacement,
                                         max_rotation=ip.max_rotation, jacobian=ip.jacobian,
-                                        near_xi=ip.near_xi, body_coupling=ip.body_coupling)
+                                        near_xi=ip.near_xi, body_coupling=ip.body_coupling,
+                                        coupling_every=ip.coupling_every)
             self._step = self.implicit.step
         else:
             self._step = lambda rhs, X, D, t, dt: integrators.rkc_step(
