@@ -21,6 +21,8 @@ still returned. ``eps`` is a scalar or one value per marker [µm].
 from __future__ import annotations
 
 import abc
+import dataclasses
+import difflib
 import importlib
 from dataclasses import dataclass, field
 from typing import Any, Callable, ClassVar, Mapping
@@ -33,7 +35,7 @@ Array = NDArray[np.float64]
 __all__ = [
     "Array", "FluidSolver", "SolverInfo", "register", "available", "registered",
     "make_solver", "as_points", "set_default_comm", "accepts_comm", "as_triple", "scalar_eps",
-    "recorded_eps",
+    "recorded_eps", "as_real", "settings_class", "case_setting_names", "build_settings", "CASE_LEVEL",
 ]
 
 
@@ -130,6 +132,53 @@ _LAZY: dict[str, str] = {
 }
 
 
+# name -> "module:class" of the backend's settings, a dataclass that holds every setting and
+# its default (the one place) and imports without the backend's own dependencies (PETSc), so a
+# case's tables are checked wherever the case is read
+_SETTINGS: dict[str, str] = {
+    "stokeslet": "ibsolver.fluids.stokeslet:StokesletOptions",
+    "fft": "ibsolver.fluids.fft:FFTOptions",
+    "mac": "ibsolver.fluids.mac_options:MACOptions",
+}
+
+#: settings a case gives once in [fluid] (their meaning is the same on every backend) or takes
+#: from the swimmer (eps, one per marker), never in a backend's own table
+CASE_LEVEL = ("eps", "kernel", "wall")
+
+
+def settings_class(name: str) -> type:
+    """The settings dataclass of the case-file backend ``name`` (ValueError if it has none)."""
+    if name not in _SETTINGS:
+        raise ValueError(f"fluid solver {name!r} has no case-file settings; known: "
+                         f"{', '.join(_SETTINGS)}")
+    module, cls = _SETTINGS[name].split(":")
+    return getattr(importlib.import_module(module), cls)
+
+
+def case_setting_names(name: str) -> tuple[str, ...]:
+    """The settings of backend ``name`` that its own case-file table may hold."""
+    return tuple(f.name for f in dataclasses.fields(settings_class(name))
+                 if f.name not in CASE_LEVEL)
+
+
+def build_settings(cls: type, solver: str, settings: Mapping[str, Any]) -> Any:
+    """``cls(**settings)``; an unknown setting (with the nearest valid name) or a missing one is
+    a ValueError naming it and the solver."""
+    names = [f.name for f in dataclasses.fields(cls)]
+    for key in settings:
+        if key not in names:
+            near = difflib.get_close_matches(str(key), names, n=1)
+            raise ValueError(f"{key}: not a setting of the {solver!r} solver"
+                             + (f" (did you mean {near[0]!r}?)" if near else "")
+                             + f"; its settings: {', '.join(names)}")
+    missing = [f.name for f in dataclasses.fields(cls) if f.name not in settings
+               and f.default is dataclasses.MISSING
+               and f.default_factory is dataclasses.MISSING]
+    if missing:
+        raise ValueError(f"{', '.join(missing)}: required by the {solver!r} solver")
+    return cls(**settings)
+
+
 def register(name: str) -> Callable[[type[FluidSolver]], type[FluidSolver]]:
     """Class decorator adding a solver under ``name``; a duplicate name raises ValueError."""
 
@@ -203,6 +252,13 @@ def make_solver(name: str, **settings: Any) -> FluidSolver:
 
 
 # ---- settings shared by the grid backends ------------------------------------------------
+def as_real(name: str, v: Any) -> float:
+    """A numeric setting as a float (a bool or a string is refused); ValueError naming it."""
+    if isinstance(v, bool) or not isinstance(v, (int, float, np.floating, np.integer)):
+        raise ValueError(f"{name}: expected a number, got {v!r}")
+    return float(v)
+
+
 def as_triple(name: str, v: Any, kind: type) -> tuple:
     """Return a scalar or 3-sequence setting as a 3-tuple of ``kind``; ValueError naming it."""
     if np.ndim(v) == 0:

@@ -40,7 +40,7 @@ back with the same kernel (adjoint pair, so the mobility is symmetric).
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any, Mapping
+from typing import Any, ClassVar, Mapping
 
 import time
 
@@ -51,8 +51,8 @@ from numba import njit
 from ibsolver.fluids import ewald as _ew
 from ibsolver.fluids import kernels as _k
 from ibsolver.fluids import spreading as _s
-from ibsolver.fluids.base import (Array, FluidSolver, as_points, as_triple, recorded_eps, register,
-                                  scalar_eps)
+from ibsolver.fluids.base import (Array, FluidSolver, as_points, as_real, as_triple,
+                                  build_settings, recorded_eps, register, scalar_eps)
 
 __all__ = ["FFTStokes", "FFTOptions"]
 
@@ -61,11 +61,11 @@ KERNELS = ("blob",) + _k.IB_KERNELS
 
 @dataclass(frozen=True)
 class FFTOptions:
-    """Settings of the FFT solver.
+    """Settings of the FFT solver, each default defined here once.
 
     Attributes
     ----------
-    box : 3 floats, box edges L_d [µm].
+    box : 3 floats, box edges L_d [µm] (a scalar: a cube).
     n : 3 ints, grid nodes (or Fourier modes) per dimension.
     kernel : "blob" | "peskin4" | "bkp6" | "gaussian".
     eps : float or None, blob width ε [µm] (required for "blob"; IB kernels only record it,
@@ -73,10 +73,16 @@ class FFTOptions:
     sigma : float or None, Gaussian kernel width [µm] (default one grid spacing).
     nufft : "auto" | "finufft" | "direct", Fourier-side summation for the blob.
     nufft_tol : float, FINUFFT relative accuracy.
-    nufft_opts : dict, further FINUFFT options (``upsampfac``, ``nthreads``, …).
-    ewald_xi : None (no split), "auto" or a float ξ [µm], the Ewald split (blob only).
+    nufft_opts : dict, further FINUFFT options, e.g. ``{"upsampfac": 1.25, "nthreads": 1}``
+        (about 3× faster at 64³ on the development machine; upsampfac 1.25 limits the accuracy
+        to ~1e−9).
+    ewald_xi : None (no split: ψ̂_ε resolved on the modes), "auto" (the smallest ξ the modes
+        resolve to ``ewald_tol``) or a float ξ [µm] (a ValueError if the modes do not resolve
+        it): the Ewald split of the blob sum (module docstring; blob only).
     ewald_tol : float, tolerance of the split (near cutoff, and mode resolution of the far part).
     """
+
+    KERNELS: ClassVar[tuple[str, ...]] = KERNELS
 
     box: tuple[float, float, float]
     n: tuple[int, int, int]
@@ -90,8 +96,17 @@ class FFTOptions:
     ewald_tol: float = 1e-10
 
     def __post_init__(self) -> None:
+        set_ = lambda k, v: object.__setattr__(self, k, v)  # noqa: E731  (frozen)
+        set_("box", as_triple("box", self.box, float))
+        set_("n", as_triple("n", self.n, int))
         if self.kernel not in KERNELS:
             raise ValueError(f"kernel: expected one of {KERNELS}, got {self.kernel!r}")
+        if self.eps is not None:
+            set_("eps", scalar_eps(self.eps) if self.kernel == "blob" else recorded_eps(self.eps))
+        if self.sigma is not None:
+            set_("sigma", as_real("sigma", self.sigma))
+        set_("nufft_tol", as_real("nufft_tol", self.nufft_tol))
+        set_("ewald_tol", as_real("ewald_tol", self.ewald_tol))
         if self.kernel == "blob" and self.eps is None:
             raise ValueError("eps: kernel 'blob' needs the blob width eps")
         if self.nufft not in ("auto", "finufft", "direct"):
@@ -100,8 +115,10 @@ class FFTOptions:
             raise ValueError("nufft: 'finufft' requested but the finufft package is not installed")
         if not (0.0 < self.nufft_tol < 1e-2):
             raise ValueError(f"nufft_tol: expected a value in (0, 1e-2), got {self.nufft_tol!r}")
-        if self.nufft_opts is not None and not isinstance(self.nufft_opts, Mapping):
-            raise ValueError(f"nufft_opts: expected a mapping, got {self.nufft_opts!r}")
+        if self.nufft_opts is not None:
+            if not isinstance(self.nufft_opts, Mapping):
+                raise ValueError(f"nufft_opts: expected a mapping, got {self.nufft_opts!r}")
+            set_("nufft_opts", dict(self.nufft_opts))
         if self.sigma is not None and not self.sigma > 0:
             raise ValueError(f"sigma: must be positive, got {self.sigma!r}")
         if self.ewald_xi is not None:
@@ -128,44 +145,16 @@ class FFTStokes(FluidSolver):
         Viscosity [g µm⁻¹ s⁻¹].
     eps : float, optional
         Blob width ε [µm]; required with kernel "blob".
-    box : float or 3 floats
-        Box edges [µm].
-    n : int or 3 ints
-        Grid nodes / Fourier modes per dimension.
-    kernel : str
-        "blob" (default), "peskin4", "bkp6" or "gaussian".
-    sigma : float, optional
-        Gaussian width [µm], default h (kernel "gaussian" only).
-    nufft : str
-        "auto" (FINUFFT if installed, else direct sums), "finufft" or "direct".
-    nufft_tol : float
-        FINUFFT accuracy, default 1e−13.
-    nufft_opts : dict, optional
-        Further FINUFFT options, e.g. ``{"upsampfac": 1.25, "nthreads": 1}`` (about 3× faster
-        at 64³ on the development machine; upsampfac 1.25 limits the accuracy to ~1e−9).
-    ewald_xi : None, "auto" or float
-        Ewald split of the blob sum (module docstring): None (default) resolves ψ̂_ε on the
-        modes; "auto" the smallest ξ [µm] the modes resolve to ``ewald_tol``; a float that ξ
-        (a ValueError if the modes do not resolve it).
-    ewald_tol : float
-        Relative tolerance of the split, default 1e−10.
+    **settings
+        Those of :class:`FFTOptions` (box and n required; kernel, sigma, nufft, nufft_tol,
+        nufft_opts, ewald_xi, ewald_tol), each with its default defined there.
     """
 
     domain = "periodic"
 
-    def __init__(self, mu: float, box: Any, n: Any, eps: Any = None, kernel: str = "blob",
-                 sigma: float | None = None, nufft: str = "auto",
-                 nufft_tol: float = 1e-13, nufft_opts: Mapping[str, Any] | None = None,
-                 ewald_xi: float | str | None = None, ewald_tol: float = 1e-10) -> None:
+    def __init__(self, mu: float, eps: Any = None, **settings: Any) -> None:
         super().__init__(mu)
-        self.opts = FFTOptions(box=as_triple("box", box, float), n=as_triple("n", n, int),
-                               kernel=str(kernel),
-                               eps=(None if eps is None else scalar_eps(eps))
-                               if str(kernel) == "blob" else recorded_eps(eps),
-                               sigma=None if sigma is None else float(sigma), nufft=str(nufft),
-                               nufft_tol=float(nufft_tol),
-                               nufft_opts=None if nufft_opts is None else dict(nufft_opts),
-                               ewald_xi=ewald_xi, ewald_tol=float(ewald_tol))
+        self.opts = build_settings(FFTOptions, "fft", dict(settings, eps=eps))
         o = self.opts
         self._near = None if o.ewald_xi is None else \
             _ew.make_split(o.box, o.n, o.eps, self.mu, o.ewald_xi, o.ewald_tol)
@@ -237,12 +226,12 @@ class FFTStokes(FluidSolver):
         C = G if M is None else np.concatenate([G, M], axis=1)
         t0 = time.perf_counter()
         if o.kernel == "blob":
-            S = _s.fourier_sums_real(X, C, o.box, o.n, method=self._method, tol=o.nufft_tol,
+            S = _s.fourier_sumsas_real(X, C, o.box, o.n, method=self._method, tol=o.nufft_tol,
                                      nufft_opts=o.nufft_opts)
             t1 = time.perf_counter()
             uw = self._solve_hat(S[:3], None if M is None else S[3:])
             t2 = time.perf_counter()
-            out = _s.fourier_eval_real(uw, T, o.box, method=self._method,
+            out = _s.fourier_evalas_real(uw, T, o.box, method=self._method,
                                        tol=o.nufft_tol, nufft_opts=o.nufft_opts)
         else:
             f = _s.spread(X, C, h=o.h, n=o.n, kernel=o.kernel, sigma=self._sigma_grid)

@@ -56,17 +56,15 @@ from __future__ import annotations
 
 import sys
 import time
-from dataclasses import dataclass, field
 from typing import Any, Mapping
 
 import numpy as np
 import scipy.sparse as sp
 
 from ibsolver.fluids import ewald as _ew
-from ibsolver.fluids import kernels as _k
 from ibsolver.fluids import spreading as _s
-from ibsolver.fluids.base import (Array, FluidSolver, as_points, as_triple, recorded_eps, register,
-                                  scalar_eps)
+from ibsolver.fluids.base import Array, FluidSolver, as_points, build_settings, register
+from ibsolver.fluids.mac_options import MACOptions
 
 try:
     import petsc4py
@@ -78,9 +76,6 @@ except ImportError as exc:  # registry's available() treats this backend as miss
 
 __all__ = ["MACStokes", "MACOptions", "mac_fft_solve", "edge_curl", "face_curl_T",
            "DEFAULT_PETSC_OPTIONS"]
-
-#: grid backends: z-slabs with a scipy-assembled matrix, or a PETSc DMStag (mac_stag.py)
-BACKENDS = ("slab", "dmstag")
 
 #: the default linear solver (docs/grid.md); every key can be overridden
 DEFAULT_PETSC_OPTIONS: dict[str, str] = {
@@ -281,76 +276,6 @@ def _slabs(nz: int, size: int) -> list[tuple[int, int]]:
     return [(cuts[r], cuts[r + 1]) for r in range(size)]
 
 
-@dataclass(frozen=True)
-class MACOptions:
-    """Settings of the MAC solver (see :class:`MACStokes`)."""
-
-    box: tuple[float, float, float]
-    n: tuple[int, int, int]
-    kernel: str = "peskin4"
-    eps: float | tuple[float, float] | None = None
-    sigma: float | None = None
-    walls: str | None = None
-    linear_solver: str = "krylov"
-    petsc: Mapping[str, Any] = field(default_factory=dict)
-    prefix: str = "mac_"
-    ewald_xi: float | str = "auto"
-    ewald_tol: float = 1e-10
-    backend: str = "slab"
-    ranks: tuple[int, int, int] | None = None
-
-    def __post_init__(self) -> None:
-        if self.backend not in BACKENDS:
-            raise ValueError(f"backend: expected one of {BACKENDS}, got {self.backend!r}")
-        if self.ranks is not None and self.backend != "dmstag":
-            raise ValueError("ranks: a processor grid is set only with backend 'dmstag'")
-        if self.kernel not in _k.IB_KERNELS + ("blob",):
-            raise ValueError(f"kernel: the MAC solver takes 'blob' or an IB kernel "
-                             f"{_k.IB_KERNELS}, got {self.kernel!r}")
-        if self.kernel == "blob":
-            if self.eps is None:
-                raise ValueError("eps: kernel 'blob' needs the blob width eps")
-            if self.walls is not None:
-                raise ValueError("kernel: 'blob' on the MAC grid is for the periodic box only "
-                                 "(its far part lives on the grid's Fourier modes); use an IB "
-                                 "kernel with walls")
-            if self.ewald_xi is None:
-                raise ValueError("ewald_xi: the MAC blob route always splits; give 'auto' or a "
-                                 "width [µm]")
-            _ew.check_xi_setting(self.ewald_xi)
-            if not (0.0 < self.ewald_tol < 1e-2):
-                raise ValueError(f"ewald_tol: expected a value in (0, 1e-2), got "
-                                 f"{self.ewald_tol!r}")
-        if self.walls not in (None, "z"):
-            raise ValueError(f"walls: expected None or 'z', got {self.walls!r}")
-        if self.linear_solver not in ("krylov", "fft"):
-            raise ValueError("linear_solver: expected 'krylov' or 'fft', got "
-                             f"{self.linear_solver!r}")
-        if self.linear_solver == "fft" and self.walls is not None:
-            raise ValueError("linear_solver: 'fft' handles the periodic box only (walls=None)")
-        if not isinstance(self.petsc, Mapping):
-            raise ValueError(f"petsc: expected a mapping of PETSc options, got {self.petsc!r}")
-        for key, val in self.petsc.items():   # one option each: no spaces, no injected lines
-            if not isinstance(key, str) or not key or any(c.isspace() or not c.isprintable()
-                                                          for c in key):
-                raise ValueError(f"petsc: option name {key!r} must be one word")
-            if any(not c.isprintable() for c in str(val)):
-                raise ValueError(f"petsc: {key} = {val!r}: control characters are not allowed")
-        if not self.prefix or not self.prefix.endswith("_"):
-            raise ValueError(f"prefix: expected a PETSc option prefix ending in '_', got "
-                             f"{self.prefix!r}")
-        w = 3 if self.kernel == "blob" else _k.stencil_width(
-            self.kernel, 1.0 if self.sigma is None else self.sigma / min(self.h))
-        if min(self.n) < w + 1:
-            raise ValueError(f"n: the {self.kernel} kernel needs at least {w + 1} cells per "
-                             f"dimension, got {self.n}")
-
-    @property
-    def h(self) -> tuple[float, float, float]:
-        """Grid spacing per dimension [µm]."""
-        return tuple(L / m for L, m in zip(self.box, self.n))
-
-
 def _to_comm(comm: Any):
     if comm is None:
         return PETSc.COMM_SELF
@@ -367,67 +292,24 @@ class MACStokes(FluidSolver):
     ----------
     mu : float
         Viscosity [g µm⁻¹ s⁻¹].
-    box : float or 3 floats
-        Box edges [µm]; with walls="z" the walls are the planes z = 0 and z = box[2].
-    n : int or 3 ints
-        Cells per dimension.
     eps : float or array, optional
         Blob width(s) of the Stokeslet model [µm]; the blob's width with kernel "blob" (one
         value), recorded only with an IB kernel (the kernel sets the width).
-    kernel : {"peskin4", "bkp6", "gaussian", "blob"}
-        IB kernel spread at each staggered location, or the regularized Stokeslet itself via
-        the Ewald split (module docstring; periodic box only).
-    ewald_xi, ewald_tol : "auto" or float, float
-        Kernel "blob" only: the split width ξ [µm] ("auto": the smallest the cells' modes
-        resolve to ewald_tol) and its tolerance (default 1e−10), as for the fft solver.
-    sigma : float, optional
-        Gaussian width [µm] (default one grid spacing).
-    walls : None or "z"
-    linear_solver : {"krylov", "fft"}
-        PETSc Krylov solve (default) or exact FFT diagonalisation (periodic, serial).
-    petsc : dict
-        PETSc options (without the prefix) copied into the options database.
-    prefix : str
-        Option prefix, default "mac_".
-    pc_shift : float
-        Periodic box only: the velocity block of the *preconditioning* matrix is shifted by
-        pc_shift · μ (2π/L_max)² so AMG sees a non-singular matrix (default 1e−3; measured:
-        0 stagnates at 1e−8 for anisotropic cells, 1e−3 gives 8 iterations to rtol 1e−12, 0.1
-        gives 10, 1 gives 20); the operator
-        itself is not changed.
     comm : mpi4py or PETSc communicator, optional
         Default: a single process (PETSc.COMM_SELF).
-    backend : {"slab", "dmstag"}
-        z-slabs with a scipy-assembled matrix (default), or a PETSc DMStag (mac_stag.py).
-    ranks : 3 ints, optional
-        backend "dmstag": the processor grid (its product = the communicator's size); default
-        PETSc's choice (or -<prefix>stag_ranks_x … on the command line).
+    **settings
+        Those of :class:`~ibsolver.fluids.mac_options.MACOptions` (box and n required; kernel,
+        sigma, walls, linear_solver, petsc, prefix, ewald_xi, ewald_tol, backend, ranks,
+        pc_shift), each with its default defined there.
     """
 
     domain = "periodic"
 
-    def __init__(self, mu: float, box: Any, n: Any, eps: Any = None, kernel: str = "peskin4",
-                 sigma: float | None = None, walls: str | None = None,
-                 linear_solver: str = "krylov", petsc: Mapping[str, Any] | None = None,
-                 prefix: str = "mac_", pc_shift: float = 1e-3, comm: Any = None,
-                 ewald_xi: float | str = "auto", ewald_tol: float = 1e-10,
-                 backend: str = "slab", ranks: Any = None) -> None:
+    def __init__(self, mu: float, eps: Any = None, comm: Any = None, **settings: Any) -> None:
         super().__init__(mu)
-        blob = str(kernel) == "blob"
-        self.opts = MACOptions(box=as_triple("box", box, float), n=as_triple("n", n, int),
-                               kernel=str(kernel),
-                               eps=(None if eps is None else scalar_eps(eps)) if blob
-                               else recorded_eps(eps), ewald_xi=ewald_xi,
-                               ewald_tol=float(ewald_tol),
-                               sigma=None if sigma is None else float(sigma), walls=walls,
-                               linear_solver=str(linear_solver), petsc=dict(petsc or {}),
-                               prefix=str(prefix), backend=str(backend),
-                               ranks=None if ranks is None else as_triple("ranks", ranks, int))
+        self.opts = build_settings(MACOptions, "mac", dict(settings, eps=eps))
         o = self.opts
         self.domain = "periodic" if o.walls is None else "walls_z"
-        self._pc_shift = float(pc_shift)
-        if not (np.isfinite(self._pc_shift) and self._pc_shift >= 0):
-            raise ValueError(f"pc_shift: expected a non-negative number, got {pc_shift!r}")
         self.comm = _to_comm(comm)
         self._mpi = self.comm.tompi4py()
         self.rank, self.size = self._mpi.Get_rank(), self._mpi.Get_size()
@@ -512,7 +394,7 @@ class MACStokes(FluidSolver):
         self.timings["setup"] = time.perf_counter() - t0
 
     def _velocity_shift(self) -> float:
-        return self._pc_shift * self.mu * min((2 * np.pi / L) ** 2 for L in self.opts.box)
+        return self.opts.pc_shift * self.mu * min((2 * np.pi / L) ** 2 for L in self.opts.box)
 
     def _setup_stag(self) -> None:
         """Matrix, fields, null space and KSP on the DMStag grid (mac_stag.py)."""

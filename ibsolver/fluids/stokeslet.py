@@ -32,14 +32,15 @@ W [1/s] are returned in the same layout.
 """
 from __future__ import annotations
 
-from typing import Any, Mapping
+from dataclasses import dataclass
+from typing import Any, ClassVar, Mapping
 
 import numba
 import numpy as np
 
-from ibsolver.fluids.base import Array, FluidSolver, as_points, register
+from ibsolver.fluids.base import Array, FluidSolver, as_points, build_settings, register
 
-__all__ = ["velocities", "velocities_at", "mobility_matrix", "StokesletSolver"]
+__all__ = ["velocities", "velocities_at", "mobility_matrix", "StokesletSolver", "StokesletOptions"]
 
 _INV8PI = 1.0 / (8.0 * np.pi)
 
@@ -274,24 +275,42 @@ def _split(n: int, size: int, rank: int) -> tuple[int, int]:
     return a, a + q + (1 if rank < r else 0)
 
 
+@dataclass(frozen=True)
+class StokesletOptions:
+    """Settings of the Stokeslet solver: ``kernel`` (the regularization; this backend is the
+    blob itself), ``wall`` (None: free space; z0 [µm]: a no-slip plane z = z0, fluid on z > z0,
+    docs/wall.md)."""
+
+    KERNELS: ClassVar[tuple[str, ...]] = ("blob",)
+
+    kernel: str = "blob"
+    wall: float | None = None
+
+    def __post_init__(self) -> None:
+        from ibsolver.fluids.wall import check_wall
+        if self.kernel not in self.KERNELS:
+            raise ValueError(f"kernel: the 'stokeslet' solver is the regularized Stokeslet of "
+                             f"blob width eps itself; it takes only 'blob', got {self.kernel!r}")
+        object.__setattr__(self, "wall", check_wall(self.wall))
+
+
 @register("stokeslet")
 class StokesletSolver(FluidSolver):
     """Regularized Stokeslet/rotlet sums (the reference backend), free or above a plane wall.
 
-    Settings: ``mu`` [g µm⁻¹ s⁻¹], ``eps`` (float or per-marker (N,) array [µm]), ``wall``
-    (None: free space; z0 [µm]: a no-slip plane z = z0 with the fluid on z > z0, docs/wall.md),
-    ``comm`` (an mpi4py communicator, default none: one process). With a communicator of
-    several ranks every rank holds all markers, evaluates a contiguous block of the targets and the blocks
-    are all-gathered, so every rank returns the full (U, W).
+    Settings: ``mu`` [g µm⁻¹ s⁻¹], ``eps`` (float or per-marker (N,) array [µm]), ``comm`` (an
+    mpi4py communicator, default none: one process), and those of :class:`StokesletOptions`
+    (``wall``). With a communicator of several ranks every rank holds all markers, evaluates a
+    contiguous block of the targets and the blocks are all-gathered, so every rank returns the
+    full (U, W).
     """
 
     domain = "free"
 
-    def __init__(self, *, mu: float, eps: Any, wall: float | None = None,
-                 comm: Any = None) -> None:
+    def __init__(self, *, mu: float, eps: Any, comm: Any = None, **settings: Any) -> None:
         super().__init__(mu)
-        from ibsolver.fluids.wall import check_wall
-        self.wall = check_wall(wall)
+        self.opts = build_settings(StokesletOptions, "stokeslet", settings)
+        self.wall = self.opts.wall
         if self.wall is not None:
             self.domain = "wall"
         e = np.asarray(eps, dtype=np.float64)
@@ -339,6 +358,7 @@ class StokesletSolver(FluidSolver):
         e = self.eps
         opts: dict[str, Any] = {"eps": e if isinstance(e, float) else
                                 {"per_marker": True, "min": float(np.min(e)), "max": float(np.max(e))}}
+        opts["kernel"] = self.opts.kernel
         opts["ranks"] = 1 if self.comm is None else self.comm.Get_size()
         if self.wall is not None:
             opts["wall"] = self.wall
