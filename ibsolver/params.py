@@ -39,12 +39,13 @@ class ParamError(ValueError):
     the table as a whole) and ``why``. str() names it the Python way (``BodyParams.length: ...``);
     :meth:`in_table` the case-file way (``[swimmer.body] length: ...``)."""
 
-    def __init__(self, owner: str, field: str | None, why: str) -> None:
-        self.owner, self.field, self.why = owner, field, why
+    def __init__(self, owner: str, field: str | None, why: str, table: str | None = None) -> None:
+        self.owner, self.field, self.why, self.table = owner, field, why, table
         super().__init__(f"{owner}{'.' + field if field else ''}: {why}")
 
     def in_table(self) -> str:
-        table = TABLE_OF.get(self.owner, self.owner)
+        """``table`` names a table without a class of its own here (``fluid.mac``)."""
+        table = self.table or TABLE_OF.get(self.owner, self.owner)
         return f"[{table}]{' ' + self.field if self.field else ''}: {self.why}"
 
 
@@ -312,22 +313,69 @@ class SwimmerParams:
                    **{k: d[k] for k in ("position", "orientation", "roll") if k in d})
 
 
+#: the fluid backends a case can select; each may have its own table [fluid.<name>]
+FLUID_BACKENDS = ("stokeslet", "fft", "mac")
+
+# where a setting a backend table may not hold is given instead (ibsolver.fluids.base.CASE_LEVEL)
+_CASE_LEVEL_HINT = {
+    "eps": "the blob width is the swimmer's ([swimmer.body] eps, [swimmer.flagellum] eps), "
+           "the same on every backend",
+    "kernel": "the regularization is [fluid] kernel, the same on every backend",
+    "wall": "the plane wall is [fluid] wall",
+}
+
+
 @dataclass(frozen=True)
 class FluidParams(_FromDict):
-    """solver: registry name of the fluid backend; mu [g um^-1 s^-1]; options: the backend's own
-    settings (passed to make_solver); wall: None (free space) or the height z0 [um] of a no-slip
-    plane z = z0 below the swimmer (Stokeslet backend only; docs/wall.md)."""
+    """solver: registry name of the fluid backend; mu [g um^-1 s^-1]; kernel: the
+    regularization, the same on every backend ("blob": the regularized Stokeslet of the
+    swimmer's eps; an IB kernel such as "peskin4" only on the grid backends); wall: None (free
+    space) or the height z0 [um] of a no-slip plane z = z0 below the swimmer (Stokeslet backend
+    only; docs/wall.md); stokeslet, fft, mac: each backend's own settings (its [fluid.<name>]
+    table; only the selected one is used, every one given is checked); options: the selected
+    backend's settings under the older name [fluid.options] (not together with its own table)."""
 
     solver: str = "stokeslet"
     mu: float = 1.0e-6
-    options: Mapping[str, Any] = field(default_factory=dict)
+    kernel: str = "blob"
     wall: float | None = None
+    stokeslet: Mapping[str, Any] | None = None
+    fft: Mapping[str, Any] | None = None
+    mac: Mapping[str, Any] | None = None
+    options: Mapping[str, Any] = field(default_factory=dict)
+
+    @classmethod
+    def from_dict(cls, d: Mapping[str, Any] | None = None) -> "FluidParams":
+        """As every table, but a [fluid.options] table of an older case may hold kernel and
+        wall: they are taken as [fluid] kernel and wall (given in both places: an error)."""
+        d = {} if d is None else d
+        _check_keys(cls, d)
+        d = dict(d)
+        opts = d.get("options")
+        if isinstance(opts, Mapping):
+            for k in ("kernel", "wall"):
+                if k in opts:
+                    if k in d:
+                        raise ParamError("FluidParams", k, f"given both as [fluid] {k} and in "
+                                         f"[fluid.options]; give it once, as [fluid] {k}")
+                    d[k] = opts[k]
+            d["options"] = {k: v for k, v in opts.items() if k not in ("kernel", "wall")}
+        return super().from_dict(d)
 
     def __post_init__(self) -> None:
         _positive(self, "mu")
-        if not isinstance(self.solver, str):
-            raise ParamError("FluidParams", "solver", f"must be a name, got {self.solver!r}")
-        _check_fluid_options(self.options)
+        if not isinstance(self.solver, str) or self.solver not in FLUID_BACKENDS:
+            near = difflib.get_close_matches(str(self.solver), FLUID_BACKENDS, n=1)
+            raise ParamError("FluidParams", "solver", f"{self.solver!r} is unknown"
+                             + (f" (did you mean {near[0]!r}?)" if near else "")
+                             + f"; known: {', '.join(FLUID_BACKENDS)}")
+        for name in FLUID_BACKENDS + ("options",):
+            self._check_table(name)
+        if self.options and getattr(self, self.solver) is not None:
+            raise ParamError("FluidParams", "options", f"given together with [fluid.{self.solver}]:"
+                             f" the {self.solver!r} solver's settings go in one table, "
+                             f"[fluid.{self.solver}] ([fluid.options] is its older name)")
+        self._check_kernel()
         if self.wall is not None:
             if not (_number(self.wall) and abs(self.wall) <= MAX_LENGTH_UM):
                 raise ParamError("FluidParams", "wall", f"must be the height z0 of the wall, a number "
@@ -335,13 +383,54 @@ class FluidParams(_FromDict):
             if self.solver != "stokeslet":
                 raise ParamError("FluidParams", "wall", f"only the 'stokeslet' solver has a plane wall "
                                  f"(solver = {self.solver!r}; the mac grid has walls = 'z')")
-            if "wall" in self.options:
-                raise ParamError("FluidParams", "wall", "given both as [fluid] wall and in "
-                                 "[fluid.options]; give it once")
+
+    def _check_table(self, name: str) -> None:
+        """A backend table (or [fluid.options], for the selected backend): a table, safe
+        (_check_fluid_options), every key a setting of its backend (the nearest named)."""
+        table = getattr(self, name)
+        if table is None or (name == "options" and isinstance(table, Mapping) and not table):
+            return
+        where, backend = f"fluid.{name}", self.solver if name == "options" else name
+        if not isinstance(table, Mapping):
+            raise ParamError("FluidParams", name, f"expected a table of {backend!r} solver "
+                             f"settings, [{where}], got {table!r}")
+        _check_fluid_options(table, name)
+        from ibsolver.fluids.base import case_setting_names
+        names = case_setting_names(backend)
+        for key in table:
+            if key in names:
+                continue
+            near = difflib.get_close_matches(str(key), names, n=1)
+            why = (_CASE_LEVEL_HINT[key] if key in _CASE_LEVEL_HINT else
+                   f"not a setting of the {backend!r} solver"
+                   + (f" (did you mean {near[0]!r}?)" if near else ""))
+            raise ParamError(f"FluidParams.{name}", str(key), f"{why}; its settings: "
+                             f"{', '.join(names) or 'none'}", table=where)
+
+    def _check_kernel(self) -> None:
+        from ibsolver.fluids.base import settings_class
+        ok = settings_class(self.solver).KERNELS
+        if not isinstance(self.kernel, str) or self.kernel not in ok:
+            known = sorted({k for b in FLUID_BACKENDS for k in settings_class(b).KERNELS})
+            why = (f"{self.kernel!r} is not available with solver {self.solver!r} (it takes "
+                   f"{', '.join(ok)})" if self.kernel in known else
+                   f"{self.kernel!r} is unknown; known: {', '.join(known)}")
+            raise ParamError("FluidParams", "kernel", why)
+
+    @property
+    def settings_table(self) -> str:
+        """The table the selected backend's settings come from, for messages."""
+        return "fluid.options" if self.options else f"fluid.{self.solver}"
+
+    def backend_settings(self) -> dict[str, Any]:
+        """The selected backend's own settings: its table, or the older [fluid.options]."""
+        return dict(self.options or getattr(self, self.solver) or {})
 
     def solver_settings(self) -> dict[str, Any]:
-        """The keyword settings of make_solver besides mu and eps: options, plus the wall."""
-        return dict(self.options) if self.wall is None else dict(self.options, wall=self.wall)
+        """The keyword settings of make_solver besides mu and eps: the selected backend's own,
+        the kernel, and the wall when there is one."""
+        s = dict(self.backend_settings(), kernel=self.kernel)
+        return s if self.wall is None else dict(s, wall=self.wall)
 
 
 def _control_chars(where: str, v: Any, depth: int = 0) -> None:
@@ -361,18 +450,16 @@ def _control_chars(where: str, v: Any, depth: int = 0) -> None:
             _control_chars(f"{where}[{i}]", x, depth + 1)
 
 
-def _check_fluid_options(options: Any) -> None:
-    """The solver settings of a case: a table, no control characters anywhere, and PETSc
-    options only of the families that choose solvers and tolerances (no viewers, monitors
-    or files; ibsolver/fluids/petsc_options.py), before any solver is built."""
+def _check_fluid_options(options: Mapping[str, Any], name: str) -> None:
+    """A table of solver settings, [fluid.<name>]: no control characters anywhere, and PETSc
+    options only of the families that choose solvers and tolerances (no viewers, monitors or
+    files; ibsolver/fluids/petsc_options.py), before any solver is built."""
     from ibsolver.fluids.petsc_options import check_case_petsc_options, check_case_prefix
-    if not isinstance(options, Mapping):
-        raise ValueError(f"[fluid] options = {options!r}: expected a table of solver settings")
-    _control_chars("[fluid] options", options)
+    _control_chars(f"[fluid] {name}", options)
     if "petsc" in options:
-        check_case_petsc_options(options["petsc"])
+        check_case_petsc_options(options["petsc"], f"[fluid.{name}.petsc]")
     if "prefix" in options:
-        check_case_prefix(options["prefix"])
+        check_case_prefix(options["prefix"], f"[fluid.{name}] prefix")
 
 
 @dataclass(frozen=True)

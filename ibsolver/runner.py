@@ -84,7 +84,7 @@ def _build_check(mod: Any, params: Any) -> None:
         sim = Simulation(params)
     except (ValueError, TypeError) as exc:
         why = exc.in_table() if isinstance(exc, ParamError) else str(exc)
-        raise CaseError(f"[fluid.options] of the {params.fluid.solver!r} solver, or the swimmer "
+        raise CaseError(f"[{params.fluid.settings_table}] of the {params.fluid.solver!r} solver, or the swimmer "
                         f"it is built for: {why}") from None
     close = getattr(sim.solver, "close", None)
     if close is not None:
@@ -153,13 +153,13 @@ def memory_estimate(params: Any, n_body: float, n_flag_points: float) -> tuple[f
         m6 = 6.0 * n_flag_points
         parts["[integrator] method = 'imex': its dense flagella block"] = 16.0 * m6 ** 2
         parts["[integrator] method = 'imex': its body blocks"] = 9 * 8.0 * (3.0 * n_body) ** 2
-    n = params.fluid.options.get("n") if isinstance(params.fluid.options, dict) else None
+    n = params.fluid.backend_settings().get("n")
     if n is not None and params.fluid.solver in ("fft", "mac"):
         try:
             cells = float(n) ** 3 if not isinstance(n, (list, tuple)) else math.prod(float(x) for x in n)
         except (TypeError, ValueError):
             cells = 0.0
-        parts[f"[fluid.options] n of the {params.fluid.solver!r} grid"] = 40 * 8.0 * cells
+        parts[f"[{params.fluid.settings_table}] n of the {params.fluid.solver!r} grid"] = 40 * 8.0 * cells
     what = max(parts, key=parts.get)
     return sum(parts.values()), what
 

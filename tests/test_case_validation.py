@@ -49,7 +49,7 @@ MALFORMED = {
     "n_flagella text": ("[swimmer]\nn_flagella = 'two'\n", "n_flagella"),
     "repulsion range negative": ("[swimmer.repulsion]\nrange = -0.1\n", "range"),
     "viscosity negative": ("[fluid]\nmu = -1.0e-6\n", "mu"),
-    "unknown solver": ("[fluid]\nsolver = 'lattice-boltzmann'\n", "[fluid] solver = 'lattice-boltzmann': unknown"),
+    "unknown solver": ("[fluid]\nsolver = 'lattice-boltzmann'\n", "[fluid] solver: 'lattice-boltzmann' is unknown"),
     "integrator method": ("[integrator]\nmethod = 'rk4'\n", "method"),
     "dt negative": ("[integrator]\ndt = -1.0e-6\n", "dt"),
     "dt longer than run": ("[integrator]\ndt = 1.0e-3\n[run]\nt_end = 1.0e-4\n", "longer than [run] t_end"),
@@ -65,6 +65,25 @@ MALFORMED = {
     "body a number": ("[swimmer]\nbody = 3\n", "[swimmer.body]: expected a table"),
     "fluid option unknown": ("[fluid]\nsolver = 'stokeslet'\noptions = {box = 3.0}\n",
                              "[fluid.options] box: not a setting of the 'stokeslet' solver"),
+    # per-backend tables (issue 12): every table given is checked, used or not
+    "unused backend table, unknown key": ("[fluid]\nsolver = 'stokeslet'\n[fluid.mac]\nbox = 8.0\nnn = 16\n",
+                                          "[fluid.mac] nn: not a setting of the 'mac' solver (did you mean 'n'?)"),
+    "backend table not a table": ("[fluid]\nfft = 3\n", "[fluid] fft: expected a table"),
+    "options beside the selected table": ("[fluid]\nsolver = 'fft'\noptions = {box = 8.0, n = 16}\n"
+                                          "[fluid.fft]\nbox = 8.0\nn = 16\n",
+                                          "[fluid] options: given together with [fluid.fft]"),
+    "kernel the backend cannot do": ("[fluid]\nkernel = 'peskin4'\n",
+                                     "[fluid] kernel: 'peskin4' is not available with solver 'stokeslet'"),
+    "kernel unknown": ("[fluid]\nsolver = 'fft'\nkernel = 'peskin5'\n[fluid.fft]\nbox = 8.0\nn = 16\n",
+                       "[fluid] kernel: 'peskin5' is unknown"),
+    "kernel in a backend table": ("[fluid]\nsolver = 'fft'\n[fluid.fft]\nbox = 8.0\nn = 16\nkernel = 'blob'\n",
+                                  "[fluid.fft] kernel: the regularization is [fluid] kernel"),
+    "kernel twice": ("[fluid]\nsolver = 'mac'\nkernel = 'blob'\n[fluid.options]\nbox = 8.0\nn = 16\n"
+                     "kernel = 'peskin4'\n", "given both as [fluid] kernel and in [fluid.options]"),
+    "eps in a backend table": ("[fluid]\n[fluid.fft]\neps = 0.1\n", "[fluid.fft] eps: the blob width is the swimmer's"),
+    "wall in a backend table": ("[fluid]\n[fluid.stokeslet]\nwall = 0.0\n", "[fluid.stokeslet] wall: the plane wall is [fluid] wall"),
+    "blob on the mac grid with walls": ("[fluid]\nsolver = 'mac'\n[fluid.mac]\nbox = 8.0\nn = 16\nwalls = 'z'\n",
+                                        "kernel: 'blob' on the MAC grid is for the periodic box only"),
     # issue 13: non-finite, boolean, fractional, overflowing and misplaced values
     "hook_length inf": ("[swimmer.flagellum]\nhook_length = inf\n", "[swimmer.flagellum] hook_length"),
     "filament_length nan": ("[swimmer.flagellum]\nfilament_length = nan\n", "[swimmer.flagellum] filament_length"),
@@ -124,7 +143,7 @@ values = st.recursive(scalars.filter(lambda v: v is not None),
                                               st.dictionaries(st.text(min_size=1, max_size=6), inner, max_size=3)),
                       max_leaves=6)
 KEYS = {"swimmer": ["n_flagella", "motors", "body", "flagellum", "attachment", "repulsion", "x"],
-        "fluid": ["solver", "mu", "options", "x"], "integrator": ["method", "dt", "stages", "damping"],
+        "fluid": ["solver", "mu", "kernel", "options", "fft", "mac", "stokeslet", "x"], "integrator": ["method", "dt", "stages", "damping"],
         "run": ["t_end", "summary_turns", "x"],
         "output": ["trajectory_every", "checkpoint_every", "max_stretch", "vtk", "field", "tracers"]}
 

@@ -150,19 +150,65 @@ def test_runaway_stretch_aborts_with_diagnostic_and_keeps_checkpoint(tmp_path, c
     assert not (case / "output" / "summary.json").exists()
 
 
-@pytest.mark.parametrize("fluid", [
-    "[fluid]\nsolver = 'fft'\noptions = {box = 12.0, n = 32}\n",
-    "[fluid]\nsolver = 'mac'\noptions = {box = 12.0, n = 24, kernel = 'peskin4'}\n",
-])
-def test_same_swimmer_runs_on_grid_backends(tmp_path, fluid):
-    """One line of the case file changes the backend; the swimmer stays force-free."""
-    case = tiny_case(tmp_path, t_end=6.0e-6)
-    (case / "case.toml").write_text((case / "case.toml").read_text().replace("[integrator]", fluid + "[integrator]"))
+# one case, settings for all three backends; `solver` is the one line that picks one
+BACKENDS = """
+[fluid]
+solver = "stokeslet"
+
+[fluid.fft]
+box = 12.0
+n = 32
+ewald_xi = "auto"
+ewald_tol = 1.0e-6
+
+[fluid.mac]
+box = 12.0
+n = 24
+linear_solver = "fft"
+ewald_tol = 1.0e-6
+"""
+
+
+def _first_step_velocities(tmp_path, name, text):
+    """Run one forward-Euler step of the tiny swimmer; the markers' velocities (N, 3) [µm/s]
+    from the two frames, and the solver the run recorded."""
+    case = tmp_path / name
+    case.mkdir()
+    (case / "case.toml").write_text(text)
     assert main(["run", str(case)]) == 0
     with io.RunReader(case / "output" / "run.h5") as r:
-        assert r.n_frames == 4
-        assert np.abs(r.series("net_force")).max() < 1e-12
-        assert r.config["params"]["fluid"]["solver"] in fluid
+        assert r.n_frames == 2
+        assert np.abs(r.series("net_force")).max() < 1e-12          # force-free on every grid
+        X = np.concatenate([r.series("X_body"), r.series("X_flagella").reshape(2, -1, 3)], 1)
+        return (X[1] - X[0]) / 1.0e-6, r.config["params"]["fluid"]["solver"]
+
+
+def test_one_line_changes_the_backend_not_the_physics(tmp_path):
+    """Changing only `solver` runs the same regularized Stokeslet (the swimmer's ε = 0.2 µm)
+    on the periodic grids: the first step's marker velocities agree with the free-space sum to
+    the periodic images of a 12 µm box (measured 1.3 % fft, 1.4 % mac of the largest speed).
+    The check has teeth: the IB kernel peskin4 on the same mac grid (the kernel `mac` took by
+    default before [fluid] kernel) is 38 % off."""
+    base = (TINY.format(t_end=1.0e-6, ckpt=10, extra="")
+            .replace("trajectory_every = 2.0e-6", "trajectory_every = 1.0e-6")
+            .replace("[integrator]", BACKENDS + "\n[integrator]"))
+    U0, name = _first_step_velocities(tmp_path, "stokeslet", base)
+    assert name == "stokeslet"
+    scale = np.abs(U0).max()
+
+    def error(text, name):
+        U, got = _first_step_velocities(tmp_path, name, text)
+        return np.abs(U - U0).max() / scale, got
+
+    for solver in ("fft", "mac"):
+        text = base.replace('solver = "stokeslet"', f'solver = "{solver}"')
+        lines = list(zip(base.splitlines(), text.splitlines()))
+        assert len(lines) == len(text.splitlines()) and sum(a != b for a, b in lines) == 1
+        err, got = error(text, solver)
+        assert got == solver and err < 0.03, (solver, err)
+    err, _ = error(base.replace('solver = "stokeslet"', 'solver = "mac"\nkernel = "peskin4"'),
+                   "peskin4")
+    assert err > 0.2, err
 
 
 def test_summary_turns_sets_the_averaging_window(tmp_path):

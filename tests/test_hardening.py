@@ -273,6 +273,8 @@ NEVER = {
                     "method = 'imex'\ndt = 5e-5\n", [], "GiB of memory"),
     "grid memory": ("[fluid]\nsolver = 'fft'\n[fluid.options]\nbox = 40.0\nn = 1200\n", [],
                     "GiB of memory"),
+    "grid memory, backend table": ("[fluid]\nsolver = 'fft'\n[fluid.fft]\nbox = 40.0\nn = 1200\n",
+                                   [], "[fluid.fft] n of the 'fft' grid"),
 }
 
 
@@ -305,14 +307,15 @@ def test_the_work_estimate_of_a_small_case_and_a_huge_sweep_grid(tmp_path, capsy
     assert not (tmp_path / "runs").exists()
 
 
-def test_solver_settings_are_checked_with_the_stability_check_off(tmp_path, capsys):
+@pytest.mark.parametrize("table", ["options", "mac"])
+def test_solver_settings_are_checked_with_the_stability_check_off(tmp_path, capsys, table):
     from test_security import mac_case
-    case = mac_case(tmp_path, "")
+    case = mac_case(tmp_path, "", layout=table)
     text = (case / "case.toml").read_text().replace("n = 16", "n = 2")
     (case / "case.toml").write_text(text.replace("[run]\n", "[run]\ncheck_stability = false\n"))
     assert main(["run", str(case)]) == 2
     err = capsys.readouterr().err
-    assert "[fluid.options] of the 'mac' solver" in err and "n:" in err, err
+    assert f"[fluid.{table}] of the 'mac' solver" in err and "n:" in err, err
     assert len(err.strip().splitlines()) == 1
     assert not (case / "output").exists()
 

@@ -11,15 +11,21 @@ from ibsolver.fluids.petsc_options import check_case_petsc_options, check_case_p
 from ibsolver.runner import load_case_data
 from test_driver import TINY
 
-MAC = "[fluid]\nsolver = 'mac'\n[fluid.options]\nbox = 12.0\nn = 16\nkernel = 'peskin4'\n{more}\n"
+MAC = "[fluid]\nsolver = '{solver}'\nkernel = '{kernel}'\n[fluid.{table}]\nbox = 12.0\nn = 16\n{more}\n"
+
+# where the MAC settings go: the older [fluid.options], the backend's own [fluid.mac], and a
+# [fluid.mac] the case does not use (solver = "stokeslet": still checked before anything runs)
+LAYOUTS = {"options": ("mac", "peskin4", "options"), "mac": ("mac", "peskin4", "mac"),
+           "unselected": ("stokeslet", "blob", "mac")}
 
 
-def mac_case(tmp_path, more, name="case"):
+def mac_case(tmp_path, more, name="case", layout="options"):
+    solver, kernel, table = LAYOUTS[layout]
     d = tmp_path / name
     d.mkdir()
     text = TINY.format(t_end=2.0e-6, ckpt=10, extra="")
-    d.joinpath("case.toml").write_text(text.replace("[integrator]", MAC.format(more=more)
-                                                    + "\n[integrator]"))
+    fluid = MAC.format(solver=solver, kernel=kernel, table=table, more=more)
+    d.joinpath("case.toml").write_text(text.replace("[integrator]", fluid + "\n[integrator]"))
     return d
 
 
@@ -49,14 +55,15 @@ HOSTILE = {
 }
 
 
+@pytest.mark.parametrize("layout", sorted(LAYOUTS))
 @pytest.mark.parametrize("name", sorted(HOSTILE))
-def test_case_file_cannot_open_petsc_viewers(tmp_path, capsys, name):
+def test_case_file_cannot_open_petsc_viewers(tmp_path, capsys, name, layout):
     target = tmp_path / "victim.txt"
     more, msg = HOSTILE[name]
-    case = mac_case(tmp_path, more.format(t=target))
+    case = mac_case(tmp_path, more.format(t=target), layout=layout)
     assert main(["run", str(case)]) == 2
     err = capsys.readouterr().err
-    assert msg in err, err
+    assert msg.replace("[fluid.options", f"[fluid.{LAYOUTS[layout][2]}") in err, err
     assert len(err.strip().splitlines()) == 1 and "Traceback" not in err
     assert not target.exists()                    # nothing opened ...
     assert not (case / "output").exists()         # ... and nothing written
@@ -72,10 +79,14 @@ def test_solver_options_a_case_needs_are_accepted(tmp_path):
                               "ksp_chebyshev_eigenvalues": "0.1,1.1", "pc_factor_levels": 1,
                               "ksp_initial_guess_nonzero": True, "ksp_norm_type": None})
     check_case_prefix("mac_")
-    case = mac_case(tmp_path, "prefix = 'grid_'\npetsc = {ksp_type = 'gmres', ksp_rtol = 1e-9}")
     import tomllib
-    _, cfg = load_case_data(tomllib.loads((case / "case.toml").read_text()))
-    assert cfg["params"].fluid.options["petsc"]["ksp_type"] == "gmres"
+    for layout in LAYOUTS:
+        case = mac_case(tmp_path, "prefix = 'grid_'\npetsc = {ksp_type = 'gmres', ksp_rtol = 1e-9}",
+                        name=layout, layout=layout)
+        _, cfg = load_case_data(tomllib.loads((case / "case.toml").read_text()))
+        fluid = cfg["params"].fluid
+        assert getattr(fluid, LAYOUTS[layout][2])["petsc"]["ksp_type"] == "gmres"
+        assert fluid.solver_settings().get("prefix") == (None if layout == "unselected" else "grid_")
 
 
 @pytest.mark.parametrize("value", ["gmres -ksp_view", "a/b", "../x", "1e400", "x:y", "-"])

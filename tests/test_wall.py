@@ -211,8 +211,8 @@ def test_positive_definiteness_near_the_wall_and_the_warning():
 def test_case_fluid_wall_field_is_validated_and_reaches_the_solver():
     from ibsolver.params import FluidParams
     fp = FluidParams.from_dict({"solver": "stokeslet", "wall": -3.0})
-    assert fp.solver_settings() == {"wall": -3.0}
-    assert FluidParams.from_dict({}).solver_settings() == {}
+    assert fp.solver_settings() == {"kernel": "blob", "wall": -3.0}
+    assert FluidParams.from_dict({}).solver_settings() == {"kernel": "blob"}
     for bad, msg in (({"wall": "floor"}, "FluidParams.wall"), ({"wall": True}, "FluidParams.wall"),
                      ({"wall": 1e9}, "FluidParams.wall"),
                      ({"solver": "fft", "wall": 0.0}, "only the 'stokeslet'"),

@@ -8,7 +8,6 @@ Tables: ``[swimmer]`` (with sub-tables body, flagellum, attachment, repulsion; m
 from __future__ import annotations
 
 import dataclasses
-import difflib
 import json
 import math
 from pathlib import Path
@@ -56,28 +55,13 @@ def _check_motors(swimmer: Any) -> None:
 
 
 def _check_fluid(fluid: Any) -> None:
-    """The solver name and its option keys, before anything runs (values are checked when the
-    solver is built)."""
-    import inspect
-
-    from ibsolver.fluids.base import _load, registered
-    if not isinstance(fluid.solver, str):
-        raise CaseError(f"[fluid] solver = {fluid.solver!r}: expected a solver name")
-    if not isinstance(fluid.options, dict):
-        raise CaseError(f"[fluid] options = {fluid.options!r}: expected a table of solver settings")
-    if fluid.solver not in registered():
-        raise CaseError(f"[fluid] solver = {fluid.solver!r}: unknown; known: {', '.join(registered())}")
+    """The selected backend imports here (its name, tables and keys are checked by
+    FluidParams; the values when the solver is built)."""
+    from ibsolver.fluids.base import _load
     try:
-        cls = _load(fluid.solver)
+        _load(fluid.solver)
     except ImportError as exc:
         raise CaseError(f"[fluid] solver = {fluid.solver!r}: not available here ({exc})") from None
-    accepted = set(inspect.signature(cls.__init__).parameters) - {"self", "mu", "eps"}
-    for key in fluid.options:
-        if key not in accepted:
-            near = difflib.get_close_matches(key, sorted(accepted), n=1)
-            raise CaseError(f"[fluid.options] {key}: not a setting of the {fluid.solver!r} solver"
-                            + (f" (did you mean '{near[0]}'?)" if near else "")
-                            + f"; its settings: {', '.join(sorted(accepted)) or 'none'}")
 
 
 def preflight(cfg: dict[str, Any]) -> dict[str, Any]:

@@ -226,12 +226,12 @@ class FFTStokes(FluidSolver):
         C = G if M is None else np.concatenate([G, M], axis=1)
         t0 = time.perf_counter()
         if o.kernel == "blob":
-            S = _s.fourier_sumsas_real(X, C, o.box, o.n, method=self._method, tol=o.nufft_tol,
+            S = _s.fourier_sums_real(X, C, o.box, o.n, method=self._method, tol=o.nufft_tol,
                                      nufft_opts=o.nufft_opts)
             t1 = time.perf_counter()
             uw = self._solve_hat(S[:3], None if M is None else S[3:])
             t2 = time.perf_counter()
-            out = _s.fourier_evalas_real(uw, T, o.box, method=self._method,
+            out = _s.fourier_eval_real(uw, T, o.box, method=self._method,
                                        tol=o.nufft_tol, nufft_opts=o.nufft_opts)
         else:
             f = _s.spread(X, C, h=o.h, n=o.n, kernel=o.kernel, sigma=self._sigma_grid)
