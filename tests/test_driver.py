@@ -150,7 +150,8 @@ def test_runaway_stretch_aborts_with_diagnostic_and_keeps_checkpoint(tmp_path, c
     assert not (case / "output" / "summary.json").exists()
 
 
-# one case, settings for all three backends; `solver` is the one line that picks one
+# one case, settings for all three backends; `solver` is the one line that picks one (one
+# Ewald width ξ for both grids: the near table, seconds of Hankel transforms, is made once)
 BACKENDS = """
 [fluid]
 solver = "stokeslet"
@@ -158,13 +159,14 @@ solver = "stokeslet"
 [fluid.fft]
 box = 12.0
 n = 32
-ewald_xi = "auto"
+ewald_xi = 1.3
 ewald_tol = 1.0e-6
 
 [fluid.mac]
 box = 12.0
 n = 24
 linear_solver = "fft"
+ewald_xi = 1.3
 ewald_tol = 1.0e-6
 """
 
@@ -185,12 +187,14 @@ def _first_step_velocities(tmp_path, name, text):
 
 def test_one_line_changes_the_backend_not_the_physics(tmp_path):
     """Changing only `solver` runs the same regularized Stokeslet (the swimmer's ε = 0.2 µm)
-    on the periodic grids: the first step's marker velocities agree with the free-space sum to
-    the periodic images of a 12 µm box (measured 1.3 % fft, 1.4 % mac of the largest speed).
-    The check has teeth: the IB kernel peskin4 on the same mac grid (the kernel `mac` took by
-    default before [fluid] kernel) is 38 % off."""
+    on the periodic grids: the first step's marker velocities agree with the free-space sum
+    (largest difference over the largest speed, measured 1.0e-5 fft, 6.7e-4 mac: the images of
+    the 12 µm box and the MAC discretisation of the far part). The check has teeth: the IB
+    kernel peskin4 on the same mac grid (what `mac` took by default before [fluid] kernel) is
+    99 % off."""
     base = (TINY.format(t_end=1.0e-6, ckpt=10, extra="")
             .replace("trajectory_every = 2.0e-6", "trajectory_every = 1.0e-6")
+            .replace("[run]\n", "[run]\ncheck_stability = false\n")    # one step: no need
             .replace("[integrator]", BACKENDS + "\n[integrator]"))
     U0, name = _first_step_velocities(tmp_path, "stokeslet", base)
     assert name == "stokeslet"
@@ -205,10 +209,10 @@ def test_one_line_changes_the_backend_not_the_physics(tmp_path):
         lines = list(zip(base.splitlines(), text.splitlines()))
         assert len(lines) == len(text.splitlines()) and sum(a != b for a, b in lines) == 1
         err, got = error(text, solver)
-        assert got == solver and err < 0.03, (solver, err)
+        assert got == solver and err < 5e-3, (solver, err)
     err, _ = error(base.replace('solver = "stokeslet"', 'solver = "mac"\nkernel = "peskin4"'),
                    "peskin4")
-    assert err > 0.2, err
+    assert err > 0.5, err
 
 
 def test_summary_turns_sets_the_averaging_window(tmp_path):

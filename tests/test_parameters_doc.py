@@ -8,6 +8,7 @@ from pathlib import Path
 import pytest
 
 from ibsolver import params as P
+from ibsolver.fluids.base import case_setting_names, registered, settings_class
 
 DOC = (Path(__file__).resolve().parents[1] / "docs" / "parameters.md").read_text(encoding="utf-8")
 # tables documented as prose or elsewhere in the page (not one row per field)
@@ -68,16 +69,36 @@ CLASSES = [getattr(P, name) for name in P.TABLE_OF if name not in PROSE]
 @pytest.mark.parametrize("cls", CLASSES, ids=lambda c: c.__name__)
 def test_every_field_documented_with_its_default(cls):
     table = P.TABLE_OF[cls.__name__]
+    _check_documented(cls, table, [f.name for f in dataclasses.fields(cls)])
+
+
+@pytest.mark.parametrize("backend", P.FLUID_BACKENDS)
+def test_every_backend_table_documented_with_its_defaults(backend):
+    """[fluid.stokeslet], [fluid.fft], [fluid.mac]: the settings a case may give there (the
+    backend's settings class less eps, kernel, wall), each with the class's default."""
+    _check_documented(settings_class(backend), f"fluid.{backend}", case_setting_names(backend))
+
+
+def test_the_backend_tables_cover_every_backend():
+    assert set(P.FLUID_BACKENDS) == set(registered())
+    assert {f.name for f in dataclasses.fields(P.FluidParams)} >= set(P.FLUID_BACKENDS)
+
+
+def _check_documented(cls, table, names):
     section = _section(table)
     assert section, f"docs/parameters.md has no section for [{table}] ({cls.__name__})"
     rows = _rows(section, table)
     for f in dataclasses.fields(cls):
+        if f.name not in names:
+            continue
         assert f"`{f.name}`" in section, f"[{table}] {f.name} is not documented"
         if f.name not in rows or f.default is dataclasses.MISSING:
             continue                               # prose, or a sub-table / factory default
         doc = _first_value(rows[f.name])
         code = f.default
-        if isinstance(code, bool) or isinstance(code, str):
+        if code is None:
+            assert rows[f.name].startswith("none"), f"[{table}] {f.name}: docs say {rows[f.name]!r}, code None"
+        elif isinstance(code, bool) or isinstance(code, str):
             assert doc == code, f"[{table}] {f.name}: docs say {rows[f.name]!r}, code {code!r}"
         elif isinstance(code, (int, float)):
             assert doc is not None and abs(doc - code) <= 1e-12 * max(1.0, abs(code)), \

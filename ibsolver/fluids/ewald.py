@@ -31,6 +31,7 @@ functions of r; the far part's are tabulated on a uniform grid (spacing ξ/400) 
 """
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 from typing import Any, Callable, Sequence
 
@@ -164,10 +165,13 @@ def _near_magnitude(r: np.ndarray, coef: np.ndarray, eps: float, mu: float) -> n
     return np.maximum(np.maximum(u, c), w)
 
 
+@functools.lru_cache(maxsize=16)
 def near_table(eps: float, xi: float, mu: float, tol: float = 1e-10,
                points_per_xi: int = 400) -> NearTable:
     """Tabulate the near kernel for (ε, ξ, μ) and choose r_c: the smallest radius beyond which
-    every coefficient is below ``tol`` relative to the blob's self-mobilities."""
+    every coefficient is below ``tol`` relative to the blob's self-mobilities. Kept for the
+    next solver of the same (ε, ξ, μ, tol) (a run builds its solver for the preflight checks
+    and again for the run; the Hankel transforms take seconds); the table is never written."""
     dr = xi / points_per_xi
     # e^{−r²/ξ²} first, then the algebraic tail: probe well past both scales
     rprobe = np.arange(0.0, 25.0 * max(xi, eps) + dr, 0.05 * min(xi, eps))
