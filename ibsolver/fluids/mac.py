@@ -27,7 +27,7 @@ only the constant pressure remains.
 Linear solver: built from the options database under the prefix (default ``mac_``). Defaults:
 FGMRES (rtol 1e−10) + fieldsplit Schur (full factorisation) with hypre BoomerAMG (one V-cycle) on
 the velocity block and the user Schur preconditioner Sp = −I/μ with Jacobi. The ``petsc`` setting
-(a dict, e.g. the case file's ``[fluid.options] petsc``) is copied into the database under the
+(a dict, e.g. the case file's ``[fluid.mac.petsc]`` table) is copied into the database under the
 prefix; options already in the database (the command line) win. From a case file only solver,
 preconditioner and tolerance options are accepted (ibsolver/fluids/petsc_options.py: no viewers,
 monitors or files); called from Python, any option without control characters.

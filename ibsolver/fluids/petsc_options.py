@@ -1,4 +1,5 @@
-"""Which PETSc options a case file may set (``[fluid.options] petsc = {...}``, ``prefix``).
+"""Which PETSc options a case file may set (``[fluid.mac.petsc]`` or the older
+``[fluid.options] petsc = {...}``, and ``prefix``), in every table a case gives, used or not.
 
 Case files are data: they must never choose where the program writes. PETSc options can open
 viewers and monitors on any path (``ksp_view_pre = "ascii:/any/file"``, ``-log_view``,
