@@ -41,7 +41,7 @@ class Simulation:
     ----------
     params : SimulationParams
     solver : a FluidSolver; default ``make_solver(params.fluid.solver, mu=..., eps=<per marker>,
-        **params.fluid.solver_settings())`` (the options and the wall).
+        **params.fluid.solver_settings())`` (the backend's table, the kernel and the wall).
 
     Attributes
     ----------

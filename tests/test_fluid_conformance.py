@@ -125,3 +125,27 @@ def test_force_free_configuration_agrees_with_free_space(backend):
     bound = 1.5 * (D / L) ** 2 * EPS / L if name != "stokeslet" else 1e-14
     err_u = np.abs(U - U0).max() / np.abs(U0).max()
     assert err_u < 3 * bound + 1e-13, f"{name}: velocity difference {err_u:.2e} (bound {bound:.1e})"
+
+
+@pytest.mark.parametrize("name", BACKENDS)
+def test_settings_are_one_class_each_and_misspellings_are_named(name):
+    """Every backend's settings (and defaults) are its settings class's fields, nothing else:
+    the recorded options carry the class's defaults, and a misspelt setting is refused with
+    the nearest valid name."""
+    import dataclasses
+
+    from ibsolver.fluids.base import settings_class
+    settings = ENTRIES[name][0]
+    cls = settings_class(name)
+    solver = make_solver(name, **settings)
+    opts = solver.opts
+    assert type(opts) is cls
+    given = set(settings) - {"mu"}
+    for f in dataclasses.fields(cls):
+        if f.name not in given and f.default is not dataclasses.MISSING:
+            assert getattr(opts, f.name) == f.default, f.name
+    solver.close()
+    wrong = {"stokeslet": "wal", "fft": "nufft_tl", "mac": "linear_solvr"}[name]
+    with pytest.raises(ValueError, match=f"{wrong}: not a setting of the '{name}' solver "
+                                         f"\\(did you mean '{wrong[:-2]}"):
+        make_solver(name, **settings, **{wrong: None})
