@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 
 from ibsolver import params as P
-from ibsolver.fluids.base import case_setting_names, registered, settings_class
+from ibsolver.fluids.base import CASE_LEVEL, case_setting_names, registered, settings_class
 
 DOC = (Path(__file__).resolve().parents[1] / "docs" / "parameters.md").read_text(encoding="utf-8")
 # tables documented as prose or elsewhere in the page (not one row per field)
@@ -82,6 +82,7 @@ def test_every_backend_table_documented_with_its_defaults(backend):
 def test_the_backend_tables_cover_every_backend():
     assert set(P.FLUID_BACKENDS) == set(registered())
     assert {f.name for f in dataclasses.fields(P.FluidParams)} >= set(P.FLUID_BACKENDS)
+    assert set(P._CASE_LEVEL_HINT) == set(CASE_LEVEL)   # each refused key says where it goes
 
 
 def _check_documented(cls, table, names):
