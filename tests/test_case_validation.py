@@ -206,3 +206,20 @@ def test_every_shipped_case_validates(case_dir):
     from ibsolver.runner import load_case, preflight
     mod, cfg, _ = load_case(Path(__file__).resolve().parent.parent / "cases" / case_dir)
     preflight(mod, cfg)
+
+
+def test_fluid_backend_tables_from_python():
+    """Only the selected backend's table reaches make_solver (with the kernel); every table is
+    checked; the Python name of a table's key and its case-file name."""
+    from ibsolver.params import FluidParams, ParamError
+    tables = {"mac": {"box": 8.0, "n": 16, "linear_solver": "fft"}, "fft": {"box": 6.0, "n": 24}}
+    assert FluidParams(solver="mac", **tables).solver_settings() == dict(tables["mac"], kernel="blob")
+    assert FluidParams(solver="fft", kernel="bkp6", **tables).solver_settings() == \
+        dict(tables["fft"], kernel="bkp6")
+    assert FluidParams(**tables).solver_settings() == {"kernel": "blob"}
+    with pytest.raises(ParamError) as err:
+        FluidParams(solver="fft", mac={"box": 8.0, "nn": 16})
+    assert str(err.value).startswith("FluidParams.mac.nn: not a setting of the 'mac' solver")
+    assert err.value.in_table().startswith("[fluid.mac] nn: not a setting of the 'mac' solver")
+    with pytest.raises(ParamError, match=r"FluidParams.options.kernel: the regularization is "):
+        FluidParams(solver="mac", options={"kernel": "peskin4", "box": 8.0, "n": 16})
