@@ -344,7 +344,8 @@ def drive(params: SimulationParams, out: Path, t_end: float, output: OutputParam
     if sim.implicit is not None:
         st = sim.implicit.stats         # this process's part of the run
         s["imex"] = {"steps": st.steps, "linear_solves": st.solves,
-                     "factorizations": st.factorizations, "halvings": st.halvings}
+                     "factorizations": st.factorizations, "halvings": st.halvings,
+                     "body_couplings": st.couplings}
     return s
 
 

@@ -21,7 +21,11 @@ W = I + h A K (h = γ dt), all of it local, none of it a fluid solve:
 * A, the local mobility: two blocks, the body's markers and all flagellar points together
   (Stokeslets and rotlets), from the free-space blob kernel with the markers' own ε. The flagella
   share a block because where they come close (the base region, a bundle) their cross-rotlet
-  mobility is as stiff as their own.
+  mobility is as stiff as their own. With ``body_coupling = "full"`` A is the whole blob
+  mobility of the markers (the body block at its rigid copy): the cross blocks G between the
+  body's forces and the flagellar points enter W too. Left explicit, they made the start-up
+  speed tens of per cent too fast at 5e-5 s (docs/results.md): the flow of the stiff attachment
+  and body forces at the 6 µm filaments and back.
 * K = −∂F/∂Y of the local terms: each flagellum's exact Jacobian of its own forces and torques
   plus its attachment at a frozen body pose (:func:`rod_jacobian`; or the Gauss–Newton
   stiffness :func:`rod_stiffness`, ``jacobian = "model"``, without the stress-dependent terms:
@@ -33,7 +37,11 @@ W = I + h A K (h = γ dt), all of it local, none of it a fluid solve:
   fixed in the body frame (formed once per h, rotated with R), the flagella block is factorized
   every step (single precision: W only has to be the same for both stages) — and the rank-6
   pose coupling is added by the Woodbury identity, W⁻¹ = P⁻¹ + Y (H_qq − Uᵀ Y)⁻¹ Uᵀ P⁻¹ with
-  U = H_yq and Y = P⁻¹ h A U.
+  U = H_yq and Y = P⁻¹ h A U. With the cross blocks G the body is eliminated from P by its
+  Schur complement: the flagella block becomes I + h (A_F − h α G P_B⁻¹ Gᵀ) K_F, and
+  h α P_B⁻¹ = R L Lᵀ Rᵀ with L fixed in the body frame (from the eigenvectors of M_Z), so the
+  body-mediated term is one product (G R L)(G R L)ᵀ — the costly part, rebuilt every
+  ``coupling_every`` steps (it changes slowly; the flagella block itself must be current).
 
 Charts (⊕): each triad turns by exp([K_θ]_x); each structure's point displacement is split
 into its least-squares rigid part, applied as a finite rigid motion, and the rest applied
@@ -44,7 +52,9 @@ the charts: dexp⁻¹ for the triads (w − ½ K1_θ × w), :func:`rigid_chart_r
 Why it is stable: for the linear problem dY/dt = −𝓜KY (𝓜 SPD, K PSD) linearly implicit Euler
 is (I + dt A K) Y⁺ = (I − dt (𝓜 − A) K) Y, stable for every dt when 2A − 𝓜 ≥ 0 on the range of
 K; with A the block-diagonal part of 𝓜 and two blocks, 2A − 𝓜 = S𝓜S (S = diag(I, −I)) is
-positive definite.
+positive definite. With ``body_coupling = "full"`` A = 𝓜 but for the body block taken at the
+body's rigid copy, so 2A − 𝓜 = 𝓜 + 2(A_BB − M_BB), positive as long as the body's markers stay
+close to their rigid copy (they do: α holds them there).
 
 A step whose largest flagellar displacement or triad rotation exceeds ``max_displacement`` ds or
 ``max_rotation`` rad is replaced by two half steps (recursively): the start from rest is
@@ -329,12 +339,14 @@ class _FlagellaBlock:
 @dataclass
 class ImexStats:
     """Work of the integrator: accepted steps, linear solves (two per ROS2 step), LU
-    factorizations of the flagella block (one per step and halving), halvings by the guard."""
+    factorizations of the flagella block (one per step and halving), halvings by the guard,
+    products of the body-mediated term (``body_coupling = "full"``)."""
 
     steps: int = 0
     solves: int = 0
     factorizations: int = 0
     halvings: int = 0
+    couplings: int = 0
 
 
 class RosenbrockW:
@@ -349,6 +361,10 @@ class RosenbrockW:
     jacobian : "local" (each rod's exact Jacobian) or "model" (its Gauss–Newton stiffness).
     near_xi [µm] : with ξ > 0 the body markers near the flagella are coupled to them in A by the
         near part of the Ewald split of width ξ (:func:`near_cross_mobility`); 0: no coupling.
+    body_coupling : "none" (the two blocks) or "full" (every body marker coupled to every
+        flagellar point by the blob kernel; module docstring).
+    coupling_every : with "full", the body-mediated term of the flagella block is rebuilt every
+        this many accepted steps (and whenever the step size changes).
     """
 
     def __init__(self, model: SwimmerModel, mu: float, *, order: int = 2,
@@ -498,6 +514,7 @@ class RosenbrockW:
                 T = GR.astype(np.float32) @ self._body_root(h)
                 C = sla.blas.ssyrk(1.0, T)                      # its upper triangle
                 self._coupling = cached = (h, self.stats.steps, np.triu(C) + np.triu(C, 1).T)
+                self.stats.couplings += 1
             AFe = AF - cached[2]
         elif self._near_tab is not None:
             G, N = near_cross_mobility(X[fl], X[self.model.layout.body], self._near_tab)

@@ -66,6 +66,29 @@ def test_imex_converges_at_its_order(reference, order):
         assert errs[-1] < 0.006, errs         # um (0.06 ds), at ~25 steps per motor turn
 
 
+def test_full_body_coupling_converges_and_is_rebuilt_at_its_cadence(reference):
+    """body_coupling = "full" (every body marker coupled to the flagella in W) converges like the
+    two-block W and is several times more accurate at each step (measured: 0.0011 / 0.00038 µm
+    against 0.0095 / 0.0027 µm at 6e-5 / 3e-5 s), also with the body-mediated term rebuilt
+    only every 4 steps; it is built once per ``coupling_every`` accepted steps."""
+    errs = {}
+    for coupling, every in (("none", 4), ("full", 1), ("full", 4)):
+        errs[coupling, every] = []
+        for dt in (6e-5, 3e-5):
+            sim = _start(_small(method="imex", dt=dt, body_coupling=coupling, coupling_every=every))
+            errs[coupling, every].append(np.abs(_advance(sim, T_ORDER) - reference).max())
+            st = sim.implicit.stats
+            if coupling == "full" and not st.halvings:
+                assert st.couplings == -(-st.steps // every), (st, every)
+            else:
+                assert coupling == "full" or st.couplings == 0
+    for key, (e1, e2) in errs.items():
+        assert np.log2(e1 / e2) > 1.3, (key, errs)
+    for dt_i in range(2):
+        assert errs["full", 1][dt_i] < 0.3 * errs["none", 4][dt_i], errs
+        assert errs["full", 4][dt_i] < 1.2 * errs["full", 1][dt_i], errs
+
+
 def test_imex_stable_where_explicit_schemes_blow_up():
     """dt = 1e-4 s: forward Euler and RKC1 (s = 10) diverge on this swimmer, IMEX runs with the
     flagellar energy bounded and one GMRES solve of a few iterations per stage."""
@@ -190,6 +213,12 @@ def test_integrator_params_validation():
         IntegratorParams(method="imex", jacobian="exact")
     with pytest.raises(ValueError, match="method"):
         IntegratorParams(method="implicit")
+    with pytest.raises(ValueError, match="body_coupling"):
+        IntegratorParams(method="imex", body_coupling="near")
+    with pytest.raises(ValueError, match="near_xi"):
+        IntegratorParams(method="imex", body_coupling="full", near_xi=0.2)
+    with pytest.raises(ValueError, match="coupling_every"):
+        IntegratorParams(method="imex", coupling_every=0)
 
 
 def _imex_case(tmp_path, dt, t_end, fluid=""):
