@@ -6,7 +6,6 @@ arguments; nothing is written).
 from __future__ import annotations
 
 import argparse
-import errno
 import importlib
 import json
 import math
@@ -255,16 +254,15 @@ def _execute(args, mod, cfg, text, out, case_dir, comm, scratch) -> int:
         if not quiet:
             print(f"ibsolver run: interrupted; {_where_to_resume(mod, args, out)}", file=sys.stderr)
         return 130
-    except OSError as exc:
-        if exc.errno in (errno.ENOSPC, errno.EDQUOT, errno.EFBIG):
-            print(f"ibsolver run: stopped{rank}: {exc.strerror or exc} while writing "
-                  f"{exc.filename or out}; free space, then "
-                  f"{_where_to_resume(mod, args, out)}", file=sys.stderr)
+    except Exception as exc:
+        from ibsolver.io.space import is_disk_full
+        if is_disk_full(exc):      # OSError, or HDF5's RuntimeError carrying the errno
+            what = getattr(exc, "strerror", None) or "No space left on device"
+            where = getattr(exc, "filename", None) or out
+            print(f"ibsolver run: stopped{rank}: {one_line(what)} while writing {where}; free "
+                  f"space, then {_where_to_resume(mod, args, out)}", file=sys.stderr)
         else:
             print(f"ibsolver run: failed{rank}: {type(exc).__name__}: {one_line(exc)}", file=sys.stderr)
-        return 1
-    except Exception as exc:
-        print(f"ibsolver run: failed{rank}: {type(exc).__name__}: {one_line(exc)}", file=sys.stderr)
         return 1
     finally:
         restore()

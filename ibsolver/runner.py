@@ -238,13 +238,23 @@ def execute(mod: Any, cfg: dict[str, Any], text: str, out: Path, *, echo: bool =
     """
     from ibsolver.io import provenance
 
-    with open(out / "run.log", "a", encoding="utf-8") as logf:
+    # unbuffered: a line that cannot be written (full disk) fails at once and is not retried
+    # by the close, and the run goes on to stop at the next write of its data (ibsolver/io/space.py)
+    with open(out / "run.log", "ab", buffering=0) as logf:
+        lost: list[str] = []
+
         def log(msg: str) -> None:
             line = f"[{time.strftime('%H:%M:%S')}] {msg}"
             if echo:    # through logging: the command line sends it to stderr (-q / -v)
                 LOG.log(logging.WARNING if msg.startswith("warning") else logging.INFO, line)
-            logf.write(line + "\n")
-            logf.flush()
+            if lost:
+                return
+            try:
+                logf.write((line + "\n").encode("utf-8"))
+            except OSError as exc:
+                lost.append(str(exc))
+                LOG.warning(f"warning: {out / 'run.log'}: cannot write ({exc.strerror or exc}); "
+                            "its lines from here on are on stderr only")
 
         resolved = json.loads(to_json({"config": cfg, "ibsolver": ibsolver.__version__,
                                        "argv": sys.argv}))

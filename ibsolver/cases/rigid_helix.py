@@ -15,6 +15,7 @@ import meshio
 import numpy as np
 
 from ibsolver.casefile import CaseError, Field, check_table, positive
+from ibsolver.io.xdmf import atomic_write_text
 from ibsolver.fluids import make_solver
 from ibsolver.fluids.rigid import swim_with_prescribed_rotation
 
@@ -104,7 +105,8 @@ def run(cfg: dict[str, dict[str, Any]], out: Path, log, *, resume: bool = False,
         "velocity_residual": residual,
         "body_rate_hz": h["rotation_hz"],
     }
-    (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    # whole or absent (a sweep takes an existing summary.json for a finished case)
+    atomic_write_text(out / "summary.json", json.dumps(summary, indent=2) + "\n")
     meshio.write(out / "helix.vtu", meshio.Mesh(
         X, [("line", np.stack([np.arange(len(X) - 1), np.arange(1, len(X))], 1))],
         point_data={"force_on_fluid": G, "velocity": U}))

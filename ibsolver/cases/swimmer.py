@@ -16,6 +16,7 @@ from typing import Any
 
 from ibsolver.casefile import CaseError
 from ibsolver.driver import drive
+from ibsolver.io.xdmf import atomic_write_text
 from ibsolver.params import OutputParams, ParamError, RunParams, SimulationParams
 
 SUPPORTS_RESUME = True
@@ -133,7 +134,8 @@ def run(cfg: dict[str, Any], out: Path, log, *, resume: bool = False,
             f"{cfg['preflight']['dt_max_estimate_s']:.3g} s")
     s = drive(params, out, t_end, cfg["output"], resume=resume, log=log, provenance=provenance,
               summary_turns=r["summary_turns"])
-    (out / "summary.json").write_text(json.dumps(s, indent=2) + "\n")
+    # whole or absent (a sweep takes an existing summary.json for a finished case)
+    atomic_write_text(out / "summary.json", json.dumps(s, indent=2) + "\n")
     if s["speed_um_per_s"] is None:       # too short to summarise: say so, do not fail
         log(s.get("note", "no summary"))
         return s

@@ -33,6 +33,7 @@ import h5py
 import numpy as np
 
 from ibsolver.io.schema import check_name
+from ibsolver.io.space import ensure_space
 
 __all__ = ["save_checkpoint", "load_checkpoint", "load_latest_checkpoint", "read_checkpoint_meta",
            "previous_path", "remove_stale_temporaries", "CHECKPOINT_FORMAT"]
@@ -82,6 +83,20 @@ def _write(g: h5py.Group, state: Mapping[str, Any], where: str) -> None:
             d.attrs["sha256"] = _text_digest(v)
         else:
             d.attrs["sha256"] = _digest(np.asarray(d[()]) if kind == "none" else np.asarray(v))
+
+
+def _stored_bytes(state: Mapping[str, Any]) -> int:
+    """About the bytes ``state`` takes in a checkpoint: its data plus ~1 KiB of object header
+    and attributes per entry."""
+    total = 0
+    for v in state.values():
+        if isinstance(v, Mapping):
+            total += 1024 + _stored_bytes(v)
+        elif isinstance(v, str):
+            total += 1024 + len(v.encode("utf-8"))
+        else:
+            total += 1024 + (np.asarray(v).nbytes if v is not None else 0)
+    return total
 
 
 def _text_digest(text: str) -> str:
@@ -148,6 +163,8 @@ def save_checkpoint(path: str | os.PathLike, state: Mapping[str, Any],
         meta_json = json.dumps(dict(meta or {}), sort_keys=True)
     except TypeError as exc:
         raise ValueError(f"checkpoint meta: not JSON-serialisable ({exc})") from None
+    # the new file is complete before the old one goes: room for a whole second copy
+    ensure_space(path, _stored_bytes(state) + len(meta_json) + 64 * 1024)
     fd, tmp = tempfile.mkstemp(prefix=_temp_prefix(path), suffix=".tmp", dir=path.parent)
     os.close(fd)
     try:

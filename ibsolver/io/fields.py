@@ -18,6 +18,10 @@ from ibsolver.io.schema import FIELDS, SCALES, as_array, check_finite, check_nam
 __all__ = ["append_snapshot", "field_valid", "field_truncate"]
 
 
+
+#: rows per chunk of a field's time, step and wall_time scales
+SCALE_ROWS = 256
+
 def append_snapshot(f: h5py.File, t: float, name: str, grid_origin: Any, spacing: Any,
                     shape: Any, values: Any, *, step: int, units: str | None,
                     wall_time: float) -> int:
@@ -60,7 +64,7 @@ def append_snapshot(f: h5py.File, t: float, name: str, grid_origin: Any, spacing
         g.attrs["units"] = units
         g.attrs["axes"] = "time z y x" + ("" if v.ndim == 3 else " component")
         for k, (dt, fill, u, desc) in SCALES.items():
-            d = g.create_dataset(k, shape=(0,), maxshape=(None,), dtype=dt, chunks=(256,),
+            d = g.create_dataset(k, shape=(0,), maxshape=(None,), dtype=dt, chunks=(SCALE_ROWS,),
                                  fillvalue=fill)
             d.attrs["units"], d.attrs["description"] = u, desc
             d.make_scale(k)

@@ -20,7 +20,9 @@ values are refused on input, so NaN in the file always means "not written".
 """
 from __future__ import annotations
 
+import contextlib
 import datetime as _dt
+import errno
 import json
 import os
 import time as _time
@@ -30,14 +32,19 @@ from typing import Any, Mapping
 import h5py
 import numpy as np
 
-from ibsolver.io.fields import append_snapshot, field_truncate, field_valid
+from ibsolver.io.fields import SCALE_ROWS, append_snapshot, field_truncate, field_valid
 from ibsolver.io.mesh import surface_triangles
+from ibsolver.io.space import DiskFull, ensure_space, is_disk_full
 from ibsolver.io.schema import (DIAGNOSTICS, FORMAT_NAME, FORMAT_VERSION, FRAME_SERIES,
                                 KNOWN_SERIES, SCALES, STATIC_ARRAYS, SeriesSpec, as_array,
                                 check_name, encode_attrs, normalize_layout, resolve_shape,
                                 valid_length)
 
 __all__ = ["TrajectoryWriter", "frame_from_state", "valid_length"]
+
+#: bytes of HDF5 metadata (chunk index nodes, object headers) one append may add, on top of
+#: the chunks it allocates
+_METADATA_BYTES = 64 * 1024
 
 def frame_from_state(X: np.ndarray, D: np.ndarray, C: np.ndarray, R: np.ndarray,
                      layout: Any, **extra: np.ndarray) -> dict[str, np.ndarray]:
@@ -100,6 +107,7 @@ class TrajectoryWriter:
         self.layout = normalize_layout(layout)
         self._chunk_bytes = int(chunk_bytes)
         self._fsync = fsync
+        self._broken: DiskFull | None = None    # set by a write that failed for want of space
         self._diag_units = dict(diagnostic_units or {})
         for name, units in self._diag_units.items():     # checked here: append writes at once
             known = DIAGNOSTICS.get(name)
@@ -372,8 +380,16 @@ class TrajectoryWriter:
                 in diagnostics.items()}
         if wall_time is None:
             wall_time = self._wall_now()
-        # all checks passed: write (values first, scales last)
+        # all checks passed: check the space, then write (values first, scales last)
         n = self._n
+        self._ensure_space(self._append_bytes(n, data, diag))
+        with self._writing():
+            self._write_frame(n, data, diag, wall_time, step, t)
+        return n
+
+    def _write_frame(self, n: int, data: dict, diag: dict, wall_time: float, step: int,
+                     t: float) -> None:
+        fr, dg = self._f["frames"], self._f["diagnostics"]
         for k, a in data.items():
             d = fr[k] if k in fr else self._new_series(fr, k, a.shape, self._specs[k])
             d.resize((n + 1,) + a.shape)
@@ -388,7 +404,47 @@ class TrajectoryWriter:
             d[n] = v
         self._n = n + 1
         self._flush()
-        return n
+
+    def _append_bytes(self, n: int, data: Mapping[str, np.ndarray],
+                      diag: Mapping[str, np.ndarray]) -> int:
+        """Bytes frame ``n`` adds to the file: a whole chunk for every dataset whose row n
+        starts one (chunks are allocated whole, filled with the fill value), plus metadata."""
+        need = _METADATA_BYTES
+        rows_of = []
+        for group, items in (("frames", data), ("diagnostics", diag)):
+            g = self._f[group]
+            for k, a in items.items():
+                if k in g:
+                    d = g[k]
+                    rows_of.append((d.chunks[0], int(np.prod(d.chunks[1:], dtype=np.int64)) * 8))
+                else:
+                    rows_of.append((self._chunk_rows(np.shape(a)),
+                                    max(8 * int(np.prod(np.shape(a), dtype=np.int64)), 8)))
+        rows_of += [(self._f["scales"][k].chunks[0], 8) for k in SCALES]
+        return need + sum(rows * row for rows, row in rows_of if n % rows == 0)
+
+    def _chunk_rows(self, shape: tuple) -> int:
+        row = max(8 * int(np.prod(shape, dtype=np.int64)), 8)
+        return int(min(max(self._chunk_bytes // row, 1), 4096))
+
+    def _ensure_space(self, need: int) -> None:
+        if self._broken:
+            raise DiskFull(*self._broken.args)
+        ensure_space(self.path, need)
+
+    @contextlib.contextmanager
+    def _writing(self):
+        """Writes of one frame or snapshot: a failure for want of space that got past
+        :meth:`_ensure_space` (another process filled the disk) becomes :class:`DiskFull`, and
+        the writer refuses further writes (the file holds what its last flush wrote)."""
+        try:
+            yield
+        except (OSError, RuntimeError) as exc:
+            if not is_disk_full(exc):
+                raise
+            self._broken = DiskFull(errno.ENOSPC, "No space left on device (a write of the "
+                                    "run file failed)", str(self.path))
+            raise DiskFull(*self._broken.args) from None
 
     def _diag_spec(self, name: str) -> SeriesSpec:
         known = DIAGNOSTICS.get(name)
@@ -396,8 +452,7 @@ class TrajectoryWriter:
         return SeriesSpec((), units, known.description if known else "user diagnostic")
 
     def _new_series(self, g: h5py.Group, name: str, shape: tuple, spec: SeriesSpec) -> h5py.Dataset:
-        row = max(8 * int(np.prod(shape, dtype=np.int64)), 8)
-        rows = int(min(max(self._chunk_bytes // row, 1), 4096))
+        rows = self._chunk_rows(shape)
         d = g.create_dataset(name, shape=(0,) + shape, maxshape=(None,) + shape,
                              dtype=np.float64, chunks=(rows,) + shape, fillvalue=np.nan)
         d.attrs["units"] = spec.units
@@ -438,10 +493,17 @@ class TrajectoryWriter:
         Returns the snapshot index. The grid and component count are fixed by the first
         snapshot of ``name``; a different one raises ValueError.
         """
-        n = append_snapshot(self._f, t, name, grid_origin, spacing, shape, values, step=step,
-                            units=units, wall_time=self._wall_now() if wall_time is None
-                            else wall_time)
-        self._flush()
+        g = self._f["fields"].get(name)
+        k = g["time"].shape[0] if g is not None else 0
+        scale_rows = g["time"].chunks[0] if g is not None else SCALE_ROWS
+        need = _METADATA_BYTES + np.asarray(values).size * 8 \
+            + (3 * scale_rows * 8 if k % scale_rows == 0 else 0)    # one chunk per snapshot
+        self._ensure_space(need)
+        with self._writing():
+            n = append_snapshot(self._f, t, name, grid_origin, spacing, shape, values, step=step,
+                                units=units, wall_time=self._wall_now() if wall_time is None
+                                else wall_time)
+            self._flush()
         return n
 
     def _wall_now(self) -> float:
@@ -454,9 +516,14 @@ class TrajectoryWriter:
             os.fsync(self._f.id.get_vfd_handle())
 
     def close(self) -> None:
-        """Flush and close the file (idempotent)."""
+        """Flush and close the file (idempotent). After a write that failed for want of
+        space the close is best effort: its error would hide the one that stopped the run."""
         if self._f.id.valid:
-            self._f.close()
+            try:
+                self._f.close()
+            except (OSError, RuntimeError):
+                if self._broken is None:
+                    raise
 
     def __enter__(self) -> "TrajectoryWriter":
         return self

@@ -23,6 +23,7 @@ from xml.sax.saxutils import quoteattr
 import meshio
 import numpy as np
 
+from ibsolver.io.space import ensure_space
 from ibsolver.io.xdmf import atomic_write_text
 
 __all__ = ["write_vtk_frame", "write_pvd", "flagella_point_data", "half_to_points"]
@@ -104,6 +105,10 @@ def write_vtk_frame(directory: str | os.PathLike, frame: Mapping[str, Any], *, s
     """
     out = Path(directory)
     out.mkdir(parents=True, exist_ok=True)
+    # binary .vtu: the arrays (point data about as large again) and the XML around them
+    ensure_space(out, 2 * sum(np.asarray(frame[k]).nbytes for k in
+                              ("X_body", "X_flagella", "D_flagella", "tracers") if k in frame)
+                 + 64 * 1024)
     written = []
     tag = f"{int(step):06d}"
     if "X_body" in frame and faces is not None:

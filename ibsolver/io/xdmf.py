@@ -43,6 +43,7 @@ import numpy as np
 
 from ibsolver.io.fields import field_valid
 from ibsolver.io.schema import valid_length
+from ibsolver.io.space import ensure_space
 
 __all__ = ["write_xdmf", "atomic_write_text"]
 
@@ -83,11 +84,13 @@ def atomic_write_text(path: Path, text: str) -> None:
     reader sees the old or the new text, never half of it. The file gets the mode a plain
     ``open(path, "w")`` would give (0666 less the umask), not mkstemp's 0600."""
     path = Path(path)
+    data = text.encode("utf-8")
+    ensure_space(path, len(data))     # the old file stays until the new one is complete
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     try:
         os.fchmod(fd, 0o666 & ~_umask())
-        with os.fdopen(fd, "w", encoding="utf-8") as fh:
-            fh.write(text)
+        with os.fdopen(fd, "wb") as fh:
+            fh.write(data)
         os.replace(tmp, path)
     except BaseException:
         if os.path.exists(tmp):
@@ -153,6 +156,9 @@ def _sync_vis(f: h5py.File, vis: Path, n: int, present: dict[str, bool]) -> list
         gt = g["time"]
         old = gt[:min(gt.shape[0], n)]
         keep = int(np.argmin(np.append(old == times[:len(old)], False)))
+        if n > keep:   # the frames' copies and point data (about twice a frame) and headers
+            row = sum(fr[name].dtype.itemsize * int(np.prod(fr[name].shape[1:])) for name in fr)
+            ensure_space(vis, (n - keep) * (2 * row + 8192) + 64 * 1024)
         gt.resize((keep,))              # first: a kill below leaves no stale frame counted
         for name in list(g):
             if name.isdigit() and int(name) >= keep:
