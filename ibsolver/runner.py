@@ -236,6 +236,7 @@ def execute(mod: Any, cfg: dict[str, Any], text: str, out: Path, *, echo: bool =
     and settings are kept and the run continues from its checkpoint. Exceptions from the run
     are logged, then re-raised.
     """
+    from ibsolver.fluids.petsc_options import unread_options
     from ibsolver.io import provenance
 
     # unbuffered: a line that cannot be written (full disk) fails at once and is not retried
@@ -264,14 +265,28 @@ def execute(mod: Any, cfg: dict[str, Any], text: str, out: Path, *, echo: bool =
         log(f"case {source or cfg['case'].get('name', '')} (type {cfg['case']['type']}) -> {out}"
             + (" [resume]" if resume else ""))
         t0 = time.perf_counter()
+        unread_options()      # forget what an earlier run in this process left unread
         try:
             summary = mod.run(cfg, out, log, resume=resume,
                               provenance=provenance(case_text=text, config=resolved["config"]))
         except Exception as exc:
             log(f"run failed: {type(exc).__name__}: {exc}")
             raise
+        _warn_unread_petsc_options(cfg, log)
         log(f"done in {time.perf_counter() - t0:.1f} s; summary in {out / 'summary.json'}")
     return summary
+
+
+def _warn_unread_petsc_options(cfg: dict[str, Any], log) -> None:
+    """One warning line naming the PETSc options of the run (command line, case file,
+    PETSC_OPTIONS) that PETSc never read: misspelt, or not used by this solver."""
+    from ibsolver.fluids.petsc_options import unread_options
+    unread = unread_options()
+    if unread:
+        solver = getattr(getattr(cfg.get("params"), "fluid", None), "solver", None)
+        by = f"the {solver!r} solver" if solver else f"case type {cfg['case']['type']!r}"
+        log(f"warning: PETSc options never used (misspelt, or not read by {by}): "
+            + ", ".join(f"-{k} {v}".rstrip() for k, v in unread))
 
 
 def set_duration(cfg: dict[str, Any], t_end: Any, name: str = "t_end") -> None:

@@ -131,3 +131,28 @@ def test_steps_must_be_a_whole_number(tmp_path, capsys, steps):
     err = capsys.readouterr().err
     assert f"--steps {steps}: must be a whole number" in err and len(err.strip().splitlines()) == 1
     assert not (case / "output").exists()
+
+
+def test_petsc_options_never_used_are_named_at_the_end_of_a_run(tmp_path):
+    """PETSc's own options-left check: a misspelt command-line option and a case-file option
+    the chosen preconditioner never reads get one warning line; the used ones are not named.
+    A fresh process, so that no earlier test's options are in PETSc's database."""
+    from test_security import mac_case
+    case = mac_case(tmp_path, "petsc = {pc_gamg_threshold = 0.05, ksp_rtol = 1e-9}")
+    out = tmp_path / "out"
+    p = subprocess.run([sys.executable, "-m", "ibsolver.cli", "run", str(case), "--out", str(out),
+                        "--overwrite", "-mac_ksp_gmres_restartt", "40", "-mac_ksp_max_it", "300"],
+                       capture_output=True, text=True, timeout=600)
+    assert p.returncode == 0, p.stderr[-2000:]
+    warn = [ln for ln in p.stderr.splitlines() if "PETSc options never used" in ln]
+    assert len(warn) == 1, p.stderr[-2000:]
+    assert "-mac_ksp_gmres_restartt 40" in warn[0] and "-mac_pc_gamg_threshold 0.05" in warn[0]
+    assert "ksp_max_it" not in warn[0] and "ksp_rtol" not in warn[0] and "out" not in \
+        warn[0].split("):", 1)[1], warn[0]
+    assert "'mac' solver" in warn[0]
+    assert warn[0].split("] ", 1)[1] in (out / "run.log").read_text()
+    q = subprocess.run([sys.executable, "-m", "ibsolver.cli", "run", str(case), "--out", str(out),
+                        "--overwrite", "-mac_ksp_max_it", "300"],
+                       capture_output=True, text=True, timeout=600)
+    assert q.returncode == 0 and "-mac_pc_gamg_threshold 0.05" in q.stderr
+    assert "ksp_max_it" not in q.stderr.split("never used", 1)[1]

@@ -67,11 +67,12 @@ from ibsolver.fluids import kernels as _k
 from ibsolver.fluids import spreading as _s
 from ibsolver.fluids.base import (Array, FluidSolver, as_points, as_triple, recorded_eps, register,
                                   scalar_eps)
+from ibsolver.fluids.petsc_options import keep_unread, options_left
 
 try:
     import petsc4py
-    if "petsc4py.PETSc" not in sys.modules:
-        petsc4py.init(sys.argv)
+    if "petsc4py.PETSc" not in sys.modules:   # the program's own --options are not PETSc's
+        petsc4py.init([a for a in sys.argv if not a.startswith("--")])
     from petsc4py import PETSc
 except ImportError as exc:  # registry's available() treats this backend as missing
     raise ImportError(f"ibsolver.fluids.mac needs petsc4py: {exc}") from None
@@ -568,7 +569,8 @@ class MACStokes(FluidSolver):
         if mg and not db.hasName(galerkin):   # the DM gives interpolations, not coarse operators
             db.setValue(galerkin, "both")
             inserted.append(galerkin)
-        self.resolved_options = {k[len(o.prefix):]: db.getString(k, "") for k in inserted}
+        every = db.getAll()     # not db.getString: that would count them as used by PETSc
+        self.resolved_options = {k[len(o.prefix):]: every.get(k, "") for k in inserted}
         ksp = PETSc.KSP().create(comm=self.comm)
         ksp.setOptionsPrefix(o.prefix)
         ksp.setOperators(self.A, self.P)
@@ -582,6 +584,11 @@ class MACStokes(FluidSolver):
         ksp.setUp()
         if mg and pc.getType() == "fieldsplit":   # geometric multigrid on the velocity block
             self._stag.attach_velocity_dm(pc.getFieldSplitSubKSP()[0])
+        # the case file's options leave the database here (a later solver must not inherit
+        # them): those PETSc never read are kept for the end-of-run warning
+        left = dict(options_left() or ())
+        given = {o.prefix + str(k).lstrip("-") for k in o.petsc}
+        keep_unread({name: left[name] for name in inserted if name in given and name in left})
         for name in inserted:
             db.delValue(name)
         self.ksp = ksp

@@ -12,15 +12,23 @@ remain available on the command line (``ibsolver run CASE -mac_ksp_monitor``), w
 types them.
 
 Nothing here imports PETSc: the check runs while the case file is read, before any solver is
-built (ibsolver/params.py, :class:`~ibsolver.params.FluidParams`).
+built (ibsolver/params.py, :class:`~ibsolver.params.FluidParams`). :func:`options_left` asks
+an already loaded PETSc which options of its database nothing has read (its own
+``PetscOptionsLeftGet``, the check behind ``-options_left``); :func:`unread_options` adds the
+case file's unread ones, which a solver takes out of the database once built
+(:func:`keep_unread`), for the warning at the end of a run (ibsolver/runner.py).
 """
 from __future__ import annotations
 
+import ctypes
+import ctypes.util
 import math
 import re
+import sys
 from typing import Any, Mapping
 
-__all__ = ["check_case_petsc_options", "check_case_prefix", "FAMILIES", "DENIED_WORDS"]
+__all__ = ["check_case_petsc_options", "check_case_prefix", "options_left", "keep_unread",
+           "unread_options", "FAMILIES", "DENIED_WORDS"]
 
 #: a name containing any of these is refused, whatever its family
 DENIED_WORDS = ("view", "monitor", "log", "dump", "print", "draw", "save", "history", "info",
@@ -103,3 +111,66 @@ def check_case_petsc_options(petsc: Any, where: str = "[fluid.options.petsc]") -
             raise ValueError(f"{where} {key}: {why}; give it on the command line instead "
                              f"(ibsolver run CASE -mac_{name} ...)")
         _check_value(f"{where} {key}", value)
+
+
+def _libpetsc() -> ctypes.CDLL | None:
+    """The PETSc library petsc4py loaded into this process (the one whose database it uses)."""
+    try:
+        with open("/proc/self/maps", encoding="utf-8") as fh:
+            paths = sorted({ln.split()[-1] for ln in fh if "/libpetsc" in ln and ".so" in ln})
+    except OSError:
+        paths = []
+    found = ctypes.util.find_library("petsc")
+    for path in paths + ([found] if found else []):
+        try:
+            return ctypes.CDLL(path)
+        except OSError:
+            continue
+    return None
+
+
+def options_left() -> list[tuple[str, str]] | None:
+    """(name without '-', value) of every option in PETSc's database that nothing has read
+    so far (PETSc's ``PetscOptionsLeftGet``); [] when PETSc is not loaded (then nothing can
+    have been set), None when its library cannot be asked."""
+    if "petsc4py.PETSc" not in sys.modules:
+        return []
+    import numpy as np
+    from petsc4py import PETSc
+    lib = _libpetsc()
+    if lib is None or not hasattr(lib, "PetscOptionsLeftGet"):
+        return None
+    n = (ctypes.c_int64 if np.dtype(PETSc.IntType).itemsize == 8 else ctypes.c_int32)()
+    names, values = ctypes.POINTER(ctypes.c_char_p)(), ctypes.POINTER(ctypes.c_char_p)()
+    args = (None, ctypes.byref(n), ctypes.byref(names), ctypes.byref(values))
+    if lib.PetscOptionsLeftGet(*args):
+        return None
+    try:
+        return [(names[i].decode(), (values[i] or b"").decode()) for i in range(n.value)]
+    finally:
+        lib.PetscOptionsLeftRestore(*args)
+
+
+# the case file's options PETSc did not read, kept by the solvers that built with them (one
+# list per process, as PETSc's options database is)
+_UNREAD: dict[str, str] = {}
+
+
+def keep_unread(options: Mapping[str, str]) -> None:
+    """Note options (name without '-' -> value) that a solver put into PETSc's database for its
+    build, that PETSc did not read, and that it takes out again."""
+    _UNREAD.update(options)
+
+
+def unread_options(clear: bool = True) -> list[tuple[str, str]] | None:
+    """(name, value) of every option of this run PETSc never read: the case file's
+    (:func:`keep_unread`) and those still in the database (command line, PETSC_OPTIONS);
+    None when PETSc cannot be asked. ``clear`` forgets the case file's for the next run."""
+    left = options_left()
+    found = dict(_UNREAD)
+    if clear:
+        _UNREAD.clear()
+    if left is None:
+        return None
+    found.update(left)
+    return sorted(found.items())
