@@ -37,4 +37,5 @@ hist = run(params, t_end, record_every=1e-5, observers=(energy,))
 for t, e in energy.samples[::max(1, len(energy.samples) // 5)]:
     print(f"t = {t:.2e} s  elastic energy per flagellum {e}")
 s = summary(hist)
-print(f"{hist.n_steps} steps, {hist.n_evals} fluid solves; speed {s['speed_um_per_s']:+.2f} um/s")
+print(f"{hist.n_steps} steps, {hist.n_evals} fluid solves; speed {s['speed_um_per_s']:+.2f} um/s"
+      + ("" if s["steady_state"] else " (not a steady state: too few motor turns)"))

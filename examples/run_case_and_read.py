@@ -19,7 +19,8 @@ logging.basicConfig(level=logging.INFO, format="%(message)s")   # the run's log 
 case, out = sys.argv[1], sys.argv[2]
 t_end = float(sys.argv[3]) if len(sys.argv) > 3 else None
 summary = run_case(case, out, t_end=t_end, overwrite=True)
-print("summary:", {k: summary[k] for k in ("speed_um_per_s", "motor_rate_hz", "n_evals")})
+print("summary:", {k: summary[k] for k in ("steady_state", "speed_um_per_s", "motor_rate_hz",
+                                            "n_evals")})
 
 r = RunReader(f"{out}/run.h5")
 t, C = r.series("time"), r.series("C")               # frame times [s], body centroid [um]

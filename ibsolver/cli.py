@@ -6,6 +6,7 @@ arguments; nothing is written).
 from __future__ import annotations
 
 import argparse
+import difflib
 import importlib
 import json
 import math
@@ -316,12 +317,13 @@ def _stop_between_steps() -> Callable[[], None]:
 
 
 def _summary_line(s: dict, out: Path) -> str:
-    """One line for stdout: the steady-state kinematics, or why there are none."""
-    if s.get("speed_um_per_s") is None:
+    """One line for stdout: the steady-state kinematics, or why there are none (a run too
+    short for a steady state gets no speed here; summary.json keeps its window's means)."""
+    if s.get("speed_um_per_s") is None or not s.get("steady_state", True):
         return f"{s.get('note', 'no summary')}; {out / 'summary.json'}"
     rates = ", ".join(f"{x:+.1f}" for x in s.get("motor_rate_hz", []))
-    return (f"speed {s['speed_um_per_s']:+.3f} µm/s, motors {rates} Hz, body "
-            f"{s.get('body_rate_hz', float('nan')):+.1f} Hz; {out / 'summary.json'}")
+    return (f"speed {s['speed_um_per_s']:+.3f} µm/s, " + (f"motors {rates} Hz, " if rates else "")
+            + f"body {s.get('body_rate_hz', float('nan')):+.1f} Hz; {out / 'summary.json'}")
 
 
 def _setup_logging(args: argparse.Namespace) -> None:
@@ -437,6 +439,9 @@ def main(argv: list[str] | None = None) -> int:
     args, extra = parser.parse_known_args(argv)
     extra = [a for a in extra if a != "--"]
     if extra:
+        typo = _long_option_typo(parser, args.command, extra)
+        if typo:
+            parser.error(typo)
         if args.command not in ("run", "sweep") or not extra[0].startswith("-") or extra[0].startswith("--"):
             parser.error(f"unrecognized arguments: {' '.join(extra)} (PETSc options such as "
                          "-mac_ksp_type go after the case directory of run/sweep)")
@@ -453,14 +458,37 @@ def main(argv: list[str] | None = None) -> int:
         return 130
 
 
+def _own_long_options(parser: argparse.ArgumentParser, command: str) -> list[str]:
+    sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+    return sorted({o[2:] for a in sub.choices[command]._actions for o in a.option_strings
+                   if o.startswith("--")} - {"help"})
+
+
+def _long_option_typo(parser: argparse.ArgumentParser, command: str, extra: list[str]) -> str | None:
+    """The message for the first ``--word`` that is not an option of ``command``, with the
+    nearest one (``--overwite``: did you mean --overwrite?); PETSc options take one dash."""
+    own = _own_long_options(parser, command)
+    for a in extra:
+        if not a.startswith("--") or a == "--":
+            continue
+        name = a[2:].split("=", 1)[0]
+        near = difflib.get_close_matches(name.replace("_", "-"), own, n=1, cutoff=0.6)
+        hint = f"did you mean --{near[0]}?" if near else \
+            f"the options of ibsolver {command} are " + ", ".join(f"--{o}" for o in own)
+        return f"unrecognized argument {a}: {hint}"
+    return None
+
+
 def _own_option_typo(parser: argparse.ArgumentParser, command: str, extra: list[str]) -> str | None:
     """A single-dash word that is (nearly) one of ibsolver's own options, e.g. ``-out DIR``
     for ``--out DIR``: it would go to PETSc silently. Returns the message, or None."""
-    import difflib
-    sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
-    own = sorted({o[2:] for a in sub.choices[command]._actions for o in a.option_strings
-                  if o.startswith("--")} - {"help"})
+    own = _own_long_options(parser, command)
     for a in extra:
+        if a.startswith("-") and not a.startswith("--") and len(a) == 2:
+            first = [o for o in own if o[0] == a[1]]   # -q for --quiet (single dashes are PETSc's)
+            if len(first) == 1:
+                return (f"{a}: not an option of ibsolver {command}; did you mean --{first[0]}? "
+                        "(single-dash options go to PETSc; nothing was run)")
         if not a.startswith("-") or a.startswith("--") or len(a) < 3:
             continue
         name = a[1:].split("=", 1)[0].replace("_", "-")

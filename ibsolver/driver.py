@@ -378,7 +378,7 @@ def summary_from_run(h5: Path, params: SimulationParams, turns: float = 5.0) -> 
     with io.RunReader(h5) as r:
         if r.n_frames < 3:
             t = float(r.times[-1]) if r.n_frames else 0.0
-            return {"t": t, "speed_um_per_s": None, "motor_rate_hz": None, "body_rate_hz": None,
+            return {"steady_state": False, "t": t, "speed_um_per_s": None, "motor_rate_hz": None, "body_rate_hz": None,
                     "note": f"run too short for a summary: {r.n_frames} trajectory frames "
                             "(need 3; lower output.trajectory_every or run longer)"}
         hist = History(E_ref=r.static("E_ref"), params=params)

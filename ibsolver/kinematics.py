@@ -20,7 +20,7 @@ from ibsolver.rotations import rotation_vector
 
 Array = NDArray[np.float64]
 
-__all__ = ["base_angles", "steady_window", "window_means"]
+__all__ = ["base_angles", "second_half_turns", "steady_window", "window_means"]
 
 TWO_PI = 2.0 * np.pi
 
@@ -38,13 +38,23 @@ def base_angles(R: Array, frames: Array, E_ref: Array) -> Array:
     return out
 
 
+def second_half_turns(t: Array, ang: Array) -> float:
+    """The motors' mean number of turns over the run's second half, the longest window the
+    summary averages: fewer than the turns it asks for, and the run is too short for a
+    steady state (:func:`ibsolver.simulation.summary`)."""
+    i0 = int(np.searchsorted(t, t[-1] - 0.5 * (t[-1] - t[0]), side="left"))
+    if not ang.shape[1] or t[-1] <= t[i0]:
+        return 0.0
+    return float(np.mean(np.abs(ang[-1] - ang[i0])) / TWO_PI)
+
+
 def steady_window(t: Array, ang: Array, turns: float = 5.0) -> int:
     """Index i0 of the steady window [t[i0], t[-1]]: the last ``turns`` motor turns at the
     motors' mean |rate| over the run's second half, at most that second half."""
     i0 = int(np.searchsorted(t, t[-1] - 0.5 * (t[-1] - t[0]), side="left"))
     dt = t[-1] - t[i0]
-    if dt > 0 and ang.shape[1]:
-        rate = float(np.mean(np.abs(ang[-1] - ang[i0])) / (TWO_PI * dt))
+    if dt > 0:
+        rate = second_half_turns(t, ang) / dt
         if rate > 0 and turns / rate < 0.5 * (t[-1] - t[0]):
             i0 = int(np.searchsorted(t, t[-1] - turns / rate, side="left"))
     return min(i0, len(t) - 2)

@@ -309,6 +309,8 @@ def summary(hist: History, turns: float = 5.0) -> dict[str, Any]:
                       (rotation about -E), < 0 counter-clockwise [Hz]
       body_rate_hz    body rotation rate about its axis R e_z (+ = right-handed about the
                       body-first direction) [Hz]
+      steady_state    whether the run's second half holds ``turns`` motor turns; when not, a
+                      ``note`` says so (the speed and rates are then means of a transient)
       window_s        the averaging window [s]
       max_net_force, max_net_torque   over all samples (round-off check)
       n_steps, n_evals, wall_s
@@ -319,7 +321,15 @@ def summary(hist: History, turns: float = 5.0) -> dict[str, Any]:
         raise ValueError("summary: need at least 3 samples")
     ang = kinematics.base_angles(R, a["base_frames"], hist.E_ref)
     w = kinematics.window_means(t, C, R, ang, kinematics.steady_window(t, ang, turns))
+    half = kinematics.second_half_turns(t, ang)
+    steady = {"steady_state": bool(half >= turns)}
+    if not steady["steady_state"]:
+        steady["note"] = (f"run too short for a steady state: its second half holds "
+                          f"{half:.3g} motor turns, fewer than the {turns:g} the summary "
+                          f"averages ([run] summary_turns); run at least {2 * turns:g} turns "
+                          f"(the window's means are kept, marked not steady)")
     return {
+        **steady,
         "t": float(t[-1]),
         "speed_um_per_s": w["speed_um_per_s"],
         "motor_rate_hz": w["motor_rate_hz"],

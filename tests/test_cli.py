@@ -4,6 +4,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from ibsolver.cli import main
@@ -156,3 +157,69 @@ def test_petsc_options_never_used_are_named_at_the_end_of_a_run(tmp_path):
                        capture_output=True, text=True, timeout=600)
     assert q.returncode == 0 and "-mac_pc_gamg_threshold 0.05" in q.stderr
     assert "ksp_max_it" not in q.stderr.split("never used", 1)[1]
+
+
+def _history(turns, rate=100.0, speed=10.0, k=401):
+    """A synthetic run: body along +z at ``speed`` µm/s, one motor turning at ``rate`` Hz for
+    ``turns`` turns."""
+    from ibsolver.params import SimulationParams
+    from ibsolver.simulation import History
+    E = np.array([[1.0, 0.0, 0.0]])
+    e1 = np.cross(E[0], [0.0, 0.0, 1.0])            # the basis of ibsolver.kinematics
+    e2 = np.cross(E[0], e1)
+    h = History(E_ref=E, params=SimulationParams())
+    for t in np.linspace(0.0, turns / rate, k):
+        th = -2 * np.pi * rate * t
+        D = np.stack([np.cos(th) * e1 + np.sin(th) * e2, -np.sin(th) * e1 + np.cos(th) * e2, E[0]])
+        h.t.append(t)
+        h.C.append(np.array([0.0, 0.0, speed * t]))
+        h.R.append(np.eye(3))
+        h.base_frames.append(D[None])
+        h.tau.append(np.zeros(1))
+        h.net_force.append(0.0)
+        h.net_torque.append(0.0)
+    return h
+
+
+def test_a_summary_says_whether_the_run_reached_a_steady_state():
+    """Steady when the run's second half holds the summary_turns motor turns it averages."""
+    from ibsolver.simulation import summary
+    s = summary(_history(12.0), turns=5.0)
+    assert s["steady_state"] is True and "note" not in s
+    assert s["speed_um_per_s"] == pytest.approx(10.0) and s["motor_rate_hz"] == pytest.approx([100.0])
+    s = summary(_history(8.0), turns=5.0)
+    assert s["steady_state"] is False and "holds 4 motor turns, fewer than the 5" in s["note"]
+    assert summary(_history(8.0), turns=3.0)["steady_state"] is True
+
+
+def test_a_run_too_short_for_a_steady_state_prints_no_speed(tmp_path, capsys):
+    """20 µs of the tiny swimmer is a small part of a motor turn: the summary line says so
+    instead of a speed; summary.json keeps the window's means, marked not steady."""
+    from test_driver import tiny_case
+    case = tiny_case(tmp_path, t_end=2.0e-5)
+    assert main(["run", str(case)]) == 0
+    cap = capsys.readouterr()
+    line = cap.out.strip()
+    assert line.startswith("run too short for a steady state:") and "µm/s" not in line, line
+    assert "speed " not in cap.err.split("done in")[0].splitlines()[-1]
+    s = json.loads((case / "output" / "summary.json").read_text())
+    assert s["steady_state"] is False and isinstance(s["speed_um_per_s"], float)
+    assert s["note"] in line
+
+
+@pytest.mark.parametrize("argv,meant", [(["run", "CASE", "--overwite"], "--overwrite"),
+                                        (["run", "CASE", "--t_end", "1"], "--t-end"),
+                                        (["run", "CASE", "-q"], "--quiet"),
+                                        (["sweep", "F", "--alow-outside"], "--allow-outside"),
+                                        (["info", "--jsn"], "--json")])
+def test_misspelt_options_get_a_suggestion_and_nothing_runs(tmp_path, capsys, argv, meant):
+    from test_driver import tiny_case
+    case = tiny_case(tmp_path)
+    argv = [str(case) if a == "CASE" else a for a in argv]
+    try:
+        code = main(argv)
+    except SystemExit as e:       # argparse's own exit for its usage errors
+        code = e.code
+    err = capsys.readouterr().err
+    assert code == 2 and f"did you mean {meant}?" in err, err
+    assert not (case / "output").exists()

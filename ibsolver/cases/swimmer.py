@@ -136,7 +136,7 @@ def run(cfg: dict[str, Any], out: Path, log, *, resume: bool = False,
               summary_turns=r["summary_turns"])
     # whole or absent (a sweep takes an existing summary.json for a finished case)
     atomic_write_text(out / "summary.json", json.dumps(s, indent=2) + "\n")
-    if s["speed_um_per_s"] is None:       # too short to summarise: say so, do not fail
+    if not s.get("steady_state", True):   # too short for a speed to mean much: say so
         log(s.get("note", "no summary"))
         return s
     log(f"speed {s['speed_um_per_s']:+.3f} µm/s, motor rates "
