@@ -67,11 +67,13 @@ def load_case_data(data: dict[str, Any]) -> tuple[Any, dict[str, Any]]:
 def preflight(mod: Any, cfg: dict[str, Any]) -> None:
     """Checks a case type makes on the built model before anything is written (CaseError);
     what they find is kept in ``cfg["preflight"]`` for the run's provenance."""
+    from ibsolver.fluids.petsc_options import output_withheld
     check = getattr(mod, "preflight", None)
-    cfg["preflight"] = check(cfg) if check is not None else {}
-    run = cfg.get("run")
-    if "params" in cfg and isinstance(run, dict) and run.get("check_stability") is False:
-        _build_check(mod, cfg["params"])
+    with output_withheld():       # Krylov monitors and views: printed by the run, not twice
+        cfg["preflight"] = check(cfg) if check is not None else {}
+        run = cfg.get("run")
+        if "params" in cfg and isinstance(run, dict) and run.get("check_stability") is False:
+            _build_check(mod, cfg["params"])
 
 
 def _build_check(mod: Any, params: Any) -> None:

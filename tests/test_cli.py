@@ -223,3 +223,40 @@ def test_misspelt_options_get_a_suggestion_and_nothing_runs(tmp_path, capsys, ar
     err = capsys.readouterr().err
     assert code == 2 and f"did you mean {meant}?" in err, err
     assert not (case / "output").exists()
+
+
+def test_krylov_monitors_print_for_the_run_only_not_during_the_stability_preflight(tmp_path):
+    """-mac_ksp_monitor: one monitor block per fluid solve of the run (n_evals), none from the
+    stability preflight's solves (before: ~30 blocks ahead of the run's own)."""
+    from test_security import mac_case
+    case = mac_case(tmp_path, "")
+    out = tmp_path / "out"
+    p = subprocess.run([sys.executable, "-m", "ibsolver.cli", "run", str(case), "--out", str(out),
+                        "--steps", "1", "-mac_ksp_monitor"],
+                       capture_output=True, text=True, timeout=600)
+    assert p.returncode == 0, p.stderr[-2000:]
+    assert "estimated stability limit" in p.stderr               # the preflight did run
+    n = json.loads((out / "summary.json").read_text())["n_evals"]
+    assert n >= 1 and p.stdout.count("Residual norms for mac_ solve") == n, p.stdout[:2000]
+    assert "PETSc options never used" not in p.stderr
+
+
+def test_license_and_version_are_stated_once(capsys):
+    """LICENSE is the licence pyproject.toml names; the version lives only in
+    ibsolver/__init__.py (pyproject reads it from there) and `ibsolver --version` prints it."""
+    import tomllib
+
+    import ibsolver
+    proj = tomllib.loads((ROOT / "pyproject.toml").read_text())
+    assert proj["project"]["license"] == {"text": "BSD-3-Clause"}
+    lic = (ROOT / "LICENSE").read_text()
+    assert lic.startswith("BSD 3-Clause License") and "Neither the name of the copyright holder" in lic
+    assert "version" not in proj["project"] and proj["project"]["dynamic"] == ["version"]
+    assert proj["tool"]["setuptools"]["dynamic"]["version"] == {"attr": "ibsolver.__version__"}
+    tracked = subprocess.run(["git", "grep", "-l", "-F", ibsolver.__version__, "--", "*.py",
+                              "*.toml", "*.cfg", "*.md"], cwd=ROOT, capture_output=True, text=True)
+    if tracked.returncode in (0, 1):          # 1: no match; otherwise not a git checkout
+        assert tracked.stdout.split() == ["ibsolver/__init__.py"], tracked.stdout
+    with pytest.raises(SystemExit) as e:
+        main(["--version"])
+    assert e.value.code == 0 and capsys.readouterr().out == f"ibsolver {ibsolver.__version__}\n"

@@ -20,6 +20,7 @@ case file's unread ones, which a solver takes out of the database once built
 """
 from __future__ import annotations
 
+import contextlib
 import ctypes
 import ctypes.util
 import math
@@ -28,7 +29,7 @@ import sys
 from typing import Any, Mapping
 
 __all__ = ["check_case_petsc_options", "check_case_prefix", "options_left", "keep_unread",
-           "unread_options", "FAMILIES", "DENIED_WORDS"]
+           "unread_options", "output_withheld", "FAMILIES", "DENIED_WORDS", "OUTPUT_WORDS"]
 
 #: a name containing any of these is refused, whatever its family
 DENIED_WORDS = ("view", "monitor", "log", "dump", "print", "draw", "save", "history", "info",
@@ -174,3 +175,28 @@ def unread_options(clear: bool = True) -> list[tuple[str, str]] | None:
         return None
     found.update(left)
     return sorted(found.items())
+
+
+#: options whose name holds one of these print while a solver is built or solves (monitors,
+#: views, convergence reasons, statistics): withheld while the stability preflight builds and
+#: solves, so that their output is the run's only
+OUTPUT_WORDS = ("monitor", "view", "reason", "print", "draw", "history", "statistics")
+
+
+@contextlib.contextmanager
+def output_withheld():
+    """PETSc's database without its output options (:data:`OUTPUT_WORDS`) inside the block,
+    with them (unread again) after it. Nothing to do while PETSc is not loaded."""
+    if "petsc4py.PETSc" not in sys.modules:
+        yield
+        return
+    from petsc4py import PETSc
+    db = PETSc.Options()
+    held = {k: v for k, v in db.getAll().items() if any(w in k.lower() for w in OUTPUT_WORDS)}
+    for k in held:
+        db.delValue(k)
+    try:
+        yield
+    finally:
+        for k, v in held.items():
+            db.setValue(k, v)
