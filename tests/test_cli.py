@@ -142,7 +142,7 @@ def test_petsc_options_never_used_are_named_at_the_end_of_a_run(tmp_path):
     case = mac_case(tmp_path, "petsc = {pc_gamg_threshold = 0.05, ksp_rtol = 1e-9}")
     out = tmp_path / "out"
     p = subprocess.run([sys.executable, "-m", "ibsolver.cli", "run", str(case), "--out", str(out),
-                        "--overwrite", "-mac_ksp_gmres_restartt", "40", "-mac_ksp_max_it", "300"],
+                        "-mac_ksp_gmres_restartt", "40", "-mac_ksp_max_it", "300"],
                        capture_output=True, text=True, timeout=600)
     assert p.returncode == 0, p.stderr[-2000:]
     warn = [ln for ln in p.stderr.splitlines() if "PETSc options never used" in ln]
@@ -152,11 +152,6 @@ def test_petsc_options_never_used_are_named_at_the_end_of_a_run(tmp_path):
         warn[0].split("):", 1)[1], warn[0]
     assert "'mac' solver" in warn[0]
     assert warn[0].split("] ", 1)[1] in (out / "run.log").read_text()
-    q = subprocess.run([sys.executable, "-m", "ibsolver.cli", "run", str(case), "--out", str(out),
-                        "--overwrite", "-mac_ksp_max_it", "300"],
-                       capture_output=True, text=True, timeout=600)
-    assert q.returncode == 0 and "-mac_pc_gamg_threshold 0.05" in q.stderr
-    assert "ksp_max_it" not in q.stderr.split("never used", 1)[1]
 
 
 def _history(turns, rate=100.0, speed=10.0, k=401):

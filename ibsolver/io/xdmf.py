@@ -92,9 +92,11 @@ def atomic_write_text(path: Path, text: str) -> None:
         with os.fdopen(fd, "wb") as fh:
             fh.write(data)
         os.replace(tmp, path)
-    except BaseException:
+    except BaseException as exc:
         if os.path.exists(tmp):
             os.unlink(tmp)
+        if isinstance(exc, OSError) and exc.filename is None:   # a failed write names no file
+            raise OSError(exc.errno, exc.strerror or str(exc), str(path)) from None
         raise
 
 
