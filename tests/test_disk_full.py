@@ -182,3 +182,33 @@ def test_a_full_disk_under_run_log_is_reported_once_and_loses_no_data(tmp_path, 
     assert json.loads((out / "summary.json").read_text())["t"] == pytest.approx(1.0e-5)
     with io.RunReader(out / "run.h5") as r:
         assert r.n_frames == 6
+
+
+def test_writers_refuse_a_write_they_have_no_room_for_and_touch_nothing(tmp_path, monkeypatch):
+    """The free-space check itself: with less room than a frame's new chunks (or a second copy
+    of the checkpoint) plus MARGIN, DiskFull comes before any byte is written."""
+    from ibsolver.io import space
+    from ibsolver.io.checkpoint import load_checkpoint, save_checkpoint
+    from ibsolver.io.space import DiskFull
+    lay = {"n_body": 4, "n_flagella": 1, "n_points": 3, "n_tracers": 0}
+    frame = {"C": np.zeros(3), "R": np.eye(3), "X_body": np.ones((4, 3)),
+             "X_flagella": np.ones((1, 3, 3)), "D_flagella": np.ones((1, 3, 3, 3))}
+    w = io.TrajectoryWriter(tmp_path / "run.h5", lay, {"case_text": "x"})
+    w.append(0.0, 0, frame)
+    save_checkpoint(tmp_path / "c.h5", {"X": np.ones(1000)}, {"step": 0})
+    before = (tmp_path / "run.h5").read_bytes(), (tmp_path / "c.h5").read_bytes()
+    free = {"bytes": MARGIN + 1000}
+    monkeypatch.setattr(space, "free_bytes", lambda path: free["bytes"])
+    with pytest.raises(DiskFull, match="No space left on device") as e:
+        w.append(1e-6, 1, frame)          # row 1 of every series lies in the chunks of row 0 ...
+    assert e.value.errno == errno.ENOSPC and e.value.filename == str(tmp_path / "run.h5")
+    with pytest.raises(DiskFull):
+        save_checkpoint(tmp_path / "c.h5", {"X": np.zeros(1000)}, {"step": 1})
+    assert w.n_frames == 1 and not list(tmp_path.glob(".*tmp*"))
+    assert ((tmp_path / "run.h5").read_bytes(), (tmp_path / "c.h5").read_bytes()) == before
+    free["bytes"] = MARGIN + 80_000   # ... but the metadata margin is asked for all the same
+    w.append(1e-6, 1, frame)
+    w.close()
+    with io.RunReader(tmp_path / "run.h5") as r:
+        assert r.n_frames == 2
+    assert load_checkpoint(tmp_path / "c.h5")[1] == {"step": 0}

@@ -133,6 +133,9 @@ class TrajectoryWriter:
             raise FileNotFoundError(f"{self.path}: no run file to append to")
         if mode != "a":
             enc, st = self._validated(attrs or {}, static or {})
+        # creating writes the static arrays; reopening (resume) cuts back and logs the resume
+        ensure_space(self.path, _METADATA_BYTES
+                     + (0 if mode == "a" else sum(a.nbytes for a in st.values())))
         self._f = h5py.File(self.path, mode, locking=locking)
         try:
             if mode == "a":
