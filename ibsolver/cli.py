@@ -452,10 +452,19 @@ def main(argv: list[str] | None = None) -> int:
         pass_petsc_options(extra)
     _setup_logging(args)
     try:
-        return int(args.func(args))
+        code = int(args.func(args))
     except KeyboardInterrupt:     # before or after a run's own handling (cmd_run)
         print(f"ibsolver {args.command}: interrupted", file=sys.stderr)
-        return 130
+        code = 130
+    if "ibsolver.io.space" in sys.modules and sys.modules["ibsolver.io.space"].hdf5_failed():
+        # HDF5 failed a write for want of space and would crash in its exit handlers; the
+        # lock, the log and the message are done: end here (ibsolver/io/space.py)
+        import logging
+        logging.shutdown()
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(code)
+    return code
 
 
 def _own_long_options(parser: argparse.ArgumentParser, command: str) -> list[str]:

@@ -27,9 +27,16 @@ FIELD = "[output.field]\nevery = 1.0e-5\nshape = [16, 1, 16]\nsize = [4.0, 0.0, 
 T_END = 2.0e-4
 
 
-def _run(*args, check=None):
+# run.h5 without its free-space check: HDF5 itself meets the full disk, as when another
+# process fills it between the check and the write
+UNCHECKED = ("import sys; import ibsolver.io.hdf5 as h; h.ensure_space = lambda *a, **k: None; "
+             "from ibsolver.cli import main; sys.exit(main(sys.argv[1:]))")
+
+
+def _run(*args, check=None, unchecked=False):
     env = dict(os.environ, NUMBA_NUM_THREADS=os.environ.get("NUMBA_NUM_THREADS", "1"))
-    p = subprocess.run([sys.executable, "-m", "ibsolver.cli", "run", *map(str, args)],
+    how = ["-c", UNCHECKED] if unchecked else ["-m", "ibsolver.cli"]
+    p = subprocess.run([sys.executable, *how, "run", *map(str, args)],
                        capture_output=True, text=True, env=env, timeout=600)
     if check is not None:
         assert p.returncode == check, p.stderr[-3000:]
@@ -68,11 +75,15 @@ def small_disk(tmp_path):
             subprocess.run(["umount", "-l", str(m)], capture_output=True)
 
 
-@pytest.mark.parametrize("ckpt,fills", [(1000, "run.h5"), (20, None)])
-def test_a_real_full_disk_stops_cleanly_and_the_run_resumes(tmp_path, small_disk, ckpt, fills):
+@pytest.mark.parametrize("ckpt,fills,unchecked", [(1000, "run.h5", False), (20, None, False),
+                                                  (1000, "run.h5", True)])
+def test_a_real_full_disk_stops_cleanly_and_the_run_resumes(tmp_path, small_disk, ckpt, fills,
+                                                            unchecked):
     """ckpt = 1000: only the first and last checkpoints, so during the run only run.h5 grows
     (frames, field snapshots) and the disk fills there; ckpt = 20: checkpoints and the XDMF
-    sidecars are rewritten during the run too, and whichever write finds the disk full stops it."""
+    sidecars are rewritten during the run too, and whichever write finds the disk full stops it.
+    unchecked: run.h5's free-space check is off, so HDF5 meets the full disk (before: silent
+    loss of frames, then SIGSEGV at exit)."""
     mount, remount = small_disk
     case = tiny_case(tmp_path, "case", t_end=T_END, ckpt=ckpt, extra=FIELD)
     ref, first = tmp_path / "ref", tmp_path / "first"
@@ -83,10 +94,10 @@ def test_a_real_full_disk_stops_cleanly_and_the_run_resumes(tmp_path, small_disk
     else:
         grows = _footprint(ref) - _footprint(first)
     assert grows > 100_000
-    kib = (MARGIN + _footprint(first) + grows // 2) // 1024
+    kib = ((0 if unchecked else MARGIN) + _footprint(first) + grows // 2) // 1024
     out = mount(kib) / "out"
 
-    p = _run(case, "--out", out)
+    p = _run(case, "--out", out, unchecked=unchecked)
     assert p.returncode == 1, (p.returncode, p.stderr[-3000:])         # not -11 (segfault)
     line = _error_line(p.stderr)
     assert "Traceback" not in p.stderr and "Exception ignored" not in p.stderr, p.stderr[-3000:]
@@ -94,6 +105,7 @@ def test_a_real_full_disk_stops_cleanly_and_the_run_resumes(tmp_path, small_disk
     assert "--resume" in line and str(out) in line, line
     if fills:
         assert f"while writing {out / fills};" in line, line
+    assert ("HDF5 failed to write the run file" in line) == unchecked, line
     assert "run failed" in (out / "run.log").read_text().splitlines()[-1]   # the log has room
 
     # what was written before the disk filled is readable and is the uninterrupted run's

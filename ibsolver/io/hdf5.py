@@ -25,6 +25,7 @@ import datetime as _dt
 import errno
 import json
 import os
+import sys
 import time as _time
 from pathlib import Path
 from typing import Any, Mapping
@@ -34,6 +35,7 @@ import numpy as np
 
 from ibsolver.io.fields import SCALE_ROWS, append_snapshot, field_truncate, field_valid
 from ibsolver.io.mesh import surface_triangles
+from ibsolver.io import space
 from ibsolver.io.space import DiskFull, ensure_space, is_disk_full
 from ibsolver.io.schema import (DIAGNOSTICS, FORMAT_NAME, FORMAT_VERSION, FRAME_SERIES,
                                 KNOWN_SERIES, SCALES, STATIC_ARRAYS, SeriesSpec, as_array,
@@ -45,6 +47,34 @@ __all__ = ["TrajectoryWriter", "frame_from_state", "valid_length"]
 #: bytes of HDF5 metadata (chunk index nodes, object headers) one append may add, on top of
 #: the chunks it allocates
 _METADATA_BYTES = 64 * 1024
+
+@contextlib.contextmanager
+def _disk_errors_into(found: list | None):
+    """Inside the block, HDF5's write failures for want of space that h5py reports only while
+    releasing an object (a traceback and "Exception ignored", through ``sys.excepthook`` and
+    ``sys.unraisablehook``) go into ``found`` instead; ``None``: leave them to the hooks."""
+    if found is None:
+        yield
+        return
+    previous, printer = sys.unraisablehook, sys.excepthook
+
+    def hook(u: Any) -> None:
+        if u.exc_value is not None and is_disk_full(u.exc_value):
+            found.append(u.exc_value)
+        else:
+            previous(u)
+
+    def quiet(kind: Any, value: Any, tb: Any) -> None:   # Cython prints the traceback first
+        if value is not None and is_disk_full(value):
+            found.append(value)
+        else:
+            printer(kind, value, tb)
+    sys.unraisablehook, sys.excepthook = hook, quiet
+    try:
+        yield
+    finally:
+        sys.unraisablehook, sys.excepthook = previous, printer
+
 
 def frame_from_state(X: np.ndarray, D: np.ndarray, C: np.ndarray, R: np.ndarray,
                      layout: Any, **extra: np.ndarray) -> dict[str, np.ndarray]:
@@ -432,22 +462,30 @@ class TrajectoryWriter:
 
     def _ensure_space(self, need: int) -> None:
         if self._broken:
-            raise DiskFull(*self._broken.args)
+            raise DiskFull(self._broken.errno, self._broken.strerror, str(self.path))
         ensure_space(self.path, need)
 
     @contextlib.contextmanager
     def _writing(self):
-        """Writes of one frame or snapshot: a failure for want of space that got past
-        :meth:`_ensure_space` (another process filled the disk) becomes :class:`DiskFull`, and
-        the writer refuses further writes (the file holds what its last flush wrote)."""
+        """Writes of one frame or snapshot. A failure for want of space that got past
+        :meth:`_ensure_space` (another process filled the disk) becomes :class:`DiskFull`,
+        whether h5py raises it or only reports it while releasing an object (an "Exception
+        ignored", caught here through ``sys.unraisablehook``); the writer then refuses further
+        writes and marks the process (:func:`ibsolver.io.space.hdf5_failed`)."""
+        ignored: list[BaseException] = []
         try:
-            yield
+            with _disk_errors_into(ignored):
+                yield
         except (OSError, RuntimeError) as exc:
             if not is_disk_full(exc):
                 raise
-            self._broken = DiskFull(errno.ENOSPC, "No space left on device (a write of the "
-                                    "run file failed)", str(self.path))
-            raise DiskFull(*self._broken.args) from None
+            ignored.append(exc)
+        if ignored:
+            space.mark_hdf5_failed()
+            self._broken = DiskFull(errno.ENOSPC, "No space left on device (HDF5 failed to "
+                                    "write the run file; its last frames may be lost)",
+                                    str(self.path))
+            raise DiskFull(self._broken.errno, self._broken.strerror, str(self.path)) from None
 
     def _diag_spec(self, name: str) -> SeriesSpec:
         known = DIAGNOSTICS.get(name)
@@ -523,7 +561,8 @@ class TrajectoryWriter:
         space the close is best effort: its error would hide the one that stopped the run."""
         if self._f.id.valid:
             try:
-                self._f.close()
+                with _disk_errors_into([] if self._broken else None):
+                    self._f.close()
             except (OSError, RuntimeError):
                 if self._broken is None:
                     raise

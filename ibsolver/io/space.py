@@ -17,7 +17,8 @@ import errno
 import os
 from pathlib import Path
 
-__all__ = ["DiskFull", "MARGIN", "ensure_space", "free_bytes", "is_disk_full"]
+__all__ = ["DiskFull", "MARGIN", "ensure_space", "free_bytes", "is_disk_full", "hdf5_failed",
+           "mark_hdf5_failed"]
 
 #: bytes kept free below every write of a run (see the module docstring)
 MARGIN = 1 << 20
@@ -66,3 +67,19 @@ def is_disk_full(exc: BaseException) -> bool:
     text = str(exc)
     return any(f"errno = {e}," in text for e in (errno.ENOSPC, errno.EDQUOT, errno.EFBIG)) \
         or "No space left on device" in text or "Disk quota exceeded" in text
+
+
+_HDF5_FAILED = False
+
+
+def mark_hdf5_failed() -> None:
+    """Note that HDF5 failed a write of this process for want of space (the run writer does)."""
+    global _HDF5_FAILED
+    _HDF5_FAILED = True
+
+
+def hdf5_failed() -> bool:
+    """Whether HDF5 failed a write of this process for want of space. HDF5 cannot then shut
+    down cleanly: its exit handlers crashed the process (SIGSEGV, measured on tmpfs), so the
+    command line ends such a process with ``os._exit`` once its own cleanup is done."""
+    return _HDF5_FAILED
