@@ -16,7 +16,9 @@ File layout (format ``ibsolver-run`` version 1; see docs/output-format.md)::
 Crash safety: datasets grow along axis 0 in chunks; float datasets are filled with NaN and
 ``step`` with -1, so a frame cut by a kill shows up as NaN/-1 and :class:`RunReader` drops it;
 the file is flushed after every frame (``fsync=True`` also forces it to disk). Non-finite
-values are refused on input, so NaN in the file always means "not written".
+values are refused on input, so NaN in the file always means "not written". A full disk: the
+free space is checked before every write, and HDF5's own failures for want of space are caught
+(:class:`~ibsolver.io.space.DiskFull`; ibsolver/io/space.py).
 """
 from __future__ import annotations
 
@@ -34,19 +36,20 @@ import h5py
 import numpy as np
 
 from ibsolver.io.fields import SCALE_ROWS, append_snapshot, field_truncate, field_valid
-from ibsolver.io.mesh import surface_triangles
 from ibsolver.io import space
-from ibsolver.io.space import DiskFull, ensure_space, is_disk_full
+from ibsolver.io.mesh import surface_triangles
 from ibsolver.io.schema import (DIAGNOSTICS, FORMAT_NAME, FORMAT_VERSION, FRAME_SERIES,
                                 KNOWN_SERIES, SCALES, STATIC_ARRAYS, SeriesSpec, as_array,
                                 check_name, encode_attrs, normalize_layout, resolve_shape,
                                 valid_length)
+from ibsolver.io.space import DiskFull, ensure_space, is_disk_full
 
 __all__ = ["TrajectoryWriter", "frame_from_state", "valid_length"]
 
 #: bytes of HDF5 metadata (chunk index nodes, object headers) one append may add, on top of
 #: the chunks it allocates
 _METADATA_BYTES = 64 * 1024
+
 
 @contextlib.contextmanager
 def _disk_errors_into(found: list | None):
@@ -469,9 +472,9 @@ class TrajectoryWriter:
     def _writing(self):
         """Writes of one frame or snapshot. A failure for want of space that got past
         :meth:`_ensure_space` (another process filled the disk) becomes :class:`DiskFull`,
-        whether h5py raises it or only reports it while releasing an object (an "Exception
-        ignored", caught here through ``sys.unraisablehook``); the writer then refuses further
-        writes and marks the process (:func:`ibsolver.io.space.hdf5_failed`)."""
+        whether h5py raises it or only prints it while releasing an object
+        (:func:`_disk_errors_into`); the writer then refuses further writes and marks the
+        process (:func:`ibsolver.io.space.hdf5_failed`)."""
         ignored: list[BaseException] = []
         try:
             with _disk_errors_into(ignored):

@@ -9,7 +9,9 @@ VTK frames, summary.json) estimates the bytes it is about to add and calls :func
 first; when the file system has less than that plus :data:`MARGIN` free, :class:`DiskFull` is
 raised before any file is touched, the files keep their last flushed, consistent state, and the
 run stops with a message. The margin is the room left for the last log lines, the lock's
-removal and a disk that another process keeps filling a little.
+removal and a disk that another process keeps filling a little. When HDF5 meets a full disk
+all the same, the run writer catches its failures (ibsolver/io/hdf5.py) and marks the process
+(:func:`hdf5_failed`). docs/reliability.md has what was measured.
 """
 from __future__ import annotations
 
