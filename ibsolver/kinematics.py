@@ -20,7 +20,8 @@ from ibsolver.rotations import rotation_vector
 
 Array = NDArray[np.float64]
 
-__all__ = ["base_angles", "second_half_turns", "steady_window", "window_means"]
+__all__ = ["base_angles", "reached_steady_state", "second_half_turns", "steady_window",
+           "window_means"]
 
 TWO_PI = 2.0 * np.pi
 
@@ -46,6 +47,13 @@ def second_half_turns(t: Array, ang: Array) -> float:
     if not ang.shape[1] or t[-1] <= t[i0]:
         return 0.0
     return float(np.mean(np.abs(ang[-1] - ang[i0])) / TWO_PI)
+
+
+def reached_steady_state(t: Array, ang: Array, turns: float = 5.0) -> tuple[bool, float]:
+    """(whether the run is long enough for a steady state, :func:`second_half_turns`): its
+    second half must hold the ``turns`` motor turns the summary averages."""
+    half = second_half_turns(t, ang)
+    return half >= turns, half
 
 
 def steady_window(t: Array, ang: Array, turns: float = 5.0) -> int:

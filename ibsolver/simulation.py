@@ -321,8 +321,8 @@ def summary(hist: History, turns: float = 5.0) -> dict[str, Any]:
         raise ValueError("summary: need at least 3 samples")
     ang = kinematics.base_angles(R, a["base_frames"], hist.E_ref)
     w = kinematics.window_means(t, C, R, ang, kinematics.steady_window(t, ang, turns))
-    half = kinematics.second_half_turns(t, ang)
-    steady = {"steady_state": bool(half >= turns)}
+    ok, half = kinematics.reached_steady_state(t, ang, turns)
+    steady = {"steady_state": bool(ok)}
     if not steady["steady_state"]:
         steady["note"] = (f"run too short for a steady state: its second half holds "
                           f"{half:.3g} motor turns, fewer than the {turns:g} the summary "

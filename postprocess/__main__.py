@@ -19,9 +19,13 @@ def _print_text(s: dict) -> None:
     print(f"run        {s['run']}  ({s['n_frames']} frames, t_end {s['t_end']:.4g} s)")
     w = s["window"]
     print(f"window     {w['t0']:.4g} .. {w['t1']:.4g} s  (motor turns {w['motor_turns']})")
-    print(f"speed      {s['speed_um_per_s']:+.3f} um/s (+ body-first)")
-    print(f"motors     {', '.join(f'{r:+.1f}' for r in s['motor_rate_hz'])} Hz; "
-          f"body {s['body_rate_hz']:+.1f} Hz")
+    if s["steady_state"]:
+        print(f"speed      {s['speed_um_per_s']:+.3f} um/s (+ body-first)")
+        print(f"motors     {', '.join(f'{r:+.1f}' for r in s['motor_rate_hz'])} Hz; "
+              f"body {s['body_rate_hz']:+.1f} Hz")
+    else:      # the window's means are in --json, marked steady_state = false
+        print(f"speed      none: too short for a steady state (its second half holds "
+              f"{s['second_half_motor_turns']:.3g} motor turns, fewer than {s['summary_turns']:g})")
     if s["energy"]:
         t = s["energy"]["total"]
         print("energy     " + ", ".join(f"{k} {t[k]:.3g}" for k in t) + " g um^2 s^-2 (summed)")

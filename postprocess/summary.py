@@ -11,6 +11,7 @@ from typing import Any
 
 import numpy as np
 
+from ibsolver.kinematics import reached_steady_state
 from postprocess import kinematics as kin
 from postprocess.bundle import bundle_series
 from postprocess.data import RunData, load_run, truncate
@@ -78,9 +79,12 @@ def summarize_run(run: RunData, turns: float = 5.0, th: Thresholds = Thresholds(
         tors = {"mean_um^-1": T.mean(axis=(0, 2)).tolist(),
                 "mean_abs_um^-1": np.abs(T).mean(axis=(0, 2)).tolist()}
     notes = list(cls["notes"])
+    steady, half = reached_steady_state(run.t, kin.motor_angles(run), turns)   # as summary.json
     return jsonable({
         "run": str(run.path), "t_end": float(run.t[-1]), "n_frames": run.n_frames,
         "n_flagella": run.n_flagella,
+        "steady_state": bool(steady), "second_half_motor_turns": half,
+        "summary_turns": turns,
         "window": {k: w[k] for k in ("t0", "t1", "duration_s", "motor_turns")},
         "speed_um_per_s": w["speed_um_per_s"], "velocity_um_per_s": w["velocity_um_per_s"],
         "motor_rate_hz": w["motor_rate_hz"], "body_rate_hz": w["body_rate_hz"],

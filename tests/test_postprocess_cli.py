@@ -43,8 +43,10 @@ def test_summary_json_numbers(pull, capsys):
     assert b["winding_turns"] == pytest.approx(-2.25 / 2.3, abs=1e-6)
     assert b["bundled_fraction"] == 1.0 and b["handedness"] == [-1, -1]
     assert s["torsion"]["mean_um^-1"][1] == pytest.approx(-0.9)
+    assert s["steady_state"] is True and s["second_half_motor_turns"] == pytest.approx(6.0)
     assert main(["summary", str(pull)]) == 0
-    assert "mode       pull" in capsys.readouterr().out
+    out = capsys.readouterr().out
+    assert "mode       pull" in out and "speed      -20.000 um/s" in out
 
 
 def test_bad_input_exits_2(tmp_path, capsys):
@@ -149,6 +151,11 @@ def test_summary_until_restricts_to_an_episode(pull, capsys):
     assert s["t_end"] <= T and s["window"]["t1"] <= T < full["window"]["t1"]
     assert s["n_frames"] < full["n_frames"]
     assert s["speed_um_per_s"] == pytest.approx(-20.0, rel=1e-9)   # the synthetic run is steady
+    # ... but its first half is too short to say so: 3 motor turns in its second half, not 5
+    assert s["steady_state"] is False and s["second_half_motor_turns"] == pytest.approx(3.0)
+    assert main(["summary", str(pull), "--until", str(T)]) == 0
+    out = capsys.readouterr().out
+    assert "speed      none: too short for a steady state" in out and "um/s" not in out, out
     assert main(["summary", str(pull), "--json", "--since", str(T)]) == 0
     late = json.loads(capsys.readouterr().out)
     assert late["window"]["t0"] >= T and late["t_end"] == full["t_end"]
