@@ -67,11 +67,13 @@ def load_case_data(data: dict[str, Any]) -> tuple[Any, dict[str, Any]]:
 def preflight(mod: Any, cfg: dict[str, Any]) -> None:
     """Checks a case type makes on the built model before anything is written (CaseError);
     what they find is kept in ``cfg["preflight"]`` for the run's provenance."""
+    from ibsolver.fluids.petsc_options import output_withheld
     check = getattr(mod, "preflight", None)
-    cfg["preflight"] = check(cfg) if check is not None else {}
-    run = cfg.get("run")
-    if "params" in cfg and isinstance(run, dict) and run.get("check_stability") is False:
-        _build_check(mod, cfg["params"])
+    with output_withheld():       # Krylov monitors and views: printed by the run, not twice
+        cfg["preflight"] = check(cfg) if check is not None else {}
+        run = cfg.get("run")
+        if "params" in cfg and isinstance(run, dict) and run.get("check_stability") is False:
+            _build_check(mod, cfg["params"])
 
 
 def _build_check(mod: Any, params: Any) -> None:
@@ -236,15 +238,26 @@ def execute(mod: Any, cfg: dict[str, Any], text: str, out: Path, *, echo: bool =
     and settings are kept and the run continues from its checkpoint. Exceptions from the run
     are logged, then re-raised.
     """
+    from ibsolver.fluids.petsc_options import unread_options
     from ibsolver.io import provenance
 
-    with open(out / "run.log", "a", encoding="utf-8") as logf:
+    # unbuffered: a line that cannot be written (full disk) fails at once and is not retried
+    # by the close, and the run goes on to stop at the next write of its data (ibsolver/io/space.py)
+    with open(out / "run.log", "ab", buffering=0) as logf:
+        lost: list[str] = []
+
         def log(msg: str) -> None:
             line = f"[{time.strftime('%H:%M:%S')}] {msg}"
             if echo:    # through logging: the command line sends it to stderr (-q / -v)
                 LOG.log(logging.WARNING if msg.startswith("warning") else logging.INFO, line)
-            logf.write(line + "\n")
-            logf.flush()
+            if lost:
+                return
+            try:
+                logf.write((line + "\n").encode("utf-8"))
+            except OSError as exc:
+                lost.append(str(exc))
+                LOG.warning(f"warning: {out / 'run.log'}: cannot write ({exc.strerror or exc}); "
+                            "its lines from here on are on stderr only")
 
         resolved = json.loads(to_json({"config": cfg, "ibsolver": ibsolver.__version__,
                                        "argv": sys.argv}))
@@ -254,14 +267,28 @@ def execute(mod: Any, cfg: dict[str, Any], text: str, out: Path, *, echo: bool =
         log(f"case {source or cfg['case'].get('name', '')} (type {cfg['case']['type']}) -> {out}"
             + (" [resume]" if resume else ""))
         t0 = time.perf_counter()
+        unread_options()      # forget what an earlier run in this process left unread
         try:
             summary = mod.run(cfg, out, log, resume=resume,
                               provenance=provenance(case_text=text, config=resolved["config"]))
         except Exception as exc:
             log(f"run failed: {type(exc).__name__}: {exc}")
             raise
+        _warn_unread_petsc_options(cfg, log)
         log(f"done in {time.perf_counter() - t0:.1f} s; summary in {out / 'summary.json'}")
     return summary
+
+
+def _warn_unread_petsc_options(cfg: dict[str, Any], log) -> None:
+    """One warning line naming the PETSc options of the run (command line, case file,
+    PETSC_OPTIONS) that PETSc never read: misspelt, or not used by this solver."""
+    from ibsolver.fluids.petsc_options import unread_options
+    unread = unread_options()
+    if unread:
+        solver = getattr(getattr(cfg.get("params"), "fluid", None), "solver", None)
+        by = f"the {solver!r} solver" if solver else f"case type {cfg['case']['type']!r}"
+        log(f"warning: PETSc options never used (misspelt, or not read by {by}): "
+            + ", ".join(f"-{k} {v}".rstrip() for k, v in unread))
 
 
 def set_duration(cfg: dict[str, Any], t_end: Any, name: str = "t_end") -> None:

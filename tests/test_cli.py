@@ -4,6 +4,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from ibsolver.cli import main
@@ -131,3 +132,126 @@ def test_steps_must_be_a_whole_number(tmp_path, capsys, steps):
     err = capsys.readouterr().err
     assert f"--steps {steps}: must be a whole number" in err and len(err.strip().splitlines()) == 1
     assert not (case / "output").exists()
+
+
+def test_petsc_options_never_used_are_named_at_the_end_of_a_run(tmp_path):
+    """PETSc's own options-left check: a misspelt command-line option and a case-file option
+    the chosen preconditioner never reads get one warning line; the used ones are not named.
+    A fresh process, so that no earlier test's options are in PETSc's database."""
+    from test_security import mac_case
+    case = mac_case(tmp_path, "petsc = {pc_gamg_threshold = 0.05, ksp_rtol = 1e-9}")
+    out = tmp_path / "out"
+    p = subprocess.run([sys.executable, "-m", "ibsolver.cli", "run", str(case), "--out", str(out),
+                        "-mac_ksp_gmres_restartt", "40", "-mac_ksp_max_it", "300"],
+                       capture_output=True, text=True, timeout=600)
+    assert p.returncode == 0, p.stderr[-2000:]
+    warn = [ln for ln in p.stderr.splitlines() if "PETSc options never used" in ln]
+    assert len(warn) == 1, p.stderr[-2000:]
+    assert "-mac_ksp_gmres_restartt 40" in warn[0] and "-mac_pc_gamg_threshold 0.05" in warn[0]
+    assert "ksp_max_it" not in warn[0] and "ksp_rtol" not in warn[0] and "out" not in \
+        warn[0].split("):", 1)[1], warn[0]
+    assert "'mac' solver" in warn[0]
+    assert warn[0].split("] ", 1)[1] in (out / "run.log").read_text()
+
+
+def _history(turns, rate=100.0, speed=10.0, k=401):
+    """A synthetic run: body along +z at ``speed`` µm/s, one motor turning at ``rate`` Hz for
+    ``turns`` turns."""
+    from ibsolver.params import SimulationParams
+    from ibsolver.simulation import History
+    E = np.array([[1.0, 0.0, 0.0]])
+    e1 = np.cross(E[0], [0.0, 0.0, 1.0])            # the basis of ibsolver.kinematics
+    e2 = np.cross(E[0], e1)
+    h = History(E_ref=E, params=SimulationParams())
+    for t in np.linspace(0.0, turns / rate, k):
+        th = -2 * np.pi * rate * t
+        D = np.stack([np.cos(th) * e1 + np.sin(th) * e2, -np.sin(th) * e1 + np.cos(th) * e2, E[0]])
+        h.t.append(t)
+        h.C.append(np.array([0.0, 0.0, speed * t]))
+        h.R.append(np.eye(3))
+        h.base_frames.append(D[None])
+        h.tau.append(np.zeros(1))
+        h.net_force.append(0.0)
+        h.net_torque.append(0.0)
+    return h
+
+
+def test_a_summary_says_whether_the_run_reached_a_steady_state():
+    """Steady when the run's second half holds the summary_turns motor turns it averages."""
+    from ibsolver.simulation import summary
+    s = summary(_history(12.0), turns=5.0)
+    assert s["steady_state"] is True and "note" not in s
+    assert s["speed_um_per_s"] == pytest.approx(10.0) and s["motor_rate_hz"] == pytest.approx([100.0])
+    s = summary(_history(8.0), turns=5.0)
+    assert s["steady_state"] is False and "holds 4 motor turns, fewer than the 5" in s["note"]
+    assert summary(_history(8.0), turns=3.0)["steady_state"] is True
+
+
+def test_a_run_too_short_for_a_steady_state_prints_no_speed(tmp_path, capsys):
+    """20 µs of the tiny swimmer is a small part of a motor turn: the summary line says so
+    instead of a speed; summary.json keeps the window's means, marked not steady."""
+    from test_driver import tiny_case
+    case = tiny_case(tmp_path, t_end=2.0e-5)
+    assert main(["run", str(case)]) == 0
+    cap = capsys.readouterr()
+    line = cap.out.strip()
+    assert line.startswith("run too short for a steady state:") and "µm/s" not in line, line
+    assert "speed " not in cap.err.split("done in")[0].splitlines()[-1]
+    s = json.loads((case / "output" / "summary.json").read_text())
+    assert s["steady_state"] is False and isinstance(s["speed_um_per_s"], float)
+    assert s["note"] in line
+
+
+@pytest.mark.parametrize("argv,meant", [(["run", "CASE", "--overwite"], "--overwrite"),
+                                        (["run", "CASE", "--t_end", "1"], "--t-end"),
+                                        (["run", "CASE", "-q"], "--quiet"),
+                                        (["sweep", "F", "--alow-outside"], "--allow-outside"),
+                                        (["info", "--jsn"], "--json")])
+def test_misspelt_options_get_a_suggestion_and_nothing_runs(tmp_path, capsys, argv, meant):
+    from test_driver import tiny_case
+    case = tiny_case(tmp_path)
+    argv = [str(case) if a == "CASE" else a for a in argv]
+    try:
+        code = main(argv)
+    except SystemExit as e:       # argparse's own exit for its usage errors
+        code = e.code
+    err = capsys.readouterr().err
+    assert code == 2 and f"did you mean {meant}?" in err, err
+    assert not (case / "output").exists()
+
+
+def test_krylov_monitors_print_for_the_run_only_not_during_the_stability_preflight(tmp_path):
+    """-mac_ksp_monitor: one monitor block per fluid solve of the run (n_evals), none from the
+    stability preflight's solves (before: ~30 blocks ahead of the run's own)."""
+    from test_security import mac_case
+    case = mac_case(tmp_path, "")
+    out = tmp_path / "out"
+    p = subprocess.run([sys.executable, "-m", "ibsolver.cli", "run", str(case), "--out", str(out),
+                        "--steps", "1", "-mac_ksp_monitor"],
+                       capture_output=True, text=True, timeout=600)
+    assert p.returncode == 0, p.stderr[-2000:]
+    assert "estimated stability limit" in p.stderr               # the preflight did run
+    n = json.loads((out / "summary.json").read_text())["n_evals"]
+    assert n >= 1 and p.stdout.count("Residual norms for mac_ solve") == n, p.stdout[:2000]
+    assert "PETSc options never used" not in p.stderr
+
+
+def test_license_and_version_are_stated_once(capsys):
+    """LICENSE is the licence pyproject.toml names; the version lives only in
+    ibsolver/__init__.py (pyproject reads it from there) and `ibsolver --version` prints it."""
+    import tomllib
+
+    import ibsolver
+    proj = tomllib.loads((ROOT / "pyproject.toml").read_text())
+    assert proj["project"]["license"] == {"text": "BSD-3-Clause"}
+    lic = (ROOT / "LICENSE").read_text()
+    assert lic.startswith("BSD 3-Clause License") and "Neither the name of the copyright holder" in lic
+    assert "version" not in proj["project"] and proj["project"]["dynamic"] == ["version"]
+    assert proj["tool"]["setuptools"]["dynamic"]["version"] == {"attr": "ibsolver.__version__"}
+    tracked = subprocess.run(["git", "grep", "-l", "-F", ibsolver.__version__, "--", "*.py",
+                              "*.toml", "*.cfg", "*.md"], cwd=ROOT, capture_output=True, text=True)
+    if tracked.returncode in (0, 1):          # 1: no match; otherwise not a git checkout
+        assert tracked.stdout.split() == ["ibsolver/__init__.py"], tracked.stdout
+    with pytest.raises(SystemExit) as e:
+        main(["--version"])
+    assert e.value.code == 0 and capsys.readouterr().out == f"ibsolver {ibsolver.__version__}\n"
