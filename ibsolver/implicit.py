@@ -496,7 +496,9 @@ class RosenbrockW:
         by G = the near flagella–N mobility; with P_B = I + h α M_B the body block, the Schur
         complement of W on the flagella is I + h A_F' K_F, A_F' = A_F − h α G P_B⁻¹[N, N] Gᵀ.
         Its LU, in single precision (W only has to be the same for both stages and sgetrf is
-        2.6x faster here). Built every step: a block kept from earlier steps and turned with
+        2.6x faster here). With ``body_coupling = "full"`` N is every body marker and G the
+        whole cross block; its costly product G P_B⁻¹ Gᵀ is kept for ``coupling_every`` steps
+        (measured harmless at 4: docs/results.md). Built every step: a block kept from earlier steps and turned with
         each flagellum's best-fit rotation made the speed 24 % slower at 5e-5 s
         (docs/stability.md): the W-method's error depends on W even if its order does not."""
         fl = self.model.layout.flagella
@@ -507,10 +509,10 @@ class RosenbrockW:
             G = cross_mobility(X[fl], self.model.eps[fl], X[body], self.model.eps[body], self.mu)
             N3 = np.arange(3 * self.nB)
             # h α G P_B⁻¹ Gᵀ = (G R L)(G R L)ᵀ with h α P_Z⁻¹ = L Lᵀ fixed in the body frame
-            GR = (G.reshape(-1, 3) @ rep.R).reshape(G.shape)     # columns: body-frame forces
             cached = self._coupling
             if (cached is None or cached[0] != h
                     or self.stats.steps - cached[1] >= self.coupling_every):
+                GR = (G.reshape(-1, 3) @ rep.R).reshape(G.shape)  # columns: body-frame forces
                 T = GR.astype(np.float32) @ self._body_root(h)
                 C = sla.blas.ssyrk(1.0, T)                      # its upper triangle
                 self._coupling = cached = (h, self.stats.steps, np.triu(C) + np.triu(C, 1).T)
