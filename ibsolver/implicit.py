@@ -41,7 +41,8 @@ W = I + h A K (h = γ dt), all of it local, none of it a fluid solve:
   Schur complement: the flagella block becomes I + h (A_F − h α G P_B⁻¹ Gᵀ) K_F, and
   h α P_B⁻¹ = R L Lᵀ Rᵀ with L fixed in the body frame (from the eigenvectors of M_Z), so the
   body-mediated term is one product (G R L)(G R L)ᵀ — the costly part, rebuilt every
-  ``coupling_every`` steps (it changes slowly; the flagella block itself must be current).
+  ``coupling_interval`` of simulated time (it changes slowly; the flagella block itself must be
+  current: docs/stability.md).
 
 Charts (⊕): each triad turns by exp([K_θ]_x); each structure's point displacement is split
 into its least-squares rigid part, applied as a finite rigid motion, and the rest applied
@@ -363,14 +364,16 @@ class RosenbrockW:
         near part of the Ewald split of width ξ (:func:`near_cross_mobility`); 0: no coupling.
     body_coupling : "none" (the two blocks) or "full" (every body marker coupled to every
         flagellar point by the blob kernel; module docstring).
-    coupling_every : with "full", the body-mediated term of the flagella block is rebuilt every
-        this many accepted steps (and whenever the step size changes).
+    coupling_interval [s] : with "full", the body-mediated term of the flagella block is rebuilt
+        once this much simulated time has passed since it was built (and whenever the step
+        size changes); 0: every step. Kept longer than ~2e-4 s it made the scheme unstable at
+        1e-4 s (4 steps of 1e-4 s unstable, 4 of 5e-5 s stable: docs/stability.md).
     """
 
     def __init__(self, model: SwimmerModel, mu: float, *, order: int = 2,
                  max_displacement: float = 1.0, max_rotation: float = 0.3, max_halvings: int = 10,
                  jacobian: str = "local", near_xi: float = 0.0,
-                 body_coupling: str = "none", coupling_every: int = 1) -> None:
+                 body_coupling: str = "none", coupling_interval: float = 0.0) -> None:
         if order not in (1, 2):
             raise ValueError(f"imex order: 1 or 2, got {order!r}")
         if jacobian not in ("local", "model"):
@@ -381,8 +384,9 @@ class RosenbrockW:
             raise ValueError("imex: body_coupling = 'full' already couples every body marker; "
                              "near_xi must be 0 with it")
         self.body_coupling = body_coupling
-        self.coupling_every = int(coupling_every)
-        self._coupling: tuple[float, int, Array] | None = None     # (h, step made, C)
+        self.coupling_interval = float(coupling_interval)
+        self._coupling: tuple[float, Array] | None = None     # (h, C)
+        self._coupling_age = 0.0                              # simulated s since C was built
         self.model, self.mu, self.order, self.jacobian = model, float(mu), int(order), jacobian
         self.gamma = 1.0 + 1.0 / np.sqrt(2.0) if order == 2 else 1.0
         self.max_dx = float(max_displacement) * model.rod.ds
@@ -497,8 +501,8 @@ class RosenbrockW:
         complement of W on the flagella is I + h A_F' K_F, A_F' = A_F − h α G P_B⁻¹[N, N] Gᵀ.
         Its LU, in single precision (W only has to be the same for both stages and sgetrf is
         2.6x faster here). With ``body_coupling = "full"`` N is every body marker and G the
-        whole cross block; its costly product G P_B⁻¹ Gᵀ is kept for ``coupling_every`` steps
-        (measured harmless at 4: docs/results.md). Built every step: a block kept from earlier steps and turned with
+        whole cross block; its costly product G P_B⁻¹ Gᵀ is kept for ``coupling_interval``
+        (measured harmless at 1e-4 s: docs/results.md). Built every step: a block kept from earlier steps and turned with
         each flagellum's best-fit rotation made the speed 24 % slower at 5e-5 s
         (docs/stability.md): the W-method's error depends on W even if its order does not."""
         fl = self.model.layout.flagella
@@ -511,13 +515,14 @@ class RosenbrockW:
             # h α G P_B⁻¹ Gᵀ = (G R L)(G R L)ᵀ with h α P_Z⁻¹ = L Lᵀ fixed in the body frame
             cached = self._coupling
             if (cached is None or cached[0] != h
-                    or self.stats.steps - cached[1] >= self.coupling_every):
+                    or self._coupling_age >= self.coupling_interval * (1 - 1e-9)):
                 GR = (G.reshape(-1, 3) @ rep.R).reshape(G.shape)  # columns: body-frame forces
                 T = GR.astype(np.float32) @ self._body_root(h)
                 C = sla.blas.ssyrk(1.0, T)                      # its upper triangle
-                self._coupling = cached = (h, self.stats.steps, np.triu(C) + np.triu(C, 1).T)
+                self._coupling = cached = (h, np.triu(C) + np.triu(C, 1).T)
+                self._coupling_age = 0.0
                 self.stats.couplings += 1
-            AFe = AF - cached[2]
+            AFe = AF - cached[1]
         elif self._near_tab is not None:
             G, N = near_cross_mobility(X[fl], X[self.model.layout.body], self._near_tab)
             N3 = (3 * N[:, None] + np.arange(3)).ravel()
@@ -669,6 +674,7 @@ class RosenbrockW:
             Uh, Wh, fh = rhs(Xh, Dh, t + h)
             return self._advance(rhs, Xh, Dh, t + h, h, Uh, Wh, fh, depth + 1)
         self.stats.steps += 1
+        self._coupling_age += dt
         return self._retract(X, y[:self.nX].reshape(-1, 3)), rotate_frames(D, y[self.nX:].reshape(nF, M, 3))
 
     def _structures(self) -> list[slice]:

@@ -471,7 +471,9 @@ class IntegratorParams(_FromDict):
     Euler (one); jacobian: "local" (the flagella's exact Jacobian) or "model" (Gauss-Newton
     stiffness); max_displacement [ds], max_rotation [rad]: a step moving a flagellar point or
     turning a triad further is halved; near_xi [um]: width of the near-field split that couples
-    the body markers near the flagella to them implicitly (0: no coupling)."""
+    the body markers near the flagella to them implicitly (0: no coupling); body_coupling:
+    "none" or "full" (every body marker coupled to the flagella in W); coupling_interval [s]:
+    how long the body-mediated term of W is kept with "full" (0: rebuilt every step)."""
 
     method: str = "rkc"
     dt: float = 5.0e-6
@@ -483,7 +485,7 @@ class IntegratorParams(_FromDict):
     jacobian: str = "local"
     near_xi: float = 0.0
     body_coupling: str = "none"
-    coupling_every: int = 4
+    coupling_interval: float = 1.0e-4
 
     def __post_init__(self) -> None:
         if self.method not in ("euler", "rkc", "imex"):
@@ -500,8 +502,9 @@ class IntegratorParams(_FromDict):
         if self.body_coupling not in ("none", "full"):
             raise ParamError("IntegratorParams", "body_coupling",
                              f"'none' or 'full', got {self.body_coupling!r}")
-        _integer(self, "coupling_every", "a whole number of steps from 1 to 1000",
-                 lambda v: 1 <= v <= 1000)
+        if not (_number(self.coupling_interval) and 0 <= self.coupling_interval <= 1e-3):
+            raise ParamError("IntegratorParams", "coupling_interval",
+                             f"a time in [0, 1e-3] s, got {self.coupling_interval!r}")
         if self.body_coupling == "full" and self.near_xi > 0:
             raise ParamError("IntegratorParams", "near_xi", "must be 0 with body_coupling = "
                              "'full' (which couples every body marker already)")

@@ -73,7 +73,7 @@ class Simulation:
                                         max_displacement=ip.max_displacement,
                                         max_rotation=ip.max_rotation, jacobian=ip.jacobian,
                                         near_xi=ip.near_xi, body_coupling=ip.body_coupling,
-                                        coupling_every=ip.coupling_every)
+                                        coupling_interval=ip.coupling_interval)
             self._step = self.implicit.step
         else:
             self._step = lambda rhs, X, D, t, dt: integrators.rkc_step(

@@ -69,15 +69,17 @@ def test_imex_converges_at_its_order(reference, order):
 def test_full_body_coupling_converges_and_is_rebuilt_at_its_cadence(reference):
     """body_coupling = "full" (every body marker coupled to the flagella in W) converges like the
     two-block W and is several times more accurate at each step (measured: 0.0011 / 0.00038 µm
-    against 0.0095 / 0.0027 µm at 6e-5 / 3e-5 s), also with the body-mediated term rebuilt
-    only every 4 steps; it is built once per ``coupling_every`` accepted steps."""
+    against 0.0095 / 0.0027 µm at 6e-5 / 3e-5 s), also with the body-mediated term kept for
+    1.2e-4 s; it is rebuilt once per ``coupling_interval`` of simulated time."""
     errs = {}
-    for coupling, every in (("none", 4), ("full", 1), ("full", 4)):
-        errs[coupling, every] = []
+    for coupling, interval in (("none", 1e-4), ("full", 0.0), ("full", 1.2e-4)):
+        errs[coupling, interval] = []
         for dt in (6e-5, 3e-5):
-            sim = _start(_small(method="imex", dt=dt, body_coupling=coupling, coupling_every=every))
-            errs[coupling, every].append(np.abs(_advance(sim, T_ORDER) - reference).max())
+            sim = _start(_small(method="imex", dt=dt, body_coupling=coupling,
+                                coupling_interval=interval))
+            errs[coupling, interval].append(np.abs(_advance(sim, T_ORDER) - reference).max())
             st = sim.implicit.stats
+            every = max(1, round(interval / dt))            # steps of one interval: 1, 2, 4
             if coupling == "full" and not st.halvings:
                 assert st.couplings == -(-st.steps // every), (st, every)
             else:
@@ -85,8 +87,8 @@ def test_full_body_coupling_converges_and_is_rebuilt_at_its_cadence(reference):
     for key, (e1, e2) in errs.items():
         assert np.log2(e1 / e2) > 1.3, (key, errs)
     for dt_i in range(2):
-        assert errs["full", 1][dt_i] < 0.3 * errs["none", 4][dt_i], errs
-        assert errs["full", 4][dt_i] < 1.2 * errs["full", 1][dt_i], errs
+        assert errs["full", 0.0][dt_i] < 0.3 * errs["none", 1e-4][dt_i], errs
+        assert errs["full", 1.2e-4][dt_i] < 1.2 * errs["full", 0.0][dt_i], errs
 
 
 def test_imex_stable_where_explicit_schemes_blow_up():
@@ -217,8 +219,8 @@ def test_integrator_params_validation():
         IntegratorParams(method="imex", body_coupling="near")
     with pytest.raises(ValueError, match="near_xi"):
         IntegratorParams(method="imex", body_coupling="full", near_xi=0.2)
-    with pytest.raises(ValueError, match="coupling_every"):
-        IntegratorParams(method="imex", coupling_every=0)
+    with pytest.raises(ValueError, match="coupling_interval"):
+        IntegratorParams(method="imex", coupling_interval=-1e-4)
 
 
 def _imex_case(tmp_path, dt, t_end, fluid=""):
