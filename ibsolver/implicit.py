@@ -59,7 +59,8 @@ close to their rigid copy (they do: α holds them there).
 
 A step whose largest flagellar displacement or triad rotation exceeds ``max_displacement`` ds or
 ``max_rotation`` rad is replaced by two half steps (recursively): the start from rest is
-resolved, and the linearization never carries a large change.
+resolved, and the linearization never carries a large change. So is a step whose second stage
+lands on a state where the body's rigid solve fails.
 """
 from __future__ import annotations
 
@@ -649,8 +650,13 @@ class RosenbrockW:
             y = K1
         else:
             th1 = K1[self.nX:].reshape(-1, 3)
-            U2, W2, _ = rhs(self._retract(X, K1[:self.nX].reshape(-1, 3)), rotate_frames(D, th1.reshape(nF, M, 3)),
-                            t + dt)
+            try:
+                U2, W2, _ = rhs(self._retract(X, K1[:self.nX].reshape(-1, 3)),
+                                rotate_frames(D, th1.reshape(nF, M, 3)), t + dt)
+            except RuntimeError:              # the stage state's body solve failed: too large a step
+                if depth >= self.max_halvings:
+                    raise
+                return self._halve(rhs, X, D, t, dt, U, W, first, depth)
             w2 = W2[fl] - 0.5 * np.cross(th1, W2[fl])        # dexp⁻¹: rates of the increment
             u2 = self._chart_rate(X, K1[:self.nX].reshape(-1, 3), U2)
             K2 = solve(dt * np.concatenate([u2.ravel(), w2.ravel()]) - 2.0 * K1)
@@ -668,14 +674,20 @@ class RosenbrockW:
                     f"imex: at t = {t:.6e} s a step of {dt:.3e} s still moves a flagellar point by "
                     f"{dx:.3e} um or turns a triad by {dth:.3e} rad (limits {self.max_dx:.3e} um, "
                     f"{self.max_dtheta:.3e} rad) after {depth} halvings")
-            self.stats.halvings += 1
-            h = 0.5 * dt
-            Xh, Dh = self._advance(rhs, X, D, t, h, U, W, first, depth + 1)
-            Uh, Wh, fh = rhs(Xh, Dh, t + h)
-            return self._advance(rhs, Xh, Dh, t + h, h, Uh, Wh, fh, depth + 1)
+            return self._halve(rhs, X, D, t, dt, U, W, first, depth)
         self.stats.steps += 1
         self._coupling_age += dt
         return self._retract(X, y[:self.nX].reshape(-1, 3)), rotate_frames(D, y[self.nX:].reshape(nF, M, 3))
+
+    def _halve(self, rhs: Rhs, X: Array, D: Array, t: float, dt: float, U: Array, W: Array,
+               first: Any, depth: int) -> tuple[Array, Array]:
+        """The step replaced by two half steps (by the guard, or after a stage whose body solve
+        failed; counted in stats.halvings)."""
+        self.stats.halvings += 1
+        h = 0.5 * dt
+        Xh, Dh = self._advance(rhs, X, D, t, h, U, W, first, depth + 1)
+        Uh, Wh, fh = rhs(Xh, Dh, t + h)
+        return self._advance(rhs, Xh, Dh, t + h, h, Uh, Wh, fh, depth + 1)
 
     def _structures(self) -> list[slice]:
         lay = self.model.layout
