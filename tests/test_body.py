@@ -110,3 +110,22 @@ def test_penalty_body_reproduces_rigid_resistance():
     # the two copies stay together: ~1 % of the spacing or better
     dev = np.abs(XB - body.rigid_positions(C, R, Z)).max()
     assert dev < 0.01 * 0.25, f"X^B - Y^B = {dev:.2e} um"
+
+
+def test_solve_converges_when_the_load_turns_strongly_with_the_pose():
+    """Strong attachment springs and a large start error: the load's Jacobian changes along
+    the iteration, so the chord iteration on the first Jacobian crawls; solve_rigid rebuilds it
+    when an iteration fails to halve the residual and converges in a few iterations."""
+    Z = capsule_markers(2.5, 0.45, 0.2)
+    XB = body.rigid_positions(np.zeros(3), np.eye(3), Z)
+    P0 = np.array([[0.1, 0.2, -1.2], [-0.1, -0.2, -1.2]])
+    E0 = np.array([[0.0, 0.0, -1.0], [0.0, 0.0, -1.0]])
+    anchors = body.AnchorLoad(P0, E0, P0 + np.array([0.3, -0.2, 0.1]), np.array([[0.6, 0.0, -0.8],
+                              [0.0, 0.6, -0.8]]), np.array([6e-3, 6e-3]), 20.0, 2.0)
+    C, R, info = body.solve_rigid(XB, Z, 0.1, np.array([0.5, 0.5, 0.0]),
+                                  rodrigues(np.array([0.0, 0.9, 0.4])), anchors=anchors)
+    f, n = body.body_load(C, R, anchors)
+    F = body.spring_forces(XB, C, R, Z, 0.1)
+    assert np.abs(F.sum(0) + f).max() < 1e-12 * np.abs(f).max()
+    assert np.abs(np.cross(Z @ R.T, F).sum(0) + n).max() < 1e-12 * np.abs(n).max()
+    assert info.iterations < 25, info

@@ -232,7 +232,10 @@ def solve_rigid(XB: Array, Z: Array, alpha: float, C0: Array, R0: Array, *,
     Chord-Newton on (C, rotation increment theta), R = exp([theta]_x) R_prev, compiled. The
     Jacobian is built once per call: the spring part exactly (-alpha n_B I for C; alpha (R S -
     tr(R S) I) for theta, S = Z^T X^B) plus the load's part by one-sided differences, so the
-    iteration converges in a few steps even when the load is stiff. The residual is summed from
+    iteration converges in a few steps even when the load is stiff; it is rebuilt at the current
+    iterate whenever an iteration fails to halve the residual (a large torque turns the
+    anchors' load with the pose, and a stale Jacobian then converges too slowly: seen at
+    τ = −0.006 with imex). The residual is summed from
     the deviations X^B - Y^B, so its round-off is that of the spring forces, not the positions.
     """
     C, R, it, res, scale = _solve_kernel(
@@ -261,6 +264,8 @@ def _solve_kernel(XB, Z, alpha, C, R, rtol, max_iter, f0, n0, ZA, EA, X0, D3, ta
         scale = np.abs(f_ext).max() + np.abs(n_ext).max() / ell + alpha * sdev
         if res <= rtol * scale + floor or (res >= 0.5 * res_prev and res <= 1e-10 * scale):
             return C, R, it, res, scale
+        if have_J and res > 0.5 * res_prev:   # the chord stalls (the load's Jacobian has
+            have_J = False                      # changed along the way): rebuild it here
         res_prev = res
         if not have_J:
             J = _spring_jacobian(XB, Z, alpha, R)
