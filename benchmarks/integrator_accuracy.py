@@ -27,7 +27,7 @@ from _machine import machine  # noqa: E402
 from ibsolver.params import IntegratorParams, SimulationParams, SwimmerParams  # noqa: E402
 from ibsolver.rotations import rotation_vector  # noqa: E402
 from ibsolver.kinematics import base_angles  # noqa: E402
-from ibsolver.simulation import run  # noqa: E402
+from ibsolver.simulation import History, Observer, Simulation, advance  # noqa: E402
 from ibsolver.structures.motor import TorqueSchedule  # noqa: E402
 
 
@@ -54,14 +54,34 @@ def window(t, C, R, ang, t0: float, t1: float) -> dict:
             "body_rate_hz": float(np.einsum("ki,ki->", dth, R[i0 + 1:i1 + 1, :, 2]) / (2 * np.pi * dt))}
 
 
+class _Samples(Observer):
+    """The kinematic samples of a History every ``every`` seconds."""
+
+    def __init__(self, hist: History, every: float) -> None:
+        super().__init__(every=every)
+        self.hist = hist
+
+    def observe(self, ev) -> None:
+        self.hist.record(ev.t, ev.X, ev.D, ev.G, ev.T, ev.rep)
+
+
 def one(spec: str, tau: float, t_end: float, windows, save: str | None) -> dict:
+    """One run; a run that fails keeps its samples up to the failure and says where."""
     ip = parse_spec(spec)
     p = SimulationParams(swimmer=SwimmerParams(motors=(TorqueSchedule.constant(tau),) * 2), integrator=ip)
     w0 = time.perf_counter()
-    h = run(p, t_end, record_every=1e-5)
+    sim = Simulation(p)
+    h = History(E_ref=sim.model.E_ref.copy(), params=p)
+    failed = None
+    try:
+        advance(sim, int(np.ceil(t_end / ip.dt - 1e-9)), [_Samples(h, 1e-5)])
+    except (FloatingPointError, RuntimeError) as exc:
+        failed = f"at t = {sim.t:.6e} s: {exc}"
+    h.n_steps, h.n_evals, h.timers = sim.n_steps, sim.n_evals, dict(sim.timers)
     wall = time.perf_counter() - w0
     a = h.arrays()
     ang = base_angles(a["R"], a["base_frames"], h.E_ref)
+    t_end = float(a["t"][-1]) if failed else t_end
     if save:
         os.makedirs(save, exist_ok=True)
         np.savez_compressed(os.path.join(save, f"{tau:+.4f}_{spec.replace(':', '_')}.npz"),
@@ -72,7 +92,7 @@ def one(spec: str, tau: float, t_end: float, windows, save: str | None) -> dict:
             "max_net_force": float(a["net_force"].max()), "max_net_torque": float(a["net_torque"].max()),
             "windows": [window(a["t"], a["C"], a["R"], ang, t0, t1) for t0, t1 in windows
                         if t1 <= t_end + 1e-12],
-            "timers": h.timers}
+            "timers": h.timers, "failed": failed}
 
 
 def compare(ref: str, other: str, windows) -> dict:
