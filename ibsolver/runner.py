@@ -148,13 +148,18 @@ def memory_estimate(params: Any, n_body: float, n_flag_points: float) -> tuple[f
     """(bytes, what dominates) of the largest arrays a run holds, an upper estimate from the
     parameters alone: the imex dense blocks — the flagella's mobility (float64) and W (float32)
     of 6 n_F M unknowns, the body's mobility and up to 4 cached inverses with their companions
-    (3 n_B)² each (ibsolver/implicit.py) — and a grid backend's ~40 doubles per grid point
+    (3 n_B)² each (ibsolver/implicit.py), with ``body_coupling = "full"`` the cross blocks —
+    and a grid backend's ~40 doubles per grid point
     (fields, Krylov work vectors); the Stokeslet sum itself is O(N)."""
     parts = {"the markers' state and forces": 400.0 * (n_body + n_flag_points)}
     if params.integrator.method == "imex":
         m6 = 6.0 * n_flag_points
         parts["[integrator] method = 'imex': its dense flagella block"] = 16.0 * m6 ** 2
         parts["[integrator] method = 'imex': its body blocks"] = 9 * 8.0 * (3.0 * n_body) ** 2
+        if params.integrator.body_coupling == "full":   # G (float64 + float32 copies), the
+            n3 = 3.0 * n_body                           # eigenvectors, L and the product C
+            parts["[integrator] body_coupling = 'full': its cross blocks"] = (
+                12.0 * m6 * n3 + 20.0 * n3 ** 2 + 12.0 * m6 ** 2)
     n = params.fluid.backend_settings().get("n")
     if n is not None and params.fluid.solver in ("fft", "mac"):
         try:
