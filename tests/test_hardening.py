@@ -73,6 +73,18 @@ def test_checkpoint_mode_honours_the_umask(tmp_path, mask, mode):
     assert p.stat().st_mode & 0o777 == mode
 
 
+@pytest.mark.parametrize("mask,mode", [(0o022, 0o644), (0o077, 0o600)])
+def test_xdmf_and_other_atomic_text_files_honour_the_umask(tmp_path, mask, mode):
+    """run.xdmf and the other files written through a temporary file (mkstemp makes 0600)."""
+    from ibsolver.io.xdmf import atomic_write_text
+    old = os.umask(mask)
+    try:
+        atomic_write_text(tmp_path / "run.xdmf", "<Xdmf/>")
+    finally:
+        os.umask(old)
+    assert (tmp_path / "run.xdmf").stat().st_mode & 0o777 == mode
+
+
 def test_stale_temporary_checkpoints_are_removed(tmp_path):
     p = tmp_path / "checkpoint.h5"
     save_checkpoint(p, {"X": np.ones(2)})
