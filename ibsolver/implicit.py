@@ -422,32 +422,38 @@ class RosenbrockW:
     # flat vectors: [X (3N); θ of the flagellar points (3 n_F M)]
 
     # ---- the blocks of P ---------------------------------------------------------------------
+    @staticmethod
+    def _cached(cache: dict, h: float, make: Callable[[], Any]) -> Any:
+        """cache[h], made by make() if missing; at most 4 step sizes, the least recently used
+        out first (each body block is (3 n_B)² numbers: 37 MB by default)."""
+        if h in cache:
+            cache[h] = cache.pop(h)
+        else:
+            if len(cache) >= 4:
+                cache.pop(next(iter(cache)))
+            cache[h] = make()
+        return cache[h]
+
     def _body_blocks(self, h: float) -> tuple[Array, Array]:
         """Body frame: (I + h α M_Z)⁻¹ and Y_Z = (I + h α M_Z)⁻¹ h M_Z U_B(Z), once per h."""
-        if h in self._body:                      # least recently used last out
-            self._body[h] = self._body.pop(h)
-        else:
-            if len(self._body) >= 4:             # each is (3 n_B)² doubles: 37 MB by default
-                self._body.pop(next(iter(self._body)))
+        def make() -> tuple[Array, Array]:
             alpha = self.model.params.body.alpha
             Pinv = np.linalg.inv(np.eye(3 * self.nB) + (h * alpha) * self._MZ)
             UBZ, _, _ = pose_coupling(self.model, np.eye(3), np.zeros(3),
                                       np.zeros((self.nF, 3)))
-            self._body[h] = (Pinv, Pinv @ (h * (self._MZ @ UBZ.reshape(-1, 6))))
-        return self._body[h]
+            return Pinv, Pinv @ (h * (self._MZ @ UBZ.reshape(-1, 6)))
+        return self._cached(self._body, h, make)
 
     def _body_root(self, h: float) -> Array:
         """L (3 n_B, 3 n_B) float32 with L Lᵀ = h α (I + h α M_Z)⁻¹, body frame, once per h:
         from the eigenvectors of M_Z (computed once), L = V diag(h α / (1 + h α λ))^½."""
-        if h not in self._body_sqrt:
+        def make() -> Array:
             if self._MZ_eig is None:
                 self._MZ_eig = np.linalg.eigh(self._MZ)
             lam, V = self._MZ_eig
             ha = h * self.model.params.body.alpha
-            if len(self._body_sqrt) >= 4:
-                self._body_sqrt.pop(next(iter(self._body_sqrt)))
-            self._body_sqrt[h] = (V * np.sqrt(ha / (1.0 + ha * lam))).astype(np.float32)
-        return self._body_sqrt[h]
+            return (V * np.sqrt(ha / (1.0 + ha * lam))).astype(np.float32)
+        return self._cached(self._body_sqrt, h, make)
 
     def _stiffness(self, X: Array, D: Array, rep: Any) -> sp.csc_matrix:
         """K_F of all flagella, [x of all points; θ of all points]: each flagellum's own
