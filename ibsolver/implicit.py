@@ -3,18 +3,21 @@
 The swimmer is dY/dt = f(Y, t) = 𝓜(Y) F(Y, t), Y = (X all marker positions, θ rotation
 increments of the rod triads), F = (G, T) the forces and torques on the fluid. Its stiffness is
 local: rod bending/twist/shear/stretch, the body penalty α, the attachment penalties β and γ,
-each seen through the mobility of the structure itself (docs/stability.md). One step of the
-two-stage W-method ROS2 (Verwer, Spee, Blom & Hundsdorfer 1999; γ = 1 + 1/√2, L-stable):
+each seen through the mobility of the structure itself (docs/stability.md). One step of a
+Rosenbrock-W method (:class:`RosenbrockTableau`), by default the two-stage ROS2 (Verwer, Spee,
+Blom & Hundsdorfer 1999; γ = 1 + 1/√2, L-stable):
 
-    W = I + γ dt A K                                  (the same W for both stages)
+    W = I + γ dt A K                                  (the same W for every stage)
     W K1 = dt f(Y_n, t_n)
     W K2 = dt f(Y_n ⊕ K1, t_n + dt) − 2 K1
     Y_{n+1} = Y_n ⊕ (3/2 K1 + 1/2 K2)
 
-Two fluid solves per step with any backend. A W-method is second order for any W; W is chosen
+Two fluid solves per step with any backend. A W-method is of its order for any W; W is chosen
 for stability, but its error constant depends on it strongly (docs/stability.md), so W is the
 exact local linearization, rebuilt every step. ``order = 1`` is linearly implicit Euler,
-W K1 = dt f, one fluid solve per step.
+W K1 = dt f, one fluid solve per step; ``order = 3`` the four-stage ROS34PW2 (Rang &
+Angermann 2005, order 3 for any W, L-stable), four fluid solves per step, its stage rates
+mapped into the chart exactly (:func:`rigid_chart_rate`, :func:`~ibsolver.rotations.dexp_inv`).
 
 W = I + h A K (h = γ dt), all of it local, none of it a fluid solve:
 
@@ -35,14 +38,16 @@ W = I + h A K (h = γ dt), all of it local, none of it a fluid solve:
   give K = H_yy − H_yq H_qq⁻¹ H_qy, a rank-6 correction (:func:`pose_coupling`).
 * W⁻¹, a direct solve: P = I + h A H_yy is block-diagonal — the body block (I + h α M_Z)⁻¹ is
   fixed in the body frame (formed once per h, rotated with R), the flagella block is factorized
-  every step (single precision: W only has to be the same for both stages) — and the rank-6
+  every step (single precision: W only has to be the same for all stages) — and the rank-6
   pose coupling is added by the Woodbury identity, W⁻¹ = P⁻¹ + Y (H_qq − Uᵀ Y)⁻¹ Uᵀ P⁻¹ with
   U = H_yq and Y = P⁻¹ h A U. With the cross blocks G the body is eliminated from P by its
   Schur complement: the flagella block becomes I + h (A_F − h α G P_B⁻¹ Gᵀ) K_F, and
-  h α P_B⁻¹ = R L Lᵀ Rᵀ with L fixed in the body frame (from the eigenvectors of M_Z), so the
-  body-mediated term is one product (G R L)(G R L)ᵀ — the costly part, rebuilt every
-  ``coupling_interval`` of simulated time (it changes slowly; the flagella block itself must be
-  current: docs/stability.md).
+  h α P_B⁻¹ = R Φ Rᵀ with Φ = h α P_Z⁻¹ fixed in the body frame. The body-mediated term
+  G R Φ Rᵀ Gᵀ is symmetric positive semi-definite and
+  numerically of low rank, so it is formed from a randomized Nyström approximation of
+  adaptive rank (:func:`nystrom_psd`; 64 on the default swimmer, 14× less work than the
+  product), rebuilt every ``coupling_interval`` of simulated time (it changes slowly; the
+  flagella block itself must be current: docs/stability.md).
 
 Charts (⊕): each triad turns by exp([K_θ]_x); each structure's point displacement is split
 into its least-squares rigid part, applied as a finite rigid motion, and the rest applied
@@ -77,7 +82,7 @@ from scipy.spatial import cKDTree
 
 from ibsolver.fluids.ewald import NearTable, closed_form_coefficients, near_table
 from ibsolver.fluids.stokeslet import cross_mobility, mobility_matrix
-from ibsolver.rotations import rodrigues1, rotate_frames, skew
+from ibsolver.rotations import dexp_inv, rodrigues1, rotate_frames, skew
 from ibsolver.structures import contact, rod
 from ibsolver.structures.swimmer import SwimmerModel
 
@@ -87,7 +92,7 @@ Array = NDArray[np.float64]
 MEASURED_STABLE_DT = 1.0e-4
 Rhs = Callable[[Array, Array, float], tuple[Array, Array, Any]]
 
-__all__ = ["RosenbrockW", "ImexStats", "rigid_retract", "rigid_chart_rate", "rod_stiffness",
+__all__ = ["RosenbrockW", "RosenbrockTableau", "TABLEAUS", "ImexStats", "rigid_retract", "rigid_chart_rate", "rod_stiffness",
            "rod_jacobian",
            "pose_coupling"]
 
@@ -126,13 +131,20 @@ def _rigid_rate(r: Array, d: Array) -> Array:
 
 
 def rigid_chart_rate(P: Array, d: Array, U: Array) -> Array:
-    """Velocities U (k, 3) at P ⊕ d (:func:`rigid_retract`) as rates of d, to first order in d:
-    U − ½(ω × (w × r) + w × (ω × r)), w and ω the rigid rates of d and U (the chart's
-    second-order term ½[w]²r differentiated); second order needs it, like dexp⁻¹ for
-    rotations."""
+    """Velocities U (k, 3) at P ⊕ d (:func:`rigid_retract`) as rates ḋ of d, exactly: with r
+    the points about their centroid, w the rigid rate of d and r' = exp([w]_x) r, d/dt (P ⊕ d)
+    = ḋ + a × r' − ẇ × r with a = dexp_w(ẇ); the rigid part of ḋ is ẇ, so a solves
+    L(a × r') = ω (ω the rigid rate of U; a 3 × 3 system) and ḋ = U − a × r' + ẇ × r. Its first
+    order, U − ½(ω × (w × r) + w × (ω × r)), is enough for a second-order method; the
+    third-order one needs the second (like dexp⁻¹ for the triads)."""
     r = P - P.mean(axis=0)
     w, om = _rigid_rate(r, d), _rigid_rate(r, U)
-    return U - 0.5 * (np.cross(om, np.cross(w, r)) + np.cross(w, np.cross(om, r)))
+    rp = r @ rotate_frames(np.eye(3)[None], w[None])[0]       # rows exp([w]_x) r
+    Ic = (r * r).sum() * np.eye(3) - r.T @ r
+    B = (r * rp).sum() * np.eye(3) - rp.T @ r                 # Σ r × (a × r') = B a
+    a = np.linalg.solve(B, Ic @ om)
+    wdot = dexp_inv(w, a)
+    return U - np.cross(a, rp) + np.cross(wdot, r)
 
 
 def _rot3(v: Array, Rm: Array) -> Array:
@@ -327,6 +339,90 @@ def pose_coupling(model: SwimmerModel, R: Array, C: Array, D3: Array) -> tuple[A
     return UB, UF, Hqq
 
 
+# The body-mediated term's Nyström approximation: first rank, and the relative size of the
+# last eigenvalue kept below which the rank is enough (its error is then ~1e-6 of the term's
+# largest entry on the default swimmer, below the single-precision LU's).
+_NYSTROM_RANK = 64
+_NYSTROM_TOL = 1e-6
+
+
+def nystrom_psd(Y: Array, Om: Array, eps: float = float(np.finfo(np.float64).eps)) -> tuple[Array, Array]:
+    """(U, λ) with C ≈ U diag(λ) Uᵀ from Y = C Ω of a symmetric positive semi-definite C, Y
+    computed to relative precision ``eps``: the stabilized Nyström approximation Y (Ωᵀ Y)⁺ Yᵀ
+    (Tropp, Yurtsever, Udell & Cevher 2017), λ descending. The shift ν, of the size of Y's
+    rounding, keeps Ωᵀ(Y + νΩ) positive definite; it grows tenfold while the Cholesky factor
+    still fails (a C of lower rank than Ω's, rounded)."""
+    nu = np.sqrt(Y.shape[0]) * eps * np.linalg.norm(Y, 2)
+    for _ in range(6):
+        Ynu = Y + nu * Om
+        try:
+            Lc = np.linalg.cholesky(0.5 * (Om.T @ Ynu + Ynu.T @ Om))
+            break
+        except np.linalg.LinAlgError:
+            nu *= 10.0
+    else:
+        raise np.linalg.LinAlgError("nystrom_psd: Ωᵀ C Ω is not positive semi-definite")
+    U, S, _ = np.linalg.svd(sla.solve_triangular(Lc, Ynu.T, lower=True).T, full_matrices=False)
+    return U, np.maximum(S * S - nu, 0.0)
+
+
+@dataclass(frozen=True)
+class RosenbrockTableau:
+    """A Rosenbrock-W method in the form used here (Hairer & Wanner IV.7's transformed stages,
+    scaled by γ): with W = I + γ dt A K,
+
+        W v_i = dt f(Y_n ⊕ Σ_j a_ij v_j, t_n + c_i dt) + Σ_j C_ij v_j,   Y_{n+1} = Y_n ⊕ Σ_i m_i v_i,
+
+    and Σ_i e_i v_i the difference to the embedded method of one order less. Made from the
+    published (γ, Γ, α, b, b̂) by :meth:`from_standard`: a = α Γ⁻¹ γ, C = (diag(1/γ) − Γ⁻¹) γ,
+    m = b Γ⁻¹ γ."""
+
+    name: str
+    order: int
+    gamma: float
+    a: Array          # (s, s) strictly lower
+    C: Array          # (s, s) strictly lower
+    c: Array          # (s,)
+    m: Array          # (s,)
+    e: Array          # (s,)
+
+    @classmethod
+    def from_standard(cls, name: str, order: int, gamma: float, Gamma: Array, alpha: Array,
+                      b: Array, b_hat: Array) -> "RosenbrockTableau":
+        Gamma = np.asarray(Gamma, dtype=float) + gamma * np.eye(len(b))
+        Gi = np.linalg.inv(Gamma)
+        alpha = np.asarray(alpha, dtype=float)
+        m = gamma * (np.asarray(b, dtype=float) @ Gi)
+        return cls(name, order, gamma, gamma * (alpha @ Gi), np.eye(len(b)) - gamma * Gi,
+                   alpha.sum(axis=1), m, m - gamma * (np.asarray(b_hat, dtype=float) @ Gi))
+
+
+_G2 = 1.0 + 1.0 / np.sqrt(2.0)
+_G3 = 0.43586652150845900
+#: The W-methods of ``order``: 1 linearly implicit Euler; 2 ROS2 (Verwer, Spee, Blom &
+#: Hundsdorfer 1999; L-stable, embedded Euler); 3 ROS34PW2 (Rang & Angermann 2005: four stages,
+#: order 3 for any W, L-stable, stiffly accurate, embedded order 2).
+TABLEAUS = {
+    1: RosenbrockTableau.from_standard("linearly implicit Euler", 1, 1.0, [[0.0]], [[0.0]],
+                                       [1.0], [1.0]),
+    2: RosenbrockTableau.from_standard("ROS2", 2, _G2, [[0, 0], [-2 * _G2, 0]], [[0, 0], [1, 0]],
+                                       [0.5, 0.5], [1.0, 0.0]),
+    3: RosenbrockTableau.from_standard(
+        "ROS34PW2", 3, _G3,
+        [[0, 0, 0, 0],
+         [-8.7173304301691801e-01, 0, 0, 0],
+         [-9.0338057013044082e-01, 5.4180672388095326e-02, 0, 0],
+         [2.4212380706095346e-01, -1.2232505839045147e+00, 5.4526025533510214e-01, 0]],
+        [[0, 0, 0, 0],
+         [8.7173304301691801e-01, 0, 0, 0],
+         [8.4457060015369423e-01, -1.1299064236484185e-01, 0, 0],
+         [0, 0, 1, 0]],
+        [2.4212380706095346e-01, -1.2232505839045147e+00, 1.5452602553351020e+00,
+         4.3586652150845900e-01],
+        [3.7810903145819369e-01, -9.6042292212423178e-02, 0.5, 2.1793326075422950e-01]),
+}
+
+
 @dataclass
 class _FlagellaBlock:
     """All flagella's factorized block of W."""
@@ -358,7 +454,8 @@ class RosenbrockW:
     ----------
     model : SwimmerModel (layout, ε per marker, rod, body and attachment parameters).
     mu : viscosity [g µm⁻¹ s⁻¹] of the local blocks (the fluid solver's).
-    order : 2 (ROS2, two fluid solves per step) or 1 (linearly implicit Euler, one).
+    order : 2 (ROS2, two fluid solves per step), 1 (linearly implicit Euler, one) or 3
+        (ROS34PW2, four): :data:`TABLEAUS`.
     max_displacement [ds], max_rotation [rad], max_halvings : the step-halving guard.
     jacobian : "local" (each rod's exact Jacobian) or "model" (its Gauss–Newton stiffness).
     near_xi [µm] : with ξ > 0 the body markers near the flagella are coupled to them in A by the
@@ -375,8 +472,8 @@ class RosenbrockW:
                  max_displacement: float = 1.0, max_rotation: float = 0.3, max_halvings: int = 10,
                  jacobian: str = "local", near_xi: float = 0.0,
                  body_coupling: str = "none", coupling_interval: float = 0.0) -> None:
-        if order not in (1, 2):
-            raise ValueError(f"imex order: 1 or 2, got {order!r}")
+        if order not in TABLEAUS:
+            raise ValueError(f"imex order: one of {sorted(TABLEAUS)}, got {order!r}")
         if jacobian not in ("local", "model"):
             raise ValueError(f"imex jacobian: 'local' or 'model', got {jacobian!r}")
         if body_coupling not in ("none", "full"):
@@ -389,7 +486,8 @@ class RosenbrockW:
         self._coupling: tuple[float, Array] | None = None     # (h, C)
         self._coupling_age = 0.0                              # simulated s since C was built
         self.model, self.mu, self.order, self.jacobian = model, float(mu), int(order), jacobian
-        self.gamma = 1.0 + 1.0 / np.sqrt(2.0) if order == 2 else 1.0
+        self.tableau = TABLEAUS[int(order)]
+        self.gamma = self.tableau.gamma
         self.max_dx = float(max_displacement) * model.rod.ds
         self.max_dtheta, self.max_halvings = float(max_rotation), int(max_halvings)
         lay = model.layout
@@ -402,7 +500,11 @@ class RosenbrockW:
             if self.nB else None
         self._body: dict[float, tuple[Array, Array]] = {}
         self._body_sqrt: dict[float, Array] = {}
-        self._MZ_eig = None
+        # the Nyström probes of the body-mediated term: fixed (a run and its resume see the same)
+        nf6 = 6 * self.nF * self.M
+        self._omega = np.random.default_rng(0).standard_normal(
+            (nf6, nf6 // 2)) if body_coupling == "full" else None
+        self._rank = _NYSTROM_RANK
         # candidate repulsion pairs of flagellar points, as in contact.repulsion_forces:
         # different flagella and, unless the Gauss-Newton rod block has them, one's own beyond
         # the excluded neighbours (fixed: computed once, not every step)
@@ -444,16 +546,37 @@ class RosenbrockW:
             return Pinv, Pinv @ (h * (self._MZ @ UBZ.reshape(-1, 6)))
         return self._cached(self._body, h, make)
 
-    def _body_root(self, h: float) -> Array:
-        """L (3 n_B, 3 n_B) float32 with L Lᵀ = h α (I + h α M_Z)⁻¹, body frame, once per h:
-        from the eigenvectors of M_Z (computed once), L = V diag(h α / (1 + h α λ))^½."""
+    def _body_phi(self, h: float) -> Array:
+        """Φ = h α (I + h α M_Z)⁻¹ (3 n_B, 3 n_B), body frame, once per h: the body's response
+        h α P_B⁻¹ = R Φ Rᵀ to the flow at its markers (double: its eigenvalues span h α to
+        1/λ_max(M_Z), and G Φ Gᵀ rounded in single precision loses 1e-4 of the term)."""
         def make() -> Array:
-            if self._MZ_eig is None:
-                self._MZ_eig = np.linalg.eigh(self._MZ)
-            lam, V = self._MZ_eig
-            ha = h * self.model.params.body.alpha
-            return (V * np.sqrt(ha / (1.0 + ha * lam))).astype(np.float32)
+            PinvZ, _ = self._body_blocks(h)
+            return (h * self.model.params.body.alpha) * PinvZ
         return self._cached(self._body_sqrt, h, make)
+
+    def _body_term(self, GR: Array, h: float) -> Array:
+        """The body-mediated term C = G R Φ Rᵀ Gᵀ of the flagella block (GR = G R: body-frame
+        columns), dense (6 n_F M)², from a randomized Nyström approximation: C is symmetric
+        positive semi-definite and numerically of low rank (the body's reflection of the
+        flagella's flow is smooth where the filaments are: default swimmer, eigenvalue 50 of
+        1500 is 1e-5 of the first), so C ≈ Y (Ωᵀ Y)⁻¹ Yᵀ with Y = C Ω for a fixed Gaussian Ω of
+        k columns costs 2 × 3 n_B × 6 n_F M × k + (3 n_B)² k instead of the (3 n_B)² × 6 n_F M of
+        the product. The rank doubles until the k-th eigenvalue is below ``_NYSTROM_TOL`` of the
+        first (k is kept for the next rebuild, halved when half was enough); past half the
+        size C is formed exactly."""
+        n = GR.shape[0]
+        Phi = self._body_phi(h)
+        while 2 * self._rank <= n:
+            Om = self._omega[:, :self._rank]
+            U, lam = nystrom_psd(GR @ (Phi @ (GR.T @ Om)), Om)
+            if lam[-1] <= _NYSTROM_TOL * lam[0]:
+                if self._rank > _NYSTROM_RANK and lam[self._rank // 2 - 1] <= _NYSTROM_TOL * lam[0]:
+                    self._rank //= 2                             # half would have done
+                return (U * lam) @ U.T
+            self._rank *= 2
+        C = GR @ Phi @ GR.T
+        return 0.5 * (C + C.T)
 
     def _stiffness(self, X: Array, D: Array, rep: Any) -> sp.csc_matrix:
         """K_F of all flagella, [x of all points; θ of all points]: each flagellum's own
@@ -524,9 +647,7 @@ class RosenbrockW:
             if (cached is None or cached[0] != h
                     or self._coupling_age >= self.coupling_interval * (1 - 1e-9)):
                 GR = (G.reshape(-1, 3) @ rep.R).reshape(G.shape)  # columns: body-frame forces
-                T = GR.astype(np.float32) @ self._body_root(h)
-                C = sla.blas.ssyrk(1.0, T)                      # its upper triangle
-                self._coupling = cached = (h, np.triu(C) + np.triu(C, 1).T)
+                self._coupling = cached = (h, self._body_term(GR, h))
                 self._coupling_age = 0.0
                 self.stats.couplings += 1
             AFe = AF - cached[1]
@@ -648,32 +769,34 @@ class RosenbrockW:
 
     def _advance(self, rhs: Rhs, X: Array, D: Array, t: float, dt: float, U: Array, W: Array,
                  first: Any, depth: int) -> tuple[Array, Array]:
-        fl = self.model.layout.flagella
+        """The stages of :attr:`tableau` from (X, D) at t (its rates U, W already evaluated):
+        stage i's state is Y_n ⊕ Σ_j a_ij v_j, its rates mapped into that chart (dexp⁻¹ for the
+        triads, :func:`rigid_chart_rate` for the points), then W v_i = dt f_i + Σ_j C_ij v_j."""
+        fl, nX, tab = self.model.layout.flagella, self.nX, self.tableau
         nF, M = self.nF, self.M
-        solve = self._solver(X, D, first[2], self.gamma * dt)
-        K1 = solve(dt * np.concatenate([U.ravel(), W[fl].ravel()]))
-        if self.order == 1:
-            y = K1
-        else:
-            th1 = K1[self.nX:].reshape(-1, 3)
+        solve = self._solver(X, D, first[2], tab.gamma * dt)
+        v = [solve(dt * np.concatenate([U.ravel(), W[fl].ravel()]))]
+        for i in range(1, len(tab.m)):
+            inc = sum(tab.a[i, j] * v[j] for j in range(i))
+            dX, th = inc[:nX].reshape(-1, 3), inc[nX:].reshape(-1, 3)
             try:
-                U2, W2, _ = rhs(self._retract(X, K1[:self.nX].reshape(-1, 3)),
-                                rotate_frames(D, th1.reshape(nF, M, 3)), t + dt)
+                Ui, Wi, _ = rhs(self._retract(X, dX), rotate_frames(D, th.reshape(nF, M, 3)),
+                                t + tab.c[i] * dt)
             except RuntimeError:              # the stage state's body solve failed: too large a step
                 if depth >= self.max_halvings:
                     raise
                 return self._halve(rhs, X, D, t, dt, U, W, first, depth)
-            w2 = W2[fl] - 0.5 * np.cross(th1, W2[fl])        # dexp⁻¹: rates of the increment
-            u2 = self._chart_rate(X, K1[:self.nX].reshape(-1, 3), U2)
-            K2 = solve(dt * np.concatenate([u2.ravel(), w2.ravel()]) - 2.0 * K1)
-            y = 1.5 * K1 + 0.5 * K2
-            e = 0.5 * (K1 + K2)           # ROS2 minus its embedded first-order solution
-            self.last_error = (float(np.abs(e[3 * self.nB:self.nX]).max()) if nF else 0.0,
-                               float(np.abs(e[self.nX:]).max()) if nF else 0.0)
+            fi = np.concatenate([self._chart_rate(X, dX, Ui).ravel(), dexp_inv(th, Wi[fl]).ravel()])
+            v.append(solve(dt * fi + sum(tab.C[i, j] * v[j] for j in range(i))))
+        y = sum(mi * vi for mi, vi in zip(tab.m, v))
+        if len(v) > 1:
+            e = sum(ei * vi for ei, vi in zip(tab.e, v))      # minus the embedded method
+            self.last_error = (float(np.abs(e[3 * self.nB:nX]).max()) if nF else 0.0,
+                               float(np.abs(e[nX:]).max()) if nF else 0.0)
         if not np.all(np.isfinite(y)):
             raise FloatingPointError(f"imex: non-finite step at t = {t:.6e} s (dt = {dt:.3e} s)")
-        dx = np.abs(y[3 * self.nB:self.nX]).max() if nF else 0.0     # flagellar points
-        dth = np.abs(y[self.nX:]).max() if nF else 0.0
+        dx = np.abs(y[3 * self.nB:nX]).max() if nF else 0.0     # flagellar points
+        dth = np.abs(y[nX:]).max() if nF else 0.0
         if dx > self.max_dx or dth > self.max_dtheta:
             if depth >= self.max_halvings:
                 raise FloatingPointError(
@@ -683,7 +806,7 @@ class RosenbrockW:
             return self._halve(rhs, X, D, t, dt, U, W, first, depth)
         self.stats.steps += 1
         self._coupling_age += dt
-        return self._retract(X, y[:self.nX].reshape(-1, 3)), rotate_frames(D, y[self.nX:].reshape(nF, M, 3))
+        return self._retract(X, y[:nX].reshape(-1, 3)), rotate_frames(D, y[nX:].reshape(nF, M, 3))
 
     def _halve(self, rhs: Rhs, X: Array, D: Array, t: float, dt: float, U: Array, W: Array,
                first: Any, depth: int) -> tuple[Array, Array]:

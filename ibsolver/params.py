@@ -468,7 +468,7 @@ class IntegratorParams(_FromDict):
     "euler" (forward Euler, the reference) or "rkc" (damped first-order Runge-Kutta-Chebyshev);
     dt [s]; stages s and damping eta of RKC (stability interval ~ (2 - 4 eta / 3) s^2 times
     forward Euler's). imex: order 2 = ROS2 (two fluid solves per step), 1 = linearly implicit
-    Euler (one); jacobian: "local" (the flagella's exact Jacobian) or "model" (Gauss-Newton
+    Euler (one), 3 = ROS34PW2 (four); jacobian: "local" (the flagella's exact Jacobian) or "model" (Gauss-Newton
     stiffness); max_displacement [ds], max_rotation [rad]: a step moving a flagellar point or
     turning a triad further is halved; near_xi [um]: width of the near-field split that couples
     the body markers near the flagella to them implicitly (0: no coupling); body_coupling:
@@ -496,7 +496,7 @@ class IntegratorParams(_FromDict):
             raise ParamError("IntegratorParams", "damping", f"must lie in [0, 1), got {self.damping!r}")
         if self.jacobian not in ("local", "model"):
             raise ParamError("IntegratorParams", "jacobian", f"'local' or 'model', got {self.jacobian!r}")
-        _integer(self, "order", "1 or 2 (imex)", lambda v: v in (1, 2))
+        _integer(self, "order", "1, 2 or 3 (imex)", lambda v: v in (1, 2, 3))
         if not (_number(self.near_xi) and 0 <= self.near_xi < 10):
             raise ParamError("IntegratorParams", "near_xi", f"a width in [0, 10) um, got {self.near_xi!r}")
         if self.body_coupling not in ("none", "full"):

@@ -20,6 +20,7 @@ Array = NDArray[np.float64]
 __all__ = [
     "skew", "rodrigues", "rotate_frames", "quat_from_matrix", "matrix_from_quat",
     "sqrt_rotation", "rotation_vector", "orthonormalize", "cross", "rodrigues1",
+    "dexp_inv",
 ]
 
 
@@ -154,6 +155,21 @@ def sqrt_rotation(Rm: Array) -> Array:
     q[..., 0] += 1.0
     q /= np.linalg.norm(q, axis=-1, keepdims=True)
     return matrix_from_quat(q)
+
+
+def dexp_inv(theta: Array, w: Array) -> Array:
+    """Rates of the rotation vector theta (..., 3) of exp([theta]_x) D whose triads turn at the
+    lab-frame angular velocity w (..., 3): dθ/dt = w − ½ θ × w + c(|θ|) θ × (θ × w) with
+    c = (1 − (a/2) cot(a/2)) / a² (1/12 + a²/720 near 0). The charts of the implicit stages
+    need it exactly: the first two terms alone are the first-order chart of a second-order
+    method."""
+    theta, w = np.asarray(theta, dtype=np.float64), np.asarray(w, dtype=np.float64)
+    a2 = np.einsum("...i,...i->...", theta, theta)
+    small = a2 < 1e-6
+    a = np.sqrt(np.where(small, 1.0, a2))
+    c = np.where(small, 1.0 / 12.0 + a2 / 720.0, (1.0 - 0.5 * a / np.tan(0.5 * a)) / (a * a))
+    tw = np.cross(theta, w)
+    return w - 0.5 * tw + c[..., None] * np.cross(theta, tw)
 
 
 def rotation_vector(Rm: Array) -> Array:

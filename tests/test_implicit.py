@@ -50,20 +50,102 @@ def reference():
     return _advance(sim, T_ORDER)
 
 
-@pytest.mark.parametrize("order", [2, 1])
+@pytest.mark.parametrize("order", [3, 2, 1])
 def test_imex_converges_at_its_order(reference, order):
-    """Flagellar points at 1 ms against RKC1 at dt = 1e-6 s: ROS2 shrinks the error ~4x when dt
-    halves; linearly implicit Euler converges at least at first order. A wrong Jacobian would
-    show as instability in the next test."""
+    """Flagellar points at 1 ms against RKC1 at dt = 1e-6 s: ROS34PW2 shrinks the error ~8x
+    when dt halves (measured rates 3.0, 2.3), ROS2 ~4x (1.8, 1.8); linearly implicit Euler
+    converges at least at first order. A wrong Jacobian would show as instability in the next
+    test; a wrong stage chart (first-order dexp⁻¹ or rigid chart) caps ROS34PW2 at order 2."""
     errs = []
     for dt in (1.2e-4, 6e-5, 3e-5):
         sim = _start(_small(method="imex", dt=dt, order=order))
         errs.append(np.abs(_advance(sim, T_ORDER) - reference).max())
     rates = np.log2(np.array(errs[:-1]) / np.array(errs[1:]))
-    lo = 1.3 if order == 2 else 0.6     # stiff order reduction: ROS2 shows 1.5-1.8 here;
-    assert np.all(rates > lo) and np.all(rates < 2.6), (errs, rates)   # Euler ~1-1.9
+    lo, hi = {3: (2.0, 3.6), 2: (1.3, 2.6), 1: (0.6, 2.6)}[order]   # stiff order reduction:
+    assert np.all(rates > lo) and np.all(rates < hi), (errs, rates)   # Euler ~1-1.9
     if order == 2:
         assert errs[-1] < 0.006, errs         # um (0.06 ds), at ~25 steps per motor turn
+    if order == 3:
+        assert errs[-1] < 0.0015, errs        # measured 7.3e-4, 3.7x below ROS2's 2.7e-3
+
+
+def _tableau_run(tab, W_of, h: float, T: float = 1.0):
+    """A nonlinear 2-D ODE integrated by ``tab`` in the form of RosenbrockW._advance (flat
+    space), W = I − γ h J̃ with J̃ = W_of(y)."""
+    f = lambda y: np.array([-2 * y[0] + np.sin(y[1]), y[0] * y[1] - 0.5 * y[1] ** 2 + 1.0])
+    y = np.array([0.3, 0.7])
+    for _ in range(int(round(T / h))):
+        W = np.eye(2) - tab.gamma * h * W_of(y)
+        v = []
+        for i in range(len(tab.m)):
+            arg = y + sum(tab.a[i, j] * v[j] for j in range(i))
+            v.append(np.linalg.solve(W, h * f(arg) + sum(tab.C[i, j] * v[j] for j in range(i))))
+        y = y + sum(mi * vi for mi, vi in zip(tab.m, v))
+    return y
+
+
+@pytest.mark.parametrize("order", [1, 2, 3])
+def test_tableaus_are_w_methods_of_their_order(order):
+    """Each tableau, converted from its published (γ, Γ, α, b), converges at its order on a
+    nonlinear ODE with the exact Jacobian, a wrong one and none (a W-method's order holds for
+    any W); a single wrong digit in a coefficient breaks the third order."""
+    from ibsolver.implicit import TABLEAUS
+    J = lambda y: np.array([[-2.0, np.cos(y[1])], [y[1], y[0] - y[1]]])
+    ref = _tableau_run(TABLEAUS[3], J, 1e-4)
+    for W_of in (J, lambda y: np.array([[-3.0, 0.5], [0.2, -1.0]]), lambda y: np.zeros((2, 2))):
+        e = [np.abs(_tableau_run(TABLEAUS[order], W_of, h) - ref).max() for h in (0.02, 0.01)]
+        assert abs(np.log2(e[0] / e[1]) - order) < 0.1, (order, e)
+    t = TABLEAUS[order]
+    e_emb = [np.abs(_tableau_run(type(t)(t.name, t.order, t.gamma, t.a, t.C, t.c, t.m - t.e,
+                                         t.e), J, h) - ref).max() for h in (0.02, 0.01)]
+    if order > 1:      # the embedded method is one order less
+        assert abs(np.log2(e_emb[0] / e_emb[1]) - (order - 1)) < 0.15, (order, e_emb)
+
+
+def test_stage_charts_are_exact():
+    """The stage rates mapped into the chart at Y_n: d/dt (P ⊕ (d + t ḋ)) = U for ḋ =
+    rigid_chart_rate(P, d, U), and exp([θ + t θ̇]) turns the triads at ω for θ̇ = dexp⁻¹_θ ω,
+    by central differences, at finite d and θ (a first-order chart is off by O(|d|²))."""
+    from ibsolver.implicit import rigid_chart_rate
+    from ibsolver.rotations import dexp_inv, rotate_frames
+    rng = np.random.default_rng(1)
+    P = rng.normal(size=(30, 3))
+    d = 0.3 * rng.normal(size=(30, 3)) + np.cross([0.4, -0.2, 0.5], P - P.mean(axis=0))
+    U = rng.normal(size=(30, 3))
+    dd, h = rigid_chart_rate(P, d, U), 1e-6
+    fd = (rigid_retract(P, d + h * dd) - rigid_retract(P, d - h * dd)) / (2 * h)
+    assert np.abs(fd - U).max() < 1e-8 * np.abs(U).max()
+    for th in (np.array([0.5, -0.7, 0.9]), np.array([1e-5, 0.0, 2e-5]), np.zeros(3)):
+        w = rng.normal(size=3)
+        thd = dexp_inv(th, w)
+        Dp, Dm = (rotate_frames(np.eye(3)[None], (th + s * h * thd)[None])[0] for s in (1, -1))
+        Dc = rotate_frames(np.eye(3)[None], th[None])[0]
+        assert np.abs((Dp - Dm) / (2 * h) - np.cross(w, Dc)).max() < 1e-8
+
+
+def test_body_term_low_rank_equals_the_product():
+    """The body-mediated term G R Φ Rᵀ Gᵀ from its adaptive Nyström approximation equals the
+    product to 1e-6 (small swimmer, rank 64), and a term of slowly decaying spectrum doubles the
+    rank up to the exact product rather than truncate it."""
+    from ibsolver.fluids.stokeslet import cross_mobility
+    from ibsolver.implicit import nystrom_psd
+    sim = _start(_small(method="imex", dt=5e-5, body_coupling="full"), t0=2e-4)
+    imp, lay, m = sim.implicit, sim.model.layout, sim.model
+    fl, nB, h = lay.flagella, lay.n_body, 3e-5
+    G = cross_mobility(sim.X[fl], m.eps[fl], sim.X[:nB], m.eps[:nB], imp.mu)
+    GR = (G.reshape(-1, 3) @ sim.R).reshape(G.shape)
+    Cex = GR @ ((h * m.params.body.alpha) * imp._body_blocks(h)[0]) @ GR.T
+    assert np.abs(imp._body_term(GR, h) - Cex).max() < 1e-6 * np.abs(Cex).max()
+    assert imp._rank == 64
+    rng = np.random.default_rng(2)
+    Q, _ = np.linalg.qr(rng.normal(size=(GR.shape[0], GR.shape[0])))
+    lam = 1.0 / (1.0 + np.arange(GR.shape[0]))              # slow decay: no low rank
+    Cslow = (Q * lam) @ Q.T
+    U, l = nystrom_psd(Cslow @ imp._omega[:, :64], imp._omega[:, :64])
+    assert l[-1] > 1e-3 * l[0]                              # rank 64 is not enough here
+    imp._body_phi = lambda h_: np.diag(lam)                  # GR = Q: the term is Cslow
+    imp._rank = 64
+    assert np.abs(imp._body_term(Q, h) - Cslow).max() < 1e-10
 
 
 def test_full_body_coupling_converges_and_is_rebuilt_at_its_cadence(reference):
@@ -210,7 +292,7 @@ def test_stiffness_models_against_the_forces():
 
 def test_integrator_params_validation():
     with pytest.raises(ValueError, match="order"):
-        IntegratorParams(method="imex", order=3)
+        IntegratorParams(method="imex", order=4)
     with pytest.raises(ValueError, match="jacobian"):
         IntegratorParams(method="imex", jacobian="exact")
     with pytest.raises(ValueError, match="method"):
