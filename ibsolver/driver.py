@@ -33,6 +33,7 @@ import numpy as np
 
 from ibsolver import geometry, io
 from ibsolver.io.checkpoint import load_latest_checkpoint
+from ibsolver.io.fields import grid_points
 from ibsolver.params import FieldSpec, OutputParams, SimulationParams, TracerSpec  # noqa: F401 (re-exported)
 from ibsolver.kinematics import base_angles
 from ibsolver.simulation import History, Observer, Simulation, StepEvent, advance, summary
@@ -149,19 +150,24 @@ class _Trajectory(Observer):
 
 
 class _Field(Observer):
-    """(U, W) of the step's forces on the field's points every ``field.every`` seconds."""
+    """(U, W) of the step's forces on the field's points every ``field.every`` seconds; the
+    grid placed by :meth:`FieldSpec.placement` (fixed in the lab or following the body at
+    the step's pose), values in the lab frame."""
 
     def __init__(self, spec: FieldSpec, writer: Any, C0: np.ndarray) -> None:
         super().__init__(every=spec.every)
         self.spec, self.writer, self.C0 = spec, writer, C0
 
     def observe(self, ev: StepEvent) -> None:
-        origin, pts = self.spec.points(self.C0)
-        U, W = ev.sim.solver.velocities_at(pts, ev.X, ev.G, ev.T)
-        nx, ny, nz = self.spec.shape
+        spec = self.spec
+        origin, basis = spec.placement(self.C0, ev.rep.C, ev.rep.R)
+        h = spec.spacing()
+        pts = grid_points(origin, h, spec.shape, basis)
+        U, W = ev.sim.solver.velocities_at(pts.reshape(-1, 3), ev.X, ev.G, ev.T)
         for name, V in (("velocity", U), ("angular_velocity", W)):
-            self.writer.append_field(ev.t, name, origin, self.spec.spacing(), (nx, ny, nz),
-                                     V.reshape(nz, ny, nx, 3).transpose(2, 1, 0, 3), step=ev.step)
+            self.writer.append_field(ev.t, name, origin, h, spec.shape,
+                                     np.asarray(V).reshape(*spec.shape, 3), step=ev.step,
+                                     basis=basis if spec.follow_body else None)
 
     def finish(self, ev: StepEvent) -> None:
         """Fields are sampled during the steps only."""

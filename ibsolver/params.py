@@ -560,14 +560,19 @@ def _vec(owner: str, name: str, v: Any, n: int = 3, kind: type = float) -> tuple
 
 @dataclass(frozen=True)
 class FieldSpec(_FromDict):
-    """[output.field]: flow-field output on a box of points fixed in the lab: ``shape`` (nx, ny,
-    nz) points spanning ``size`` [µm] from ``origin`` [µm], given relative to the body's initial
-    centroid (a plane when one count is 1). Written every ``every`` seconds."""
+    """[output.field]: flow-field output on a box of ``shape`` (nx, ny, nz) points spanning
+    ``size`` [µm] from ``origin`` [µm] (a plane when one count is 1), written every ``every``
+    seconds. ``follow_body = false``: the box is fixed in the lab, ``origin`` relative to the
+    body's initial centroid. ``follow_body = true``: the box moves with the body, ``origin``,
+    ``size`` and the box axes given in the body frame about the current centroid, i.e. grid
+    point (i, j, k) lies at C(t) + R(t) (origin + (i h_x, j h_y, k h_z)) at each snapshot.
+    The values are lab-frame velocities either way."""
 
     every: float = 1.0e-3
     origin: tuple = (-4.0, 0.0, -8.0)
     size: tuple = (8.0, 0.0, 12.0)
     shape: tuple = (33, 1, 49)
+    follow_body: bool = False
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "origin", _vec("FieldSpec", "origin", self.origin))
@@ -579,18 +584,22 @@ class FieldSpec(_FromDict):
                              f"got {self.shape}")
         if any(s < 0 for s in self.size):
             raise ParamError("FieldSpec", "size", f"must be >= 0, got {self.size}")
+        if not isinstance(self.follow_body, bool):
+            raise ParamError("FieldSpec", "follow_body",
+                             f"expected true or false, got {self.follow_body!r}")
 
     def spacing(self) -> tuple:
         return tuple(s / (n - 1) if n > 1 else 1.0 for s, n in zip(self.size, self.shape))
 
-    def points(self, center: Any) -> tuple[Any, Any]:
-        """(origin (3,), points (nz·ny·nx, 3)), x fastest."""
+    def placement(self, C0: Any, C: Any, R: Any) -> tuple[Any, Any]:
+        """(lab position of grid point (0, 0, 0) (3,), basis (3, 3): rows the lab directions
+        of the grid's x, y, z axes) for the body at centroid C, rotation R (body -> lab);
+        C0 the initial centroid (the reference of a lab-fixed box)."""
         import numpy as np
-        o = np.asarray(self.origin) + center
-        h = self.spacing()
-        ax = [o[d] + h[d] * np.arange(self.shape[d]) for d in range(3)]
-        zz, yy, xx = np.meshgrid(ax[2], ax[1], ax[0], indexing="ij")
-        return o, np.stack([xx.ravel(), yy.ravel(), zz.ravel()], axis=1)
+        if self.follow_body:
+            R = np.asarray(R, dtype=float)
+            return np.asarray(C, dtype=float) + R @ np.asarray(self.origin), R.T.copy()
+        return np.asarray(self.origin) + np.asarray(C0, dtype=float), np.eye(3)
 
 
 @dataclass(frozen=True)

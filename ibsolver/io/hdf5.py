@@ -510,7 +510,7 @@ class TrajectoryWriter:
 
     def append_field(self, t: float, name: str, grid_origin: Any, spacing: Any, shape: Any,
                      values: Any, *, step: int = -1, units: str | None = None,
-                     wall_time: float | None = None) -> int:
+                     wall_time: float | None = None, basis: Any = None) -> int:
         """Append one snapshot of a grid field (a box or a plane: some shape entry 1).
 
         Parameters
@@ -533,20 +533,27 @@ class TrajectoryWriter:
             Units of the values (fixed by the first snapshot). Default: the schema's for the
             known fields (``velocity`` um s^-1, ``angular_velocity`` s^-1,
             :data:`ibsolver.io.schema.FIELDS`); other names must give them.
+        basis : (3, 3), optional
+            A grid that moves (e.g. with the body): rows the lab directions of the grid's x,
+            y, z axes (orthonormal), point (i, j, k) at origin + i dx basis[0] + j dy basis[1]
+            + k dz basis[2]; origin and basis are then stored per snapshot. Given or not by
+            every snapshot of ``name`` alike.
 
-        Returns the snapshot index. The grid and component count are fixed by the first
-        snapshot of ``name``; a different one raises ValueError.
+        Returns the snapshot index. The spacing, shape, component count, placement (and for a
+        fixed grid its origin) are fixed by the first snapshot of ``name``; a different one
+        raises ValueError.
         """
         g = self._f["fields"].get(name)
         k = g["time"].shape[0] if g is not None else 0
         scale_rows = g["time"].chunks[0] if g is not None else SCALE_ROWS
         need = _METADATA_BYTES + np.asarray(values).size * 8 \
-            + (3 * scale_rows * 8 if k % scale_rows == 0 else 0)    # one chunk per snapshot
+            + ((3 + (12 if basis is not None else 0)) * scale_rows * 8
+               if k % scale_rows == 0 else 0)    # one values chunk per snapshot
         self._ensure_space(need)
         with self._writing():
             n = append_snapshot(self._f, t, name, grid_origin, spacing, shape, values, step=step,
                                 units=units, wall_time=self._wall_now() if wall_time is None
-                                else wall_time)
+                                else wall_time, basis=basis)
             self._flush()
         return n
 

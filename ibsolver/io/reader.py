@@ -13,6 +13,7 @@ flushed since opening.
 """
 from __future__ import annotations
 
+import dataclasses
 import os
 import time
 from dataclasses import dataclass
@@ -22,7 +23,7 @@ from typing import Any
 import h5py
 import numpy as np
 
-from ibsolver.io.fields import field_valid
+from ibsolver.io.fields import field_valid, grid_points, is_moving
 from ibsolver.io.schema import FORMAT_NAME, decode_attrs, valid_length
 
 __all__ = ["RunReader", "FieldFrame"]
@@ -32,8 +33,11 @@ __all__ = ["RunReader", "FieldFrame"]
 class FieldFrame:
     """One snapshot of a grid field.
 
-    t [s]; step (-1 if not given); origin, spacing (3,) [um]; values (nx, ny, nz[, c]);
-    units of the values.
+    t [s]; step (-1 if not given); origin (3,) [um]: lab position of grid point (0, 0, 0);
+    spacing (3,) [um]; values (nx, ny, nz[, c]), components along the lab axes; units of the
+    values; basis (3, 3): rows the lab directions of the grid's x, y, z axes (the identity for a
+    grid fixed in the lab; the body axes at the snapshot's time for one that follows the body);
+    moving: whether the grid has a placement per snapshot.
     """
 
     t: float
@@ -42,6 +46,8 @@ class FieldFrame:
     spacing: np.ndarray
     values: np.ndarray
     units: str
+    basis: np.ndarray = dataclasses.field(default_factory=lambda: np.eye(3))
+    moving: bool = False
 
     @property
     def shape(self) -> tuple[int, int, int]:
@@ -49,8 +55,21 @@ class FieldFrame:
         return tuple(self.values.shape[:3])
 
     def axes(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Grid coordinates x (nx,), y (ny,), z (nz,) [um]."""
+        """Grid coordinates x (nx,), y (ny,), z (nz,) [um] of a lab-aligned grid (ValueError for
+        a rotated one: use :meth:`points`)."""
+        if not np.array_equal(self.basis, np.eye(3)):
+            raise ValueError("field snapshot: the grid is rotated (basis is not the identity); "
+                             "use points()")
         return tuple(self.origin[i] + self.spacing[i] * np.arange(self.shape[i]) for i in range(3))
+
+    def points(self) -> np.ndarray:
+        """Lab positions (nx, ny, nz, 3) [um] of the grid points."""
+        return grid_points(self.origin, self.spacing, self.shape, self.basis)
+
+    def centre(self) -> np.ndarray:
+        """Lab position (3,) [um] of the middle of the grid."""
+        ext = self.spacing * (np.asarray(self.shape) - 1)
+        return self.origin + (0.5 * ext) @ self.basis
 
 
 class RunReader:
@@ -225,8 +244,11 @@ class RunReader:
         k %= n
         v = g["values"][k]
         v = np.ascontiguousarray(np.moveaxis(v, (0, 1, 2), (2, 1, 0)))
-        return FieldFrame(float(g["time"][k]), int(g["step"][k]), g.attrs["origin"][()],
-                          g.attrs["spacing"][()], v, str(g.attrs["units"]))
+        moving = is_moving(g)
+        origin, basis = (g["origin"][k], g["basis"][k]) if moving else (g.attrs["origin"][()],
+                                                                          np.eye(3))
+        return FieldFrame(float(g["time"][k]), int(g["step"][k]), origin,
+                          g.attrs["spacing"][()], v, str(g.attrs["units"]), basis, moving)
 
     # ------------------------------------------------------------------ lifecycle
     @property

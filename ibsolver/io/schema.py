@@ -16,7 +16,7 @@ import h5py
 import numpy as np
 
 __all__ = ["FORMAT_NAME", "FORMAT_VERSION", "SeriesSpec", "FRAME_SERIES", "STATIC_ARRAYS", "SCALES",
-           "KNOWN_SERIES", "DIAGNOSTICS", "FIELDS", "dataset_spec", "normalize_layout", "resolve_shape", "check_name", "encode_attrs", "decode_attrs",
+           "KNOWN_SERIES", "DIAGNOSTICS", "FIELDS", "FIELD_PLACEMENT", "dataset_spec", "normalize_layout", "resolve_shape", "check_name", "encode_attrs", "decode_attrs",
            "as_array", "check_finite", "valid_length"]
 
 FORMAT_NAME = "ibsolver-run"
@@ -98,6 +98,13 @@ FIELDS: dict[str, SeriesSpec] = {
                                                  "the grid points, lab frame"),
 }
 
+# Per-snapshot placement of a field whose grid moves with the body (ibsolver/io/fields.py).
+FIELD_PLACEMENT: dict[str, SeriesSpec] = {
+    "origin": SeriesSpec((3,), "um", "lab position of grid point (0, 0, 0) at each snapshot"),
+    "basis": SeriesSpec((3, 3), "1", "rows: lab directions of the grid's x, y, z axes at each "
+                                     "snapshot (the body axes R e_x, R e_y, R e_z)"),
+}
+
 
 def dataset_spec(path: str) -> SeriesSpec:
     """The schema entry of a dataset of a run file, by its HDF5 path (``/frames/C``,
@@ -116,6 +123,8 @@ def dataset_spec(path: str) -> SeriesSpec:
         return tables[parts[0]][parts[1]]
     if len(parts) == 3 and parts[0] == "fields" and parts[2] == "values" and parts[1] in FIELDS:
         return FIELDS[parts[1]]
+    if len(parts) == 3 and parts[0] == "fields" and parts[2] in FIELD_PLACEMENT:
+        return FIELD_PLACEMENT[parts[2]]
     raise KeyError(f"{path!r}: not described by ibsolver.io.schema")
 
 

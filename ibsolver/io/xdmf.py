@@ -19,7 +19,13 @@
   brought up to date incrementally: frames already there (same time) are kept;
 * ``run_field_<name>.xdmf`` for each grid field: a temporal collection of 3DCoRectMesh
   (ORIGIN_DXDYDZ) grids with the values as a node attribute, hyperslabs of the .h5 (VTK and
-  ParaView read it as image data; meshio has no reader for structured XDMF grids). One file per
+  ParaView read it as image data; meshio has no reader for structured XDMF grids). A field
+  whose grid moves with the body (``placement = "moving"``) cannot be a CoRectMesh (its axes
+  turn): each snapshot is an unstructured grid (hexahedra for a box, quadrilaterals for a
+  plane, a polyline for a line, a vertex for a point) on that snapshot's lab points, with the
+  points also as the point vector ``X`` and the snapshot's ``origin`` and ``basis`` as
+  Information; points and values are copied per snapshot into ``run_xdmf.h5`` (group
+  ``fields/<name>``), so meshio's TimeSeriesReader reads it too. One file per
   field because vtkXdmfReader reports the union of several collections' times unsorted (seen
   with VTK 9.7: (0.5, 0.25, 0.75)), which a viewer's animation does not expect.
 
@@ -41,7 +47,7 @@ from xml.sax.saxutils import escape, quoteattr
 import h5py
 import numpy as np
 
-from ibsolver.io.fields import field_valid
+from ibsolver.io.fields import field_valid, grid_points, is_moving
 from ibsolver.io.schema import valid_length
 from ibsolver.io.space import ensure_space
 
@@ -133,6 +139,13 @@ def _open_vis(path: Path, key: str) -> h5py.File:
     return g
 
 
+def _vis_key(f: h5py.File) -> str:
+    """What the per-frame data file must match to be reused: the run's layout and series."""
+    key = " ".join(f"{k}={int(f.attrs[k])}" for k in ("n_body", "n_flagella", "n_points",
+                                                      "n_tracers"))
+    return key + " series=" + ",".join(sorted(f["frames"]))
+
+
 def _sync_vis(f: h5py.File, vis: Path, n: int, present: dict[str, bool]) -> list[list[str]]:
     """Bring ``vis`` up to the first n frames of the run file ``f``; return, per frame, the
     names of its flagella point-data datasets."""
@@ -140,10 +153,7 @@ def _sync_vis(f: h5py.File, vis: Path, n: int, present: dict[str, bool]) -> list
 
     fr = f["frames"]
     times = f["scales/time"][:n]
-    key = " ".join(f"{k}={int(f.attrs[k])}" for k in ("n_body", "n_flagella", "n_points",
-                                                      "n_tracers"))
-    key += " series=" + ",".join(sorted(fr))
-    g = _open_vis(vis, key)
+    g = _open_vis(vis, _vis_key(f))
     try:
         if "static" not in g:
             st = g.create_group("static")
@@ -247,7 +257,7 @@ def _trajectory(f: h5py.File, h5name: str, vis: Path, visname: str) -> dict[str,
                    + "".join(rows) + "  </Grid>\n") for part, rows in out.items()}
 
 
-def _fields(f: h5py.File, h5name: str) -> dict[str, str]:
+def _fields(f: h5py.File, h5name: str, vis: Path, visname: str) -> dict[str, str]:
     """{field name: XML of its temporal collection, "" if it has no complete snapshot}."""
     res = {}
     for name, g in f["fields"].items():
@@ -255,6 +265,9 @@ def _fields(f: h5py.File, h5name: str) -> dict[str, str]:
         out = []
         if n == 0:
             res[name] = ""
+            continue
+        if is_moving(g):
+            res[name] = _moving_field(f, name, n, vis, visname)
             continue
         nx, ny, nz = (int(s) for s in g.attrs["shape"])
         o, h = g.attrs["origin"], g.attrs["spacing"]
@@ -285,6 +298,92 @@ def _fields(f: h5py.File, h5name: str) -> dict[str, str]:
     return res
 
 
+
+def _cells(shape) -> tuple[str, np.ndarray]:
+    """(XDMF topology type, connectivity (n_cells, nodes)) of a grid of ``shape`` (nx, ny, nz)
+    whose points are numbered x fastest: hexahedra, quadrilaterals, one polyline or a vertex
+    after dropping the axes with one point."""
+    nx, ny, nz = (int(s) for s in shape)
+    idx = np.arange(nx * ny * nz, dtype=np.int32).reshape(nz, ny, nx)
+    I = idx.reshape([m for m in (nz, ny, nx) if m > 1] or [1])     # slowest axis first
+    lo, hi = slice(None, -1), slice(1, None)
+    if I.ndim == 3:     # VTK's hexahedron: the face at the lower slow index, then the upper
+        corners = [I[lo, lo, lo], I[lo, lo, hi], I[lo, hi, hi], I[lo, hi, lo],
+                   I[hi, lo, lo], I[hi, lo, hi], I[hi, hi, hi], I[hi, hi, lo]]
+        return "Hexahedron", np.stack([q.ravel() for q in corners], axis=1)
+    if I.ndim == 2:
+        corners = [I[lo, lo], I[lo, hi], I[hi, hi], I[hi, lo]]
+        return "Quadrilateral", np.stack([q.ravel() for q in corners], axis=1)
+    if I.size > 1:
+        return "Polyline", I[None, :]
+    return "Polyvertex", I.reshape(1, 1)
+
+
+def _moving_field(f: h5py.File, name: str, n: int, vis: Path, visname: str) -> str:
+    """XML of the temporal collection of a field whose grid moves; copies the first n
+    snapshots' points and values into ``vis`` (group ``fields/<name>``), keeping those
+    already there with the same time and grid."""
+    g = f["fields"][name]
+    shape = tuple(int(s) for s in g.attrs["shape"])
+    nc = int(g.attrs["n_components"])
+    npts = int(np.prod(shape))
+    times, steps = g["time"][:n], g["step"][:n]
+    ttype, cells = _cells(shape)
+    key = f"shape={shape} components={nc} spacing={g.attrs['spacing'].tolist()}"
+    h = _open_vis(vis, _vis_key(f))
+    try:
+        fg = h.require_group("fields")
+        if name in fg and fg[name].attrs.get("key") != key:
+            del fg[name]
+        if name not in fg:
+            v = fg.create_group(name)
+            v.attrs["key"] = key
+            v["cells"] = cells
+            v.create_dataset("time", shape=(0,), maxshape=(None,), dtype=np.float64,
+                             chunks=(1024,))
+        v = fg[name]
+        old = v["time"][:min(v["time"].shape[0], n)]
+        keep = int(np.argmin(np.append(old == times[:len(old)], False)))
+        if n > keep:
+            ensure_space(vis, (n - keep) * (npts * (3 + nc) * 8 + 8192) + 64 * 1024)
+        v["time"].resize((keep,))       # first: a kill below leaves no stale snapshot counted
+        for k in list(v):
+            if k.isdigit() and int(k) >= keep:
+                del v[k]
+        for k in range(keep, n):
+            s = v.create_group(f"{k:06d}")
+            X = grid_points(g["origin"][k], g.attrs["spacing"], shape, g["basis"][k])
+            s["points"] = np.ascontiguousarray(X.transpose(2, 1, 0, 3).reshape(npts, 3))
+            s["values"] = g["values"][k].reshape((npts,) + ((nc,) if nc > 1 else ()))
+            v["time"].resize((k + 1,))
+            v["time"][k] = times[k]     # last: a snapshot with its time is complete
+        h.flush()
+    finally:
+        h.close()
+    atype = {1: "Scalar", 3: "Vector", 9: "Tensor", 6: "Tensor6"}.get(nc, "Matrix")
+    vshape = (npts,) + ((nc,) if nc > 1 else ())
+    base = f"/fields/{name}"
+    out = [f'  <Grid Name={quoteattr(name)} GridType="Collection" CollectionType="Temporal">\n']
+    for k in range(n):
+        o, B = g["origin"][k], g["basis"][k]
+        pts = f"{base}/{k:06d}/points"
+        out.append(
+            f'   <Grid Name={quoteattr(f"{name}_{k}")} GridType="Uniform">'
+            f'<Time Value="{float(times[k])!r}"/><Information Name="step" Value="{int(steps[k])}"/>'
+            f'<Information Name="origin" Value="{" ".join(repr(float(x)) for x in o)}"/>'
+            f'<Information Name="basis" Value="{" ".join(repr(float(x)) for x in B.ravel())}"/>'
+            f'<Topology TopologyType="{ttype}" NumberOfElements="{len(cells)}"'
+            + (f' NodesPerElement="{cells.shape[1]}"' if ttype in ("Polyline", "Polyvertex") else "")
+            + f'>{_item(visname, f"{base}/cells", cells.shape, "Int", 4)}</Topology>'
+            f'<Geometry GeometryType="XYZ">{_item(visname, pts, (npts, 3))}</Geometry>'
+            f'<Attribute Name="X" AttributeType="Vector" Center="Node">'
+            f'{_item(visname, pts, (npts, 3))}</Attribute>'
+            f'<Attribute Name={quoteattr(name)} AttributeType="{atype}" Center="Node">'
+            f'{_item(visname, f"{base}/{k:06d}/values", vshape)}</Attribute></Grid>\n')
+    out.append("  </Grid>\n")
+    return "".join(out)
+
+
 def write_xdmf(h5_path: str | os.PathLike, xdmf_path: str | os.PathLike | None = None
                ) -> list[Path]:
     """Write the XDMF sidecars of a run file; returns the XML paths written: ``run.xdmf``,
@@ -308,7 +407,8 @@ def write_xdmf(h5_path: str | os.PathLike, xdmf_path: str | os.PathLike | None =
     vis = xdmf_path.with_name(f"{xdmf_path.stem}_xdmf.h5")
     with h5py.File(h5_path, "r", locking=False) as f:
         traj = _trajectory(f, rel, vis, vis.name)
-        fields = _fields(f, rel)
+        fields = _fields(f, rel, vis, vis.name)
+        moving = any(is_moving(g) and fields[name] for name, g in f["fields"].items())
     # A Domain without grids crashes vtkXdmfReader (segfault seen with VTK 9.7), so a sidecar
     # with nothing to show is not written, and a stale one (run cut back to 0 frames) removed.
     written = []
@@ -323,6 +423,6 @@ def write_xdmf(h5_path: str | os.PathLike, xdmf_path: str | os.PathLike | None =
             written.append(path)
         elif path.exists():
             path.unlink()
-    if not traj and vis.exists():
+    if not traj and not moving and vis.exists():
         vis.unlink()
     return written
