@@ -118,10 +118,12 @@ def main(argv: list[str] | None = None) -> int:
     d.add_argument("sweep_dir", help="the sweep's output directory (holding case_NNNN/)")
     d.add_argument("--out", default=None, help="where to write sweep_report.json and mode_map.png")
     v = sub.add_parser("view", help="3-D view (PNG, and an MP4 with --movie): body, flagella "
-                                    "as tubes coloured by torsion, |u| plane, tracers")
+                                    "as tubes coloured by torsion, |u| plane co-moving with "
+                                    "the cell, streamlines, tracers")
     v.add_argument("run")
     v.add_argument("--out", default=None, help="output directory (default RUN_DIR/view)")
-    v.add_argument("--frame", type=int, default=-1, help="frame of the PNG (default: the last)")
+    v.add_argument("--frame", type=int, default=None,
+                   help="frame of the PNG (default: the last with a velocity snapshot)")
     v.add_argument("--movie", action="store_true", help="also write view.mp4")
     v.add_argument("--frames", type=int, default=60, help="movie frames (spread over the run)")
     v.add_argument("--fps", type=float, default=15.0)
