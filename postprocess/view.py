@@ -209,6 +209,10 @@ def _sample_box(fr, X: np.ndarray) -> np.ndarray:
     from scipy.interpolate import RegularGridInterpolator
     local = (X - fr.origin) @ fr.basis.T         # grid coordinates along the box's axes
     axes = [fr.spacing[d] * np.arange(fr.shape[d]) for d in range(3)]
+    ext = np.array([a[-1] for a in axes])
+    tol = 1e-9 * max(1.0, float(ext.max()))      # a point on a face is inside, not round-off out
+    local = np.where((local < 0) & (local > -tol), 0.0, local)
+    local = np.where((local > ext) & (local < ext + tol), ext, local)
     f = RegularGridInterpolator(axes, fr.values, bounds_error=False, fill_value=np.nan)
     return f(local.reshape(-1, 3)).reshape(X.shape[:-1] + (fr.values.shape[-1],))
 
