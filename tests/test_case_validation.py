@@ -106,6 +106,7 @@ MALFORMED = {
     "array of swimmer tables": ("[[swimmer]]\nn_flagella = 2\n", "[swimmer]: expected a table"),
     "field every text": ("[output.field]\nevery = 'often'\n", "[output.field] every: must be a positive number"),
     "field shape fractional": ("[output.field]\nshape = [3.5, 1, 3]\n", "[output.field] shape: expected 3 whole numbers"),
+    "field follow_body text": ("[output.field]\nfollow_body = 'yes'\n", "[output.field] follow_body: expected true or false"),
     "tracer counts fractional": ("[output.tracers]\ncounts = [2.5, 3]\n", "[output.tracers] counts: expected 2 whole numbers"),
     "fluid options not a table": ("[fluid]\noptions = [1, 2]\n", "[fluid] options"),
 }

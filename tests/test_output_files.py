@@ -245,7 +245,7 @@ def test_view_script_writes_a_nonblank_png_and_mp4(run_out, tmp_path):
                          text=True, timeout=600)
     assert res.returncode == 0, res.stderr[-2000:]
     with io.RunReader(run_out / "run.h5") as r:
-        last_step = int(r.steps[-1])
+        last_step = r.field("velocity", -1).step      # default: the last snapshot's frame
     png = out / f"view_{last_step:06d}.png"
     assert res.stdout.split() == [str(png), str(out / "view.mp4")]
     img = np.asarray(Image.open(png).convert("RGB")).astype(int)
@@ -259,7 +259,9 @@ def test_view_script_writes_a_nonblank_png_and_mp4(run_out, tmp_path):
     frames = imageio_ffmpeg.read_frames(str(out / "view.mp4"))
     meta = next(frames)
     imgs = [np.frombuffer(f, np.uint8) for f in frames]
-    assert meta["size"] == (960, 720) and len(imgs) == 3
+    with io.RunReader(run_out / "run.h5") as r:     # frames at the 2 velocity snapshots only
+        n_snap = len(r.field_times("velocity"))
+    assert meta["size"] == (960, 720) and len(imgs) == min(3, n_snap) == 2
     assert all(np.ptp(f) > 100 and len(np.unique(f)) > 100 for f in imgs)
 
 
