@@ -359,6 +359,7 @@ class _Scene:
                           if pl.comoving else "flow speed on the field plane, fixed in the lab")
                          + " (lab-frame velocity)")
             lines.append("white: streamlines of the in-plane velocity"
+                         + ("; black: tracers" if v.tracers is not None else "")
                          + (f"   field at t = {pl.t * 1e3:.3f} ms"
                             if abs(pl.t - v.t[k]) > 1e-9 * max(1.0, abs(v.t[k])) else ""))
         self.actors.append(p.add_text("\n".join(lines), font_size=10, color="black"))
@@ -391,6 +392,10 @@ class _Scene:
         p.camera.up = tuple(pl.e2)
 
     def image(self) -> np.ndarray:
+        """The frame drawn by the last :meth:`show`, rendered now: without the explicit render
+        the screenshot is whatever VTK last rendered (while actors were being added, with the
+        previous frame's camera)."""
+        self.p.render()
         return self.p.screenshot(return_img=True)
 
     def close(self) -> None:
@@ -409,6 +414,7 @@ def render_view_png(path: str | os.PathLike, out_dir: str | os.PathLike, frame: 
     try:
         sc.show(k)
         png = out / f"view_{int(v.steps[k]):06d}.png"
+        sc.p.render()
         sc.p.screenshot(str(png))
     finally:
         sc.close()

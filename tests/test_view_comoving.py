@@ -355,8 +355,14 @@ def test_view_draws_the_comoving_plane_with_streamlines(run_out, offscreen):
     assert np.array_equal(view.movie_frames(v, 3), frames[[0, 2, 4]])
     sc = view._Scene(v, (320, 240), frames)
     try:
+        sc.show(int(frames[0]))
+        sc.image()
         k = int(frames[-1])
         sc.show(k)
+        img = sc.image()                       # frame k as drawn, not a stale render
+        sc.p.render()
+        again = sc.p.screenshot(return_img=True)
+        assert np.abs(img.astype(int) - again).mean() < 1e-3
         pl, sl = sc.plane, sc.streamlines
         assert pl.comoving and np.allclose(pl.e2, v.R[k][:, 2])          # body axis up
         assert sl is not None and sl.n_lines > 5 and sl.n_points > 100
@@ -372,7 +378,6 @@ def test_view_draws_the_comoving_plane_with_streamlines(run_out, offscreen):
         assert len(speed) == 1 and speed[0].mapper.lookup_table.log_scale
         cam = np.subtract(sc.p.camera.position, sc.p.camera.focal_point)
         assert abs(abs(cam @ pl.n) / np.linalg.norm(cam) - 1) < 1e-9    # along the normal
-        img = sc.image()
         assert len(np.unique(img.reshape(-1, img.shape[-1]), axis=0)) > 200
     finally:
         sc.close()
