@@ -62,6 +62,7 @@ def render_movie(path: str | os.PathLike, out_gif: str | os.PathLike, n_frames: 
             offset = np.array(p.camera.position) - np.array(p.camera.focal_point)
         p.camera.focal_point = tuple(run.C[k])
         p.camera.position = tuple(run.C[k] + offset)
+        p.render()     # else the screenshot is VTK's last render, with the previous camera
         images.append(Image.fromarray(p.screenshot(return_img=True)))
         for a in actors:
             p.remove_actor(a)
