@@ -400,3 +400,40 @@ def test_view_command_writes_png_and_mp4_of_the_comoving_run(run_out, tmp_path, 
     frames = imageio_ffmpeg.read_frames(str(out / "view.mp4"))
     meta = next(frames)
     assert meta["size"] == (960, 720) and len([f for f in frames]) == 3
+
+
+def test_a_run_with_a_box_that_follows_the_body(tmp_path, offscreen):
+    """The driver's box (3-D) that follows the body: hexahedra in the XDMF (meshio, VTK), and
+    the view's plane is the box's own x–z layer through the centroid, complete and in-box."""
+    case = tiny_case(tmp_path, t_end=8.0e-6,
+                     extra="[output.field]\nevery = 4.0e-6\norigin = [-1.5, -1.0, -2.5]\n"
+                           "size = [3.0, 2.0, 4.0]\nshape = [7, 5, 9]\nfollow_body = true")
+    assert main(["run", str(case), "--quiet"]) == 0
+    out = case / "output"
+    with io.RunReader(out / "run.h5") as r:
+        fr = r.field("velocity", -1)
+        j = int(np.flatnonzero(r.times == fr.t)[0])
+        C, R = r.series("C")[j], r.series("R")[j]
+    assert np.allclose(fr.centre(), C + R @ np.array([0.0, 0.0, -0.5]), rtol=0, atol=1e-12)
+    with meshio.xdmf.TimeSeriesReader(out / "run_field_velocity.xdmf") as rd:
+        _, cells = rd.read_points_cells()
+        assert [(c.type, len(c.data)) for c in cells] == [("hexahedron", 6 * 4 * 8)]
+    rd = pv.get_reader(str(out / "run_field_velocity.xdmf"))
+    rd.set_active_time_value(rd.time_values[-1])
+    m = rd.read()
+    m = m[0] if isinstance(m, pv.MultiBlock) else m
+    vol = m.compute_cell_sizes(length=False, area=False).cell_data["Volume"]
+    assert np.all(vol > 0) and vol.sum() == pytest.approx(3.0 * 2.0 * 4.0, rel=1e-12)
+    pl = view.plane_of(fr, C, R)
+    assert np.allclose(pl.e1, R[:, 0]) and np.allclose(pl.e2, R[:, 2])
+    assert abs((C - pl.o) @ pl.n) < 1e-12 and np.all(np.isfinite(pl.U))
+    assert pl.U.shape == (7, 9, 3)
+    # the centroid lies on the box's middle layer (j = 2): the plane is that layer's data
+    assert np.allclose(pl.U, fr.values[:, 2], rtol=1e-9, atol=1e-9 * np.abs(fr.values).max())
+    v = view.load_view(out)
+    sc = view._Scene(v, (320, 240), v.field_frames())
+    try:
+        sc.show(int(v.field_frames()[-1]))
+        assert sc.streamlines.n_lines > 5
+    finally:
+        sc.close()
