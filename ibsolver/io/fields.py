@@ -41,6 +41,7 @@ def is_moving(g: h5py.Group) -> bool:
     """Whether a field group has a placement per snapshot (a box that follows the body)."""
     return g.attrs.get("placement", "fixed") == "moving"
 
+
 def append_snapshot(f: h5py.File, t: float, name: str, grid_origin: Any, spacing: Any,
                     shape: Any, values: Any, *, step: int, units: str | None,
                     wall_time: float, basis: Any = None) -> int:
