@@ -51,7 +51,7 @@ def one(name: str, fl: dict, dt: float, t_run: float, guard: bool, coupling: str
     while pre.t < WARMUP - 1e-12:                 # past the start from rest (guarded steps)
         pre.step()
     sim = Simulation(SimulationParams(swimmer=sw, integrator=IntegratorParams(method="imex", dt=dt, **big)))
-    sim.X, sim.D, sim.t, sim.C, sim.R = pre.X, pre.D, pre.t, pre.C, pre.R
+    sim.X, sim.D, sim.t, sim.guess = pre.X, pre.D, pre.t, pre.guess
     t_run = t_run + WARMUP
     w0 = time.perf_counter()
     E = []

@@ -35,7 +35,7 @@ from ibsolver import geometry, io
 from ibsolver.io.checkpoint import load_latest_checkpoint
 from ibsolver.params import FieldSpec, OutputParams, SimulationParams, TracerSpec  # noqa: F401 (re-exported)
 from ibsolver.kinematics import base_angles
-from ibsolver.simulation import History, Observer, Simulation, StepEvent, advance, summary
+from ibsolver.simulation import BodyGuess, History, Observer, Simulation, StepEvent, advance, summary
 from ibsolver.structures import rod
 from ibsolver.structures.swimmer import net_force_torque, total_energy
 
@@ -204,7 +204,7 @@ class _Checkpoint(Observer):
 
     def observe(self, ev: StepEvent | None = None) -> None:
         sim = self.sim
-        state = {"X": sim.X, "D": sim.D, "C": sim.C, "R": sim.R, "t": sim.t,
+        state = {"X": sim.X, "D": sim.D, "C": sim.guess.C, "R": sim.guess.R, "t": sim.t,
                  "n_steps": sim.n_steps, "n_evals": sim.n_evals,
                  **{k: (ob.next if ob is not None else 0.0) for k, ob in self.cadences.items()}}
         if self.tracers is not None:
@@ -277,11 +277,11 @@ def drive(params: SimulationParams, out: Path, t_end: float, output: OutputParam
     dt = params.integrator.dt
     n_total = int(math.ceil(t_end / dt - 1e-9))
     h5, ckpt = out / "run.h5", out / "checkpoint.h5"
-    C0 = sim.C.copy()                      # initial centroid: origin of tracer and field boxes
+    C0, R0 = sim.guess.C.copy(), sim.guess.R   # initial pose: C0 the origin of tracer and field boxes
     P = None
     if output.tracers is not None:
         bp = params.swimmer.body
-        P, inside = geometry.outside_capsule(output.tracers.seeds(C0), C0, sim.R[:, 2], bp.length,
+        P, inside = geometry.outside_capsule(output.tracers.seeds(C0), C0, R0[:, 2], bp.length,
                                              bp.radius)
         if inside:
             log(f"[output.tracers]: {inside} of {inside + len(P)} seeds lie inside the body "
@@ -298,7 +298,7 @@ def drive(params: SimulationParams, out: Path, t_end: float, output: OutputParam
             log(f"warning: {why}; resuming from the previous checkpoint {used.name}")
         if case_hash is not None and meta.get("case_sha256", case_hash) != case_hash:
             raise ValueError(f"{used}: made with another case file; cannot resume this one")
-        sim.X, sim.D, sim.C, sim.R = state["X"], state["D"], state["C"], state["R"]
+        sim.X, sim.D, sim.guess = state["X"], state["D"], BodyGuess(state["C"], state["R"])
         sim.t, sim.n_steps = float(state["t"]), int(state["n_steps"])
         sim.n_evals = int(state.get("n_evals", 0))
         P = state.get("tracers") if P is not None else None

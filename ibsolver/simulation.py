@@ -17,7 +17,7 @@ from __future__ import annotations
 import threading
 import time
 from dataclasses import dataclass, field
-from typing import Any, Callable
+from typing import Any, Callable, NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
@@ -31,7 +31,18 @@ from ibsolver.structures.swimmer import (ForceReport, build_model, forces_on_flu
 
 Array = NDArray[np.float64]
 
-__all__ = ["Simulation", "StepEvent", "Observer", "advance", "History", "run", "summary"]
+__all__ = ["BodyGuess", "Simulation", "StepEvent", "Observer", "advance", "History", "run",
+           "summary"]
+
+
+class BodyGuess(NamedTuple):
+    """Where a force evaluation starts the rigid body solve (structures/body.solve_rigid) and
+    places the body for the steric repulsion: a body pose C (3,) [um], R (3, 3) body -> lab,
+    normally the pose solved by the evaluation before. Explicit state: the right-hand side
+    takes it and returns the next one (the ForceReport's C, R) and never keeps it."""
+
+    C: Array
+    R: Array
 
 
 class Simulation:
@@ -46,8 +57,9 @@ class Simulation:
     Attributes
     ----------
     X (N, 3), D (n_F, M, 3, 3), t : the state (layout: ibsolver.structures.swimmer).
-    C (3,), R (3, 3) : the body pose of the last force evaluation (the start of the next rigid
-        solve); the pose *at* a step's start time is in the ForceReport that step() returns.
+    guess : BodyGuess, the body pose of the last evaluation of the last step (where the next
+        step's first rigid solve starts); changed only by :meth:`step` (and by assignment, as
+        a resume does). The pose *at* a step's start time is in the ForceReport step() returns.
     timers : accumulated wall seconds in "forces", "fluid" and "update".
     """
 
@@ -58,7 +70,8 @@ class Simulation:
             fp = params.fluid
             solver = make_solver(fp.solver, mu=fp.mu, eps=self.model.eps, **fp.solver_settings())
         self.solver = solver
-        self.X, self.D, self.C, self.R = initial_state(self.model, *initial_pose(params.swimmer))
+        self.X, self.D, C, R = initial_state(self.model, *initial_pose(params.swimmer))
+        self.guess = BodyGuess(C, R)
         self.t = 0.0
         self.n_steps = 0
         self.n_evals = 0
@@ -79,11 +92,14 @@ class Simulation:
             self._step = lambda rhs, X, D, t, dt: integrators.rkc_step(
                 rhs, X, D, t, dt, frame_rows=rows, stages=ip.stages, damping=ip.damping)
 
-    def velocities(self, X: Array, D: Array, t: float) -> tuple[Array, Array, tuple]:
-        """Right-hand side: (U, W) (N, 3) at all markers and aux = (G, T, ForceReport)."""
+    def velocities(self, X: Array, D: Array, t: float, guess: BodyGuess
+                   ) -> tuple[Array, Array, tuple]:
+        """Right-hand side at (X, D, t) with the rigid solve started from ``guess``: (U, W)
+        (N, 3) at all markers and aux = (G, T, ForceReport); the report's (C, R) is the next
+        guess. Changes no state of the simulation (only its counters n_evals and timers), so
+        it may be evaluated at trial states (ibsolver.stability)."""
         t0 = time.perf_counter()
-        G, T, rep = forces_on_fluid(self.model, X, D, t, self.C, self.R)
-        self.C, self.R = rep.C, rep.R
+        G, T, rep = forces_on_fluid(self.model, X, D, t, guess.C, guess.R)
         t1 = time.perf_counter()
         U, W = self.solver.velocities(X, G, T)
         self.timers["forces"] += t1 - t0
@@ -97,11 +113,21 @@ class Simulation:
         dt = self.params.integrator.dt if dt is None else dt
         t0 = time.perf_counter()
         ev = dict(self.timers)
-        X, D, first = self._step(self.velocities, self.X, self.D, self.t, dt)
+        guess = self.guess
+
+        def rhs(X: Array, D: Array, t: float) -> tuple[Array, Array, tuple]:
+            # the integrators evaluate in sequence: each rigid solve starts from the pose the
+            # evaluation before solved (the step's trial states included, as they come)
+            nonlocal guess
+            U, W, aux = self.velocities(X, D, t, guess)
+            guess = BodyGuess(aux[2].C, aux[2].R)
+            return U, W, aux
+
+        X, D, first = self._step(rhs, self.X, self.D, self.t, dt)
         if not (np.all(np.isfinite(X)) and np.all(np.isfinite(D))):
             raise FloatingPointError(f"step {self.n_steps} at t = {self.t:.6e} s: non-finite state "
                                      f"(dt = {dt:.3e} s is probably above the stability limit)")
-        self.X, self.D = X, D
+        self.X, self.D, self.guess = X, D, guess
         self.t += dt
         self.n_steps += 1
         spent = sum(self.timers[k] - ev[k] for k in ("forces", "fluid"))
@@ -153,7 +179,8 @@ class Observer:
         raise NotImplementedError
 
     def end_of_steps(self, sim: "Simulation") -> None:
-        """After the last step, before the final evaluation (which moves the warm start)."""
+        """After the last step, before the final evaluation (whose fluid solve is then not
+        yet counted in sim.n_evals: what a checkpoint keeps)."""
 
     def finish(self, ev: StepEvent) -> None:
         """At the final state (ev.final): time-cadence observers record it too."""
@@ -188,7 +215,7 @@ def advance(sim: "Simulation", n_total: int, observers: list[Observer], *,
             ob.notify(ev)
     for ob in observers:
         ob.end_of_steps(sim)
-    U, W, (G, T, rep) = sim.velocities(sim.X, sim.D, sim.t)
+    U, W, (G, T, rep) = sim.velocities(sim.X, sim.D, sim.t, sim.guess)
     ev = StepEvent(sim, sim.t, sim.n_steps, sim.X, sim.D, G, T, rep, dt, final=True)
     for ob in observers:
         ob.finish(ev)

@@ -38,10 +38,9 @@ class StabilityEstimate:
 
 
 def _rhs(sim, X, D, t):
-    """(U, W at the frame rows) without disturbing the simulation's body-pose guess."""
-    C, R = sim.C.copy(), sim.R.copy()
-    U, W, _ = sim.velocities(X, D, t)
-    sim.C, sim.R = C, R
+    """(U, W at the frame rows) at a trial state, the rigid solve started from the
+    simulation's own guess (which an evaluation never changes)."""
+    U, W, _ = sim.velocities(X, D, t, sim.guess)
     nF, M = D.shape[:2]
     return U, W[sim.model.layout.flagella].reshape(nF, M, 3)
 

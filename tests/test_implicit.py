@@ -28,7 +28,7 @@ def _start(params, t0=4e-4):
     while pre.t < t0 - 1e-12:
         pre.step()
     sim = Simulation(params)
-    sim.X, sim.D, sim.t, sim.C, sim.R = pre.X.copy(), pre.D.copy(), pre.t, pre.C.copy(), pre.R.copy()
+    sim.X, sim.D, sim.t, sim.guess = pre.X.copy(), pre.D.copy(), pre.t, pre.guess
     return sim
 
 
@@ -157,7 +157,8 @@ def test_stiffness_models_against_the_forces():
     lay, model = sim.model.layout, sim.model
     X, D = sim.X[lay.flagellum(0)], sim.D[0]
     ap = model.params.attachment
-    YF, E = sim.C + sim.R @ model.ZF[0], sim.R @ model.E_ref[0]
+    C, R = sim.guess
+    YF, E = C + R @ model.ZF[0], R @ model.E_ref[0]
     J = rod_jacobian(X, D, model.rod, YF, E, ap.beta, ap.gamma)
 
     def force(Xp, Dp):
@@ -182,7 +183,7 @@ def test_stiffness_models_against_the_forces():
     # pose coupling: on a rigid motion of the whole swimmer (body markers, base points and
     # base triads) the Gauss-Newton stiffness of springs + attachment, with the pose
     # eliminated, vanishes; on a body deformation it is alpha (up to the rigid projection)
-    UB, UF, Hqq = pose_coupling(model, sim.R, sim.C, sim.D[:, 0, 2])
+    UB, UF, Hqq = pose_coupling(model, R, C, sim.D[:, 0, 2])
     alpha, nB, nF = model.params.body.alpha, lay.n_body, lay.n_flagella
     n = 3 * nB + 6 * nF
     U = np.concatenate([UB.reshape(-1, 6)] + [UF[k] for k in range(nF)])
@@ -195,15 +196,15 @@ def test_stiffness_models_against_the_forces():
         Hyy[o + 3:o + 6, o + 3:o + 6] = ap.gamma * (np.eye(3) - np.outer(d3, d3))
     Keff = Hyy - U @ np.linalg.solve(Hqq, U.T)
     v0 = np.array([0.1, -0.2, 0.3])
-    XB = sim.C + model.Z @ sim.R.T                       # the rigid copy (the pose's markers)
-    X0 = sim.C + model.ZF @ sim.R.T
+    XB = C + model.Z @ R.T                               # the rigid copy (the pose's markers)
+    X0 = C + model.ZF @ R.T
     rig = np.concatenate([(v0 + np.cross(w, XB)).ravel()]
                          + [np.concatenate([v0 + np.cross(w, X0[k]), w]) for k in range(nF)])
     # Gauss-Newton terms see a rigid turn only through the residuals themselves (they turn
     # with it): |K rig| ~ beta |Y^F - X_0| |w| + gamma |D3 - E| |w|, small, never alpha |rig|
     XF0 = sim.X[[lay.base_index(k) for k in range(nF)]]
     res = max(ap.beta * np.abs(X0 - XF0).max(),
-              ap.gamma * np.abs(sim.D[:, 0, 2] - model.E_ref @ sim.R.T).max())
+              ap.gamma * np.abs(sim.D[:, 0, 2] - model.E_ref @ R.T).max())
     assert np.abs(Keff @ rig).max() < 20 * res * np.abs(w).max() + 1e-9
     assert np.linalg.eigvalsh(0.5 * (Keff + Keff.T)).min() > -1e-9
 
