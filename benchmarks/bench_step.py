@@ -35,7 +35,7 @@ def bench(ip: IntegratorParams, n_steps: int) -> dict:
     wall = time.perf_counter() - t0
     n_ev = sim.n_evals - ev0
     # bare kernel on the same markers and loads
-    G, T, _ = sim.velocities(sim.X, sim.D, sim.t)[2]
+    G, T, _ = sim.velocities(sim.X, sim.D, sim.t, sim.guess)[2]
     k0 = time.perf_counter()
     n_k = 50
     for _ in range(n_k):

@@ -74,7 +74,7 @@ def main(t_start: float, dt: float) -> None:
     states = []
     for _ in range(21):
         X, D, t = sim.X.copy(), sim.D.copy(), sim.t
-        U, Wv, aux = sim.velocities(X, D, t)
+        U, Wv, aux = sim.velocities(X, D, t, sim.guess)
         b = dt * np.concatenate([U[fl].ravel(), Wv[fl].ravel()])       # stage-1 right-hand side
         states.append((X, D, aux[2], b))
         t_n = t

@@ -107,7 +107,7 @@ def swimmer_state(steps: int = 20, with_flagella: bool = False):
     sim = Simulation(p)
     for _ in range(steps):
         sim.step()
-    _, _, (G, M, _) = sim.velocities(sim.X, sim.D, sim.t)
+    _, _, (G, M, _) = sim.velocities(sim.X, sim.D, sim.t, sim.guess)
     eps = np.unique(sim.model.eps)
     if eps.size != 1:
         raise ValueError(f"the grid solvers take one blob width; the swimmer has {eps}")
