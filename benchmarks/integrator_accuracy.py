@@ -25,9 +25,8 @@ sys.path.insert(0, os.path.dirname(__file__))
 from _machine import machine  # noqa: E402
 
 from ibsolver.params import IntegratorParams, SimulationParams, SwimmerParams  # noqa: E402
-from ibsolver.rotations import rotation_vector  # noqa: E402
-from ibsolver.kinematics import base_angles  # noqa: E402
-from ibsolver.simulation import History, Observer, Simulation, advance  # noqa: E402
+from ibsolver.kinematics import base_angles, window_means  # noqa: E402
+from ibsolver.simulation import History, Recorder, Simulation, advance  # noqa: E402
 from ibsolver.structures.motor import TorqueSchedule  # noqa: E402
 
 
@@ -41,28 +40,11 @@ def parse_spec(spec: str) -> IntegratorParams:
 
 
 def window(t, C, R, ang, t0: float, t1: float) -> dict:
-    """Speed along the mean body axis, motor rates (signed like tau) and body rate over [t0, t1]."""
+    """Speed along the mean body axis, motor rates (signed like tau) and body rate over the
+    samples in [t0, t1] (ibsolver.kinematics.window_means, the summary's definitions)."""
     i0, i1 = int(np.searchsorted(t, t0 - 1e-12)), int(np.searchsorted(t, t1 + 1e-12)) - 1
-    dt = t[i1] - t[i0]
-    axis = R[i0:i1 + 1, :, 2].mean(axis=0)
-    axis /= np.linalg.norm(axis)
-    rel = np.einsum("kij,kmj->kim", R[i0 + 1:i1 + 1], R[i0:i1])
-    dth = rotation_vector(rel)
-    return {"t0": float(t[i0]), "t1": float(t[i1]),
-            "speed_um_per_s": float((C[i1] - C[i0]) @ axis / dt),
-            "motor_rate_hz": [float(x) for x in -(ang[i1] - ang[i0]) / (2 * np.pi * dt)],
-            "body_rate_hz": float(np.einsum("ki,ki->", dth, R[i0 + 1:i1 + 1, :, 2]) / (2 * np.pi * dt))}
-
-
-class _Samples(Observer):
-    """The kinematic samples of a History every ``every`` seconds."""
-
-    def __init__(self, hist: History, every: float) -> None:
-        super().__init__(every=every)
-        self.hist = hist
-
-    def observe(self, ev) -> None:
-        self.hist.record(ev.t, ev.X, ev.D, ev.G, ev.T, ev.rep)
+    w = window_means(t, C, R, ang, i0, i1)
+    return {k: w[k] for k in ("t0", "t1", "speed_um_per_s", "motor_rate_hz", "body_rate_hz")}
 
 
 def one(spec: str, tau: float, t_end: float, windows, save: str | None) -> dict:
@@ -74,7 +56,7 @@ def one(spec: str, tau: float, t_end: float, windows, save: str | None) -> dict:
     h = History(E_ref=sim.model.E_ref.copy(), params=p)
     failed = None
     try:
-        advance(sim, int(np.ceil(t_end / ip.dt - 1e-9)), [_Samples(h, 1e-5)])
+        advance(sim, int(np.ceil(t_end / ip.dt - 1e-9)), [Recorder(h, 1e-5)])
     except (FloatingPointError, RuntimeError) as exc:
         failed = f"at t = {sim.t:.6e} s: {exc}"
     h.n_steps, h.n_evals, h.timers = sim.n_steps, sim.n_evals, dict(sim.timers)

@@ -22,6 +22,7 @@ import math
 from dataclasses import dataclass, field
 from typing import Any, Mapping
 
+from ibsolver.fluids.base import DEFAULT_KERNEL
 from ibsolver.geometry import PLACEMENTS, attachment_layout, min_base_distance
 from ibsolver.structures.motor import TorqueSchedule
 
@@ -337,7 +338,7 @@ class FluidParams(_FromDict):
 
     solver: str = "stokeslet"
     mu: float = 1.0e-6
-    kernel: str = "blob"
+    kernel: str = DEFAULT_KERNEL
     wall: float | None = None
     stokeslet: Mapping[str, Any] | None = None
     fft: Mapping[str, Any] | None = None

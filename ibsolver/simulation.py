@@ -31,8 +31,8 @@ from ibsolver.structures.swimmer import (ForceReport, build_model, forces_on_flu
 
 Array = NDArray[np.float64]
 
-__all__ = ["BodyGuess", "Simulation", "StepEvent", "Observer", "advance", "History", "run",
-           "summary"]
+__all__ = ["BodyGuess", "Simulation", "StepEvent", "Observer", "advance", "History", "Recorder",
+           "run", "summary"]
 
 
 class BodyGuess(NamedTuple):
@@ -261,8 +261,10 @@ class History:
                 ("t", "C", "R", "base_frames", "tau", "net_force", "net_torque")}
 
 
-class _Recorder(Observer):
-    """History samples every ``every`` seconds (and the final state)."""
+class Recorder(Observer):
+    """Fills ``hist`` (a :class:`History`) with one sample every ``every`` [s] of simulated time
+    and one of the final state: what :func:`summary` averages. :func:`run` records with it;
+    add one to :func:`advance` to record a loop of your own (benchmarks/integrator_accuracy.py)."""
 
     def __init__(self, hist: History, every: float) -> None:
         super().__init__(every=every)
@@ -314,7 +316,7 @@ def run(params: SimulationParams, t_end: float, *, record_every: float = 1e-4,
     n_total = int(np.ceil(t_end / params.integrator.dt - 1e-9))
     w0 = time.perf_counter()
     hist.snapshots.append((0.0, sim.X.copy(), sim.D.copy()))
-    obs: list[Observer] = [_Recorder(hist, record_every), _Snapshots(hist, snapshot_every)]
+    obs: list[Observer] = [Recorder(hist, record_every), _Snapshots(hist, snapshot_every)]
     if snapshot_every is not None:
         obs[1].next = snapshot_every          # t = 0 is already in
     if callback is not None:

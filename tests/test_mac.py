@@ -51,7 +51,7 @@ def test_manufactured_single_mode_exact_and_krylov():
     u_fft, _ = mac_fft_solve(g, h, mu)
     err_fft = np.abs(u_fft - ud).max() / np.abs(ud).max()
     assert err_fft < 1e-13, err_fft
-    s = make_solver("mac", mu=mu, box=L, n=n, petsc={"ksp_rtol": 1e-13})
+    s = make_solver("mac", kernel="peskin4", mu=mu, box=L, n=n, petsc={"ksp_rtol": 1e-13})
     u = s.solve_grid(g)
     err = np.abs(u - ud).max() / np.abs(ud).max()
     assert err < 1e-12, err
@@ -74,7 +74,7 @@ def test_second_order_periodic():
 def test_krylov_equals_fft_mac_and_iterations(n, box):
     rng = np.random.default_rng(4)
     mu = 2.0
-    s = make_solver("mac", mu=mu, box=box, n=n, petsc={"ksp_rtol": 1e-12})
+    s = make_solver("mac", kernel="peskin4", mu=mu, box=box, n=n, petsc={"ksp_rtol": 1e-12})
     g = rng.standard_normal((3,) + n)
     u = s.solve_grid(g)
     ue, _ = mac_fft_solve(g, s.opts.h, mu)
@@ -88,7 +88,7 @@ def test_iterations_flat_in_N():
     its = []
     rng = np.random.default_rng(0)
     for N in (16, 32):
-        s = make_solver("mac", mu=1.0, box=1.0, n=N)
+        s = make_solver("mac", kernel="peskin4", mu=1.0, box=1.0, n=N)
         s.solve_grid(rng.standard_normal((3, N, N, N)))
         its.append(s.last_iterations)
         s.close()
@@ -96,7 +96,7 @@ def test_iterations_flat_in_N():
 
 
 def test_null_space():
-    s = make_solver("mac", mu=1.0, box=1.0, n=8)
+    s = make_solver("mac", kernel="peskin4", mu=1.0, box=1.0, n=8)
     vecs = s.nullspace.getVecs()
     assert len(vecs) == 4
     y = s.A.createVecLeft()
@@ -104,26 +104,27 @@ def test_null_space():
         s.A.mult(v, y)
         assert y.norm() < 1e-12
     assert s.nullspace.test(s.A)
-    w = make_solver("mac", mu=1.0, box=1.0, n=8, walls="z")
+    w = make_solver("mac", kernel="peskin4", mu=1.0, box=1.0, n=8, walls="z")
     vw = w.nullspace.getVecs()
     assert len(vw) == 1 and np.abs(vw[0].getArray()[:3]).max() == 0.0
     assert w.nullspace.test(w.A)
 
 
 def test_options_database():
-    s = make_solver("mac", mu=1.0, box=1.0, n=8)
+    s = make_solver("mac", kernel="peskin4", mu=1.0, box=1.0, n=8)
     assert s.ksp.getType() == "fgmres" and s.ksp.getPC().getType() == "fieldsplit"
     sub = s.ksp.getPC().getFieldSplitSubKSP()
     assert sub[0].getPC().getType() == "hypre" and sub[0].getType() == "preonly"
     assert abs(s.ksp.getTolerances()[0] - 1e-10) < 1e-20
     # the case-file dict overrides the defaults ...
-    s2 = make_solver("mac", mu=1.0, box=1.0, n=8, petsc={"ksp_type": "gmres", "ksp_rtol": 1e-6})
+    s2 = make_solver("mac", kernel="peskin4", mu=1.0, box=1.0, n=8,
+                     petsc={"ksp_type": "gmres", "ksp_rtol": 1e-6})
     assert s2.ksp.getType() == "gmres" and abs(s2.ksp.getTolerances()[0] - 1e-6) < 1e-20
     # ... and the command line (options already in the database) overrides the dict
     db = PETSc.Options()
     db.setValue("mac_ksp_type", "bcgs")
     try:
-        s3 = make_solver("mac", mu=1.0, box=1.0, n=8, petsc={"ksp_type": "gmres"})
+        s3 = make_solver("mac", kernel="peskin4", mu=1.0, box=1.0, n=8, petsc={"ksp_type": "gmres"})
         assert s3.ksp.getType() == "bcgs"
     finally:
         db.delValue("mac_ksp_type")
@@ -132,9 +133,40 @@ def test_options_database():
     with pytest.raises(ValueError):
         make_solver("mac", mu=1.0, box=1.0, n=8, kernel="blob")
     with pytest.raises(ValueError):
-        make_solver("mac", mu=1.0, box=1.0, n=8, walls="x")
+        make_solver("mac", kernel="peskin4", mu=1.0, box=1.0, n=8, walls="x")
     with pytest.raises(ValueError):
-        make_solver("mac", mu=1.0, box=1.0, n=8, bogus=1)
+        make_solver("mac", kernel="peskin4", mu=1.0, box=1.0, n=8, bogus=1)
+
+
+def test_one_kernel_default_from_python_and_case_files():
+    """make_solver("mac") without a kernel is the regularized Stokeslet, as [fluid] kernel of a
+    case file is on every backend (one default: fluids/base.DEFAULT_KERNEL). Checked on the
+    physics: it matches the spectral periodic blob of the FFT solver to the MAC far part's
+    O((h/ξ)²) (tests/test_ewald.py: 7e−3 at h = L/48), which peskin4 on that grid does not."""
+    import dataclasses
+
+    from ibsolver.fluids.base import DEFAULT_KERNEL, settings_class
+    from ibsolver.params import FLUID_BACKENDS, FluidParams
+    defaults = {b: next(f.default for f in dataclasses.fields(settings_class(b)) if f.name == "kernel")
+                for b in FLUID_BACKENDS}
+    assert set(defaults.values()) == {DEFAULT_KERNEL} == {FluidParams().kernel} == {"blob"}
+    case = FluidParams(solver="mac", mac={"box": 8.0, "n": 48}).solver_settings()
+    L, eps, mu = 8.0, 0.2, 1.0
+    rng = np.random.default_rng(3)
+    X = L / 2 + rng.uniform(-2.0, 2.0, (30, 3))
+    G, M = rng.standard_normal((2, 30, 3))
+    ref, _ = make_solver("fft", mu=mu, eps=eps, box=L, n=64, ewald_xi=0.5,
+                         ewald_tol=1e-8).velocities(X, G, M)
+    kw = dict(mu=mu, eps=eps, box=L, n=48, linear_solver="fft")
+    s = make_solver("mac", **kw, ewald_xi=0.5, ewald_tol=1e-8)
+    assert s.info().options["kernel"] == case["kernel"] == "blob"
+    U, _ = s.velocities(X, G, M)
+    Up, _ = make_solver("mac", **kw, kernel="peskin4").velocities(X, G, M)
+    err = np.linalg.norm(U - ref) / np.linalg.norm(ref)
+    err_p = np.linalg.norm(Up - ref) / np.linalg.norm(ref)
+    assert err < 2e-2 and err_p > 5 * err, (err, err_p)
+    with pytest.raises(ValueError, match="kernel: 'blob' on the MAC grid is for the periodic"):
+        make_solver("mac", mu=mu, eps=eps, box=L, n=16, walls="z")   # walls need an IB kernel
 
 
 @pytest.mark.parametrize("kernel, RH, var_max", [("peskin4", 1.2545, 2e-2), ("bkp6", 1.468, 1e-3)])
@@ -224,7 +256,8 @@ def test_poiseuille_walls():
     the discrete solution is the exact one shifted by exactly +g h²/(8μ) (docs/grid.md: the
     parabola + c satisfies the interior equations; the ghost rule fixes c = g h²/(8μ))."""
     n, L, mu, gx = (6, 6, 16), (1.0, 1.0, 2.0), 0.7, 3.0
-    s = make_solver("mac", mu=mu, box=L, n=n, walls="z", petsc={"ksp_rtol": 1e-13})
+    s = make_solver("mac", kernel="peskin4", mu=mu, box=L, n=n, walls="z",
+                    petsc={"ksp_rtol": 1e-13})
     g = np.zeros((3,) + n)
     g[0] = gx
     u = s.solve_grid(g)
@@ -256,7 +289,8 @@ def test_manufactured_walls_second_order():
     for N in Ns:
         n = (N, 6, N)
         h = tuple(L[d] / n[d] for d in range(3))
-        s = make_solver("mac", mu=mu, box=L, n=n, walls="z", petsc={"ksp_rtol": 1e-12})
+        s = make_solver("mac", kernel="peskin4", mu=mu, box=L, n=n, walls="z",
+                        petsc={"ksp_rtol": 1e-12})
         xu = face_coords(0, n, h)
         xw = face_coords(2, n, h)
         ue, _, gu, _ = fields(xu[0], xu[2])
@@ -315,7 +349,7 @@ def test_iterations_flat_to_64():
     for walls, hi in ((None, 9), ("z", 14)):
         its = []
         for N in (16, 32, 64):
-            s = make_solver("mac", mu=1.0, box=1.0, n=N, walls=walls)
+            s = make_solver("mac", kernel="peskin4", mu=1.0, box=1.0, n=N, walls=walls)
             s.solve_grid(rng.standard_normal((3, N, N, N)))
             its.append(s.last_iterations)
             s.close()

@@ -65,12 +65,12 @@ def test_matrix_is_the_slab_matrix_permuted(walls):
 
 
 def test_fields_and_null_space_from_the_dm():
-    s = make_solver("mac", mu=1.0, box=1.0, n=6, backend="dmstag")
+    s = make_solver("mac", kernel="peskin4", mu=1.0, box=1.0, n=6, backend="dmstag")
     assert s.is_u.getSize() == 3 * 6 ** 3 and s.is_p.getSize() == 6 ** 3
     assert len(s.nullspace.getVecs()) == 4 and s.nullspace.test(s.A)
     sub = s.ksp.getPC().getFieldSplitSubKSP()
     assert sub[0].getPC().getType() == "hypre"
-    w = make_solver("mac", mu=1.0, box=1.0, n=6, walls="z", backend="dmstag")
+    w = make_solver("mac", kernel="peskin4", mu=1.0, box=1.0, n=6, walls="z", backend="dmstag")
     assert len(w.nullspace.getVecs()) == 1 and w.nullspace.test(w.A)
     # 3 (6·6·6) faces + the top wall's 6·6 z-faces
     assert w.is_u.getSize() == 3 * 6 ** 3 + 36
@@ -81,7 +81,8 @@ def test_fields_and_null_space_from_the_dm():
 @pytest.mark.parametrize("n, box", [((16, 16, 16), 1.0), ((16, 12, 20), (1.0, 0.9, 1.1))])
 def test_krylov_equals_fft_mac(n, box):
     rng = np.random.default_rng(4)
-    s = make_solver("mac", mu=2.0, box=box, n=n, petsc={"ksp_rtol": 1e-12}, backend="dmstag")
+    s = make_solver("mac", kernel="peskin4", mu=2.0, box=box, n=n, petsc={"ksp_rtol": 1e-12},
+                    backend="dmstag")
     g = rng.standard_normal((3,) + n)
     u = s.solve_grid(g)
     ue, _ = mac_fft_solve(g, s.opts.h, 2.0)
@@ -97,7 +98,8 @@ def test_iterations_flat_in_N(walls):
     rng = np.random.default_rng(0)
     its = []
     for N in (16, 32):
-        s = make_solver("mac", mu=1.0, box=1.0, n=N, walls=walls, backend="dmstag")
+        s = make_solver("mac", kernel="peskin4", mu=1.0, box=1.0, n=N, walls=walls,
+                        backend="dmstag")
         s.solve_grid(rng.standard_normal((3, N, N, N)))
         its.append(s.last_iterations)
         s.close()
@@ -111,7 +113,7 @@ def test_geometric_multigrid_on_the_velocity_block(walls):
     rng = np.random.default_rng(3)
     its = []
     for N in (16, 32):
-        kw = dict(mu=1.0, box=1.0, n=N, walls=walls, backend="dmstag")
+        kw = dict(mu=1.0, box=1.0, n=N, kernel="peskin4", walls=walls, backend="dmstag")
         s = make_solver("mac", petsc={"fieldsplit_u_pc_type": "mg", "ksp_rtol": 1e-12}, **kw)
         h = make_solver("mac", petsc={"ksp_rtol": 1e-12}, **kw)
         g = rng.standard_normal((3, N, N, N))
@@ -156,19 +158,20 @@ def test_blob_route_equals_the_slab_backend():
 
 
 def test_bad_settings():
+    kw = dict(mu=1.0, box=1.0, n=8, kernel="peskin4")
     with pytest.raises(ValueError, match="backend"):
-        make_solver("mac", mu=1.0, box=1.0, n=8, backend="dmda")
+        make_solver("mac", **kw, backend="dmda")
     with pytest.raises(ValueError, match="ranks"):
-        make_solver("mac", mu=1.0, box=1.0, n=8, ranks=(1, 1, 1))          # slab backend
+        make_solver("mac", **kw, ranks=(1, 1, 1))          # slab backend
     with pytest.raises(ValueError, match="ranks"):
-        make_solver("mac", mu=1.0, box=1.0, n=8, backend="dmstag", ranks=(2, 1, 1))
+        make_solver("mac", **kw, backend="dmstag", ranks=(2, 1, 1))
     with pytest.raises(ValueError, match="linear_solver"):
-        make_solver("mac", mu=1.0, box=1.0, n=8, backend="dmstag", linear_solver="fft")
+        make_solver("mac", **kw, backend="dmstag", linear_solver="fft")
     db = PETSc.Options()   # the grid is set by n, not by the DM's own options
     db.setValue("mac_stag_grid_x", "10")
     try:
         with pytest.raises(ValueError, match="n: the options database changed"):
-            make_solver("mac", mu=1.0, box=1.0, n=8, backend="dmstag")
+            make_solver("mac", **kw, backend="dmstag")
     finally:
         db.delValue("mac_stag_grid_x")
 

@@ -74,3 +74,16 @@ def test_stop_flag_ends_the_loop_between_steps():
     finally:
         STOP.clear()
     assert sim.n_steps == 3
+
+
+def test_a_recorder_in_ones_own_loop_records_what_run_records():
+    """The public Recorder (the one run() uses) fills a History from a loop of one's own: the
+    same samples, bit for bit, at its cadence and at the final state."""
+    from ibsolver.simulation import History, Recorder
+    h_run = run(_params(), 6 * DT, record_every=2 * DT)
+    sim = Simulation(_params())
+    h = History(E_ref=sim.model.E_ref.copy(), params=sim.params)
+    advance(sim, 6, [Recorder(h, 2 * DT)])
+    a, b = h.arrays(), h_run.arrays()
+    assert np.allclose(a["t"] / DT, [0, 2, 4, 6])
+    assert all(np.array_equal(a[k], b[k]) for k in a)

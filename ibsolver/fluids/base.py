@@ -36,6 +36,7 @@ __all__ = [
     "Array", "FluidSolver", "SolverInfo", "register", "available", "registered",
     "make_solver", "as_points", "set_default_comm", "accepts_comm", "as_triple", "scalar_eps",
     "recorded_eps", "as_real", "settings_class", "case_setting_names", "build_settings", "CASE_LEVEL",
+    "DEFAULT_KERNEL",
 ]
 
 
@@ -144,6 +145,10 @@ _SETTINGS: dict[str, str] = {
 #: settings a case gives once in [fluid] (their meaning is the same on every backend) or takes
 #: from the swimmer (eps, one per marker), never in a backend's own table
 CASE_LEVEL = ("eps", "kernel", "wall")
+
+#: the regularization when none is asked for, on every backend and from Python as from a case
+#: file ([fluid] kernel): the regularized Stokeslet of blob width eps (docs/model.md §1)
+DEFAULT_KERNEL = "blob"
 
 
 def settings_class(name: str) -> type:

@@ -51,7 +51,7 @@ from numba import njit
 from ibsolver.fluids import ewald as _ew
 from ibsolver.fluids import kernels as _k
 from ibsolver.fluids import spreading as _s
-from ibsolver.fluids.base import (Array, FluidSolver, as_points, as_real, as_triple,
+from ibsolver.fluids.base import (DEFAULT_KERNEL, Array, FluidSolver, as_points, as_real, as_triple,
                                   build_settings, recorded_eps, register, scalar_eps)
 
 __all__ = ["FFTStokes", "FFTOptions"]
@@ -86,7 +86,7 @@ class FFTOptions:
 
     box: tuple[float, float, float]
     n: tuple[int, int, int]
-    kernel: str = "blob"
+    kernel: str = DEFAULT_KERNEL
     eps: float | tuple[float, float] | None = None
     sigma: float | None = None
     nufft: str = "auto"

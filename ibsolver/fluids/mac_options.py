@@ -12,7 +12,7 @@ import numpy as np
 
 from ibsolver.fluids import ewald as _ew
 from ibsolver.fluids import kernels as _k
-from ibsolver.fluids.base import as_real, as_triple, recorded_eps, scalar_eps
+from ibsolver.fluids.base import DEFAULT_KERNEL, as_real, as_triple, recorded_eps, scalar_eps
 
 __all__ = ["MACOptions", "BACKENDS"]
 
@@ -26,8 +26,9 @@ class MACOptions:
 
     box : 3 floats [µm] (a scalar: a cube); with walls "z" the walls are z = 0 and z = box[2].
     n : 3 ints, cells per dimension.
-    kernel : "peskin4" | "bkp6" | "gaussian" (IB kernels spread at each staggered location) or
-        "blob" (the regularized Stokeslet itself through the Ewald split; periodic box only).
+    kernel : "blob" (the default of every backend, base.DEFAULT_KERNEL: the regularized
+        Stokeslet itself through the Ewald split; periodic box only) or "peskin4" | "bkp6" |
+        "gaussian" (IB kernels spread at each staggered location; needed with walls "z").
     eps : blob width ε [µm] (required for "blob"; IB kernels only record it, one value or
         (min, max)).
     sigma : Gaussian kernel width [µm] (None: one grid spacing).
@@ -49,7 +50,7 @@ class MACOptions:
 
     box: tuple[float, float, float]
     n: tuple[int, int, int]
-    kernel: str = "peskin4"
+    kernel: str = DEFAULT_KERNEL
     eps: float | tuple[float, float] | None = None
     sigma: float | None = None
     walls: str | None = None

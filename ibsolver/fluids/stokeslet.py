@@ -38,7 +38,8 @@ from typing import Any, ClassVar, Mapping
 import numba
 import numpy as np
 
-from ibsolver.fluids.base import Array, FluidSolver, as_points, build_settings, register
+from ibsolver.fluids.base import (DEFAULT_KERNEL, Array, FluidSolver, as_points, build_settings,
+                                  register)
 
 __all__ = ["velocities", "velocities_at", "mobility_matrix", "StokesletSolver", "StokesletOptions"]
 
@@ -323,7 +324,7 @@ class StokesletOptions:
 
     KERNELS: ClassVar[tuple[str, ...]] = ("blob",)
 
-    kernel: str = "blob"
+    kernel: str = DEFAULT_KERNEL
     wall: float | None = None
 
     def __post_init__(self) -> None:
