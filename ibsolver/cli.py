@@ -9,7 +9,6 @@ import argparse
 import difflib
 import importlib
 import json
-import math
 import os
 import platform
 import re
@@ -21,10 +20,7 @@ from typing import Callable
 
 import ibsolver
 from ibsolver.casefile import CaseError
-from ibsolver.runner import (MAX_MARKERS, MAX_STEPS, OutputError, check_resumable, check_work,
-                             set_duration,
-                             execute, load_case, lock_for_resume, preflight, prepare_output,
-                             to_json)
+from ibsolver.runner import MAX_MARKERS, MAX_STEPS, CaseRun, OutputError, load_case, to_json
 
 
 # ----------------------------------------------------------------------------------------- info
@@ -189,103 +185,56 @@ def remove_stale_scratch(tmpdir: Path) -> list[Path]:
     return gone
 
 
+#: the options of ``ibsolver run`` as its messages name them (ibsolver.runner.OPTION_NAMES)
+FLAG_NAMES = {"t_end": "--t-end", "steps": "--steps", "resume": "--resume",
+              "overwrite": "--overwrite"}
+
+
 def _run_one(args: argparse.Namespace, comm=None, scratch: Path | None = None) -> int:
-    """``ibsolver run`` on this process. With ``comm`` (several ranks) rank 0 validates and
-    prepares the output and tells the others whether to go on; ``scratch`` (ranks > 0) is where
-    their copy of the output goes (a copy of the real one when resuming)."""
+    """``ibsolver run`` on this process: :class:`ibsolver.runner.CaseRun`, its refusals and
+    failures turned into messages and exit codes. With ``comm`` (several ranks) rank 0
+    validates and prepares the output and tells the others whether to go on; ``scratch``
+    (ranks > 0) is where their copy of the output goes (a copy of the real one when
+    resuming)."""
     quiet = scratch is not None
-    case_dir = Path(args.case_dir)
+    job = CaseRun(args.case_dir, args.out or None)
     try:
-        mod, cfg, text = load_case(case_dir)
-        if args.steps is not None:
-            n = _whole_number(args.steps)   # "1e20" too: the work limit then says why not
-            if n is None or n < 1:
-                raise CaseError(f"--steps {args.steps}: must be a whole number of at least 1")
-            ip = getattr(cfg.get("params"), "integrator", None)    # None: no duration either
-            set_duration(cfg, n * ip.dt if ip is not None else None, "--t-end/--steps")
-        elif args.t_end is not None:
-            set_duration(cfg, args.t_end, "--t-end")
-        if not args.no_limits:
-            check_work(cfg)           # before the preflight builds anything
-        preflight(mod, cfg)
-    except CaseError as exc:
+        job.prepare(t_end=args.t_end, steps=args.steps, overwrite=args.overwrite,
+                    resume=args.resume, limits=not args.no_limits, comm=comm, scratch=scratch,
+                    names=FLAG_NAMES)
+    except (CaseError, OutputError) as exc:
         if not quiet:
-            print(f"ibsolver run: invalid case: {one_line(exc)}", file=sys.stderr)
+            what = "invalid case: " if job.stage == "case" else ""
+            print(f"ibsolver run: {what}{one_line(exc)}", file=sys.stderr)
         return 2
-    out = Path(args.out) if args.out else case_dir / "output"
-    ok = True
-    lock = None      # rank 0 only: the output directory's lock while the run writes
-    if not quiet:
-        try:
-            if args.resume:
-                if args.overwrite:
-                    raise CaseError("--resume and --overwrite exclude each other")
-                check_resumable(mod, text, out)
-                lock = lock_for_resume(out)
-            else:
-                lock = prepare_output(out, args.overwrite, case_dir=case_dir)
-        except (CaseError, OutputError) as exc:
-            print(f"ibsolver run: {one_line(exc)}", file=sys.stderr)
-            ok = False
-    if comm is not None:
-        ok = comm.bcast(ok, root=0)
-    if not ok:
-        return 2
-    try:
-        return _execute(args, mod, cfg, text, out, case_dir, comm, scratch)
-    finally:
-        if lock is not None:
-            lock.release()
-
-
-def _execute(args, mod, cfg, text, out, case_dir, comm, scratch) -> int:
-    quiet = scratch is not None
-    if quiet:
-        if args.resume:   # the run to continue is rank 0's (checked there)
-            shutil.copytree(out, scratch, dirs_exist_ok=True)
-        out = scratch
-    if comm is not None:
-        cfg["mpi"] = {"ranks": comm.Get_size(), "shared": "fluid solver"}   # provenance
     rank = f" on rank {comm.Get_rank()}" if quiet else ""
     restore = _stop_between_steps()
     try:
-        summary = execute(mod, cfg, text, out, source=str(case_dir), resume=args.resume,
-                          echo=not quiet)
+        summary = job.execute(echo=not quiet)
     except KeyboardInterrupt:
         if not quiet:
-            print(f"ibsolver run: interrupted; {_where_to_resume(mod, args, out)}", file=sys.stderr)
+            print(f"ibsolver run: interrupted; {_where_to_resume(job.mod, args, job.out)}",
+                  file=sys.stderr)
         return 130
     except Exception as exc:
         from ibsolver.io.space import is_disk_full
         if is_disk_full(exc):      # OSError, or HDF5's RuntimeError carrying the errno
             what = getattr(exc, "strerror", None) or "No space left on device"
-            where = getattr(exc, "filename", None) or out
+            where = getattr(exc, "filename", None) or job.out
             print(f"ibsolver run: stopped{rank}: {one_line(what)} while writing {where}; free "
-                  f"space, then {_where_to_resume(mod, args, out)}", file=sys.stderr)
+                  f"space, then {_where_to_resume(job.mod, args, job.out)}", file=sys.stderr)
         else:
             print(f"ibsolver run: failed{rank}: {type(exc).__name__}: {one_line(exc)}", file=sys.stderr)
         return 1
     finally:
         restore()
+        job.release()
     if not quiet:
         if getattr(args, "json", False):
             print(to_json(summary), end="")
         else:
-            print(_summary_line(summary, out))
+            print(_summary_line(summary, job.out))
     return 0
-
-
-def _whole_number(text: str) -> int | None:
-    """An integer written as 1000, 1e3 or 1000.0; None if it is not one."""
-    try:
-        return int(text)
-    except ValueError:
-        pass
-    try:
-        v = float(text)
-    except ValueError:
-        return None
-    return int(v) if math.isfinite(v) and v.is_integer() else None
 
 
 def _stop_between_steps() -> Callable[[], None]:

@@ -12,6 +12,7 @@ import json
 import logging
 import math
 import os
+import shutil
 import sys
 import time
 from pathlib import Path
@@ -24,7 +25,8 @@ from ibsolver.rundir import OutputError, OutputExists, OutputLock
 
 __all__ = ["CASE_TYPES", "OutputError", "OutputExists", "load_case", "load_case_data", "preflight",
            "prepare_output", "check_resumable", "check_work", "lock_for_resume", "case_sha256",
-           "execute", "run_case", "set_duration", "to_json"]
+           "execute", "CaseRun", "OPTION_NAMES", "run_case", "set_duration", "to_json",
+           "whole_number"]
 
 # case type -> module implementing load(data) -> cfg and run(cfg, out, log) -> summary
 CASE_TYPES = {"rigid-helix": "ibsolver.cases.rigid_helix", "swimmer": "ibsolver.cases.swimmer"}
@@ -307,33 +309,135 @@ def set_duration(cfg: dict[str, Any], t_end: Any, name: str = "t_end") -> None:
     cfg["run"]["t_end"] = float(t_end)
 
 
+#: how a caller names the options in its messages: run_case's keywords (the command line
+#: passes its flags, ibsolver.cli.FLAG_NAMES)
+OPTION_NAMES = {"t_end": "t_end", "steps": "steps", "resume": "resume", "overwrite": "overwrite"}
+
+
+def whole_number(v: Any) -> int | None:
+    """An integer given as 1000, 1e3, 1000.0 or their text; None if it is not one."""
+    if isinstance(v, bool):
+        return None
+    if isinstance(v, int):
+        return v
+    try:
+        return int(v)
+    except (TypeError, ValueError):
+        pass
+    try:
+        f = float(v)
+    except (TypeError, ValueError):
+        return None
+    return int(f) if math.isfinite(f) and f.is_integer() else None
+
+
+class CaseRun:
+    """One case directory run into one output directory, with the checks of ``ibsolver run``
+    in its order: :meth:`prepare` (validate the case: CaseError; set the duration; estimate
+    the work; preflight; then claim the output directory: CaseError or OutputError), then
+    :meth:`execute`. :func:`run_case` and the command line are both this.
+
+    ``stage`` is how far it got ("case", "output", "run", "done"), so a caller can tell an
+    invalid case from a refused output directory; ``mod``, ``cfg``, ``text`` are the case once
+    read, ``out`` the directory the run writes (a rank's scratch copy on MPI ranks > 0)."""
+
+    def __init__(self, case_dir: str | os.PathLike, out: str | os.PathLike | None = None) -> None:
+        self.case_dir = Path(case_dir)
+        self.out = Path(out) if out is not None else self.case_dir / "output"
+        self.stage = "case"
+        self.mod: Any = None
+        self.cfg: dict[str, Any] = {}
+        self.text = ""
+        self.resume = False
+        self._lock: OutputLock | None = None
+
+    def prepare(self, *, t_end: float | None = None, steps: int | str | None = None,
+                overwrite: bool = False, resume: bool = False, limits: bool = True,
+                comm: Any = None, scratch: Path | None = None,
+                names: dict[str, str] = OPTION_NAMES) -> "CaseRun":
+        """Validate the case and claim its output directory (locked until :meth:`execute`
+        ends). ``t_end`` [s] or ``steps`` (t_end = steps × dt) override ``[run] t_end``;
+        ``limits``: refuse runs above MAX_STEPS, MAX_MARKERS or the memory bound. With ``comm``
+        (one case on several ranks) the rank with ``scratch = None`` claims the output and
+        tells the others (ranks with a ``scratch`` directory) whether to go on."""
+        self.stage = "case"
+        self.mod, self.cfg, self.text = load_case(self.case_dir)
+        if steps is not None:
+            n = whole_number(steps)      # "1e20" too: the work limit then says why not
+            if n is None or n < 1:
+                raise CaseError(f"{names['steps']} {steps}: must be a whole number of at least 1")
+            ip = getattr(self.cfg.get("params"), "integrator", None)   # None: no duration either
+            set_duration(self.cfg, n * ip.dt if ip is not None else None,
+                         f"{names['t_end']}/{names['steps']}")
+        elif t_end is not None:
+            set_duration(self.cfg, t_end, names["t_end"])
+        if limits:
+            check_work(self.cfg)         # before the preflight builds anything
+        preflight(self.mod, self.cfg)
+        self.stage, self.resume = "output", resume
+        refused: Exception | None = None
+        if scratch is None:
+            try:
+                self._lock = self._claim(overwrite, resume, names)
+            except (CaseError, OutputError) as exc:
+                refused = exc
+        if comm is not None and not comm.bcast(refused is None, root=0):
+            raise refused or OutputError(f"{self.out}: refused on rank 0")
+        if refused is not None:
+            raise refused
+        if scratch is not None:
+            if resume:                   # the run to continue is rank 0's (checked there)
+                shutil.copytree(self.out, scratch, dirs_exist_ok=True)
+            self.out = Path(scratch)
+        if comm is not None:
+            self.cfg["mpi"] = {"ranks": comm.Get_size(), "shared": "fluid solver"}  # provenance
+        return self
+
+    def _claim(self, overwrite: bool, resume: bool, names: dict[str, str]) -> OutputLock:
+        if not resume:
+            return prepare_output(self.out, overwrite, case_dir=self.case_dir)
+        if overwrite:
+            raise CaseError(f"{names['resume']} and {names['overwrite']} exclude each other")
+        check_resumable(self.mod, self.text, self.out)
+        return lock_for_resume(self.out)
+
+    def execute(self, *, echo: bool = True) -> dict[str, Any]:
+        """Run the prepared case (:func:`execute`) and release the output directory; returns
+        the summary."""
+        if self.stage != "output":
+            raise RuntimeError(f"CaseRun.execute: the case is at stage {self.stage!r}, "
+                               "not prepared")
+        self.stage = "run"
+        try:
+            summary = execute(self.mod, self.cfg, self.text, self.out, echo=echo,
+                              source=str(self.case_dir), resume=self.resume)
+        finally:
+            self.release()
+        self.stage = "done"
+        return summary
+
+    def release(self) -> None:
+        """Release the output directory's lock (idempotent)."""
+        if self._lock is not None:
+            self._lock.release()
+            self._lock = None
+
+
 def run_case(case_dir: str | os.PathLike, out: str | os.PathLike | None = None, *,
-             t_end: float | None = None, overwrite: bool = False, resume: bool = False,
-             limits: bool = True) -> dict[str, Any]:
-    """Run a case directory from Python as ``ibsolver run`` does, and return its summary.
+             t_end: float | None = None, steps: int | None = None, overwrite: bool = False,
+             resume: bool = False, limits: bool = True) -> dict[str, Any]:
+    """Run a case directory from Python as ``ibsolver run`` does (:class:`CaseRun`, the same
+    code), and return its summary.
 
     The same checks in the same order: the case is validated (CaseError), its work and memory
     estimated (``limits``), the stability preflight made, the output directory prepared and
     locked (``out``, default CASE_DIR/output; ``overwrite`` replaces a finished run there,
-    ``resume`` continues one from its checkpoint), then the run. ``t_end`` [s] overrides
-    ``[run] t_end``. Log lines go to the ``ibsolver.run`` logger and to run.log."""
-    case_dir = Path(case_dir)
-    mod, cfg, text = load_case(case_dir)
-    if t_end is not None:
-        set_duration(cfg, t_end, "t_end")
-    if limits:
-        check_work(cfg)
-    preflight(mod, cfg)
-    out = Path(out) if out is not None else case_dir / "output"
-    if resume:
-        if overwrite:
-            raise CaseError("resume and overwrite exclude each other")
-        check_resumable(mod, text, out)
-        lock = lock_for_resume(out)
-    else:
-        lock = prepare_output(out, overwrite, case_dir=case_dir)
+    ``resume`` continues one from its checkpoint), then the run. ``t_end`` [s] or ``steps``
+    (t_end = steps × dt) override ``[run] t_end``. Log lines go to the ``ibsolver.run`` logger
+    and to run.log."""
+    job = CaseRun(case_dir, out)
     try:
-        return execute(mod, cfg, text, out, source=str(case_dir), resume=resume)
+        job.prepare(t_end=t_end, steps=steps, overwrite=overwrite, resume=resume, limits=limits)
+        return job.execute()
     finally:
-        lock.release()
-
+        job.release()
