@@ -255,3 +255,33 @@ def test_license_and_version_are_stated_once(capsys):
     with pytest.raises(SystemExit) as e:
         main(["--version"])
     assert e.value.code == 0 and capsys.readouterr().out == f"ibsolver {ibsolver.__version__}\n"
+
+
+def test_run_case_from_python_is_the_command_line(tmp_path):
+    """ibsolver.runner.run_case and `ibsolver run` are one code path (runner.CaseRun): the same
+    trajectory bit for bit and the same summary; the same refusals, named as the caller names
+    the options (keywords from Python, flags on the command line)."""
+    from test_driver import tiny_case
+
+    from ibsolver import io
+    from ibsolver.casefile import CaseError
+    from ibsolver.runner import OutputError, run_case
+    case = tiny_case(tmp_path, t_end=1.0e-3)
+    s_py = run_case(case, tmp_path / "py", steps=3)
+    assert main(["run", str(case), "--out", str(tmp_path / "cli"), "--steps", "3"]) == 0
+    s_cli = json.loads((tmp_path / "cli" / "summary.json").read_text())
+    assert s_py["t"] == pytest.approx(3.0e-6) and s_py["n_steps"] == s_cli["n_steps"] == 3
+    with io.RunReader(tmp_path / "py" / "run.h5") as a, io.RunReader(tmp_path / "cli" / "run.h5") as b:
+        assert a.n_frames == b.n_frames and np.array_equal(a.series("X_flagella"), b.series("X_flagella"))
+        assert np.array_equal(a.series("C"), b.series("C"))
+    for kw, msg in ((dict(steps=0), "steps 0: must be a whole number"),
+                    (dict(steps="ten"), "steps ten: must be a whole number"),
+                    (dict(t_end=-1.0), "t_end -1.0: must be positive"),
+                    (dict(resume=True, overwrite=True), "resume and overwrite exclude each other")):
+        with pytest.raises(CaseError, match=msg):
+            run_case(case, tmp_path / "py", **kw)
+    with pytest.raises(OutputError):                     # a finished run is not replaced
+        run_case(case, tmp_path / "py", steps=1)
+    run_case(case, tmp_path / "py", t_end=4.0e-6, resume=True)    # continues from step 3
+    with io.RunReader(tmp_path / "py" / "run.h5") as r:
+        assert r.steps[-1] == 4
