@@ -306,7 +306,7 @@ def test_direct_solve_equals_the_assembled_W(near_xi, coupling):
     sim = _start(_small(method="imex", dt=5e-5, near_xi=near_xi, body_coupling=coupling), t0=2e-4)
     imp, lay, m = sim.implicit, sim.model.layout, sim.model
     X, D = sim.X, sim.D
-    _, _, (G, T, rep) = sim.velocities(X, D, sim.t)
+    _, _, (G, T, rep) = sim.velocities(X, D, sim.t, sim.guess)
     h = 3e-5
     solve = imp._solver(X, D, rep, h)
     nB, mu = lay.n_body, sim.params.fluid.mu

@@ -131,7 +131,7 @@ def main(argv=None) -> int:
     ref = Simulation(params)
     X0 = ref.X.copy()                 # the grids are periodic: no need to centre the swimmer
     extent = (X0.max(0) - X0.min(0)).tolist()
-    U0, W0, (G0, T0, _) = ref.velocities(X0, ref.D, 0.0)
+    U0, W0, (G0, T0, _) = ref.velocities(X0, ref.D, 0.0, ref.guess)
     if a.one_eval_vs:
         res = one_eval_versus(a.one_eval_vs, a.backends, grid_solvers(box, a.mac_match),
                               ref.model.layout, X0, G0, T0)
