@@ -52,7 +52,7 @@ def _energy(sim) -> float:
     (Y the solved rigid copy)."""
     if sim.model.layout.n_flagella:
         return sum(e.total for e in total_energy(sim.model, sim.X, sim.D))
-    Y = sim.C + sim.model.Z @ sim.R.T
+    Y = sim.guess.C + sim.model.Z @ sim.guess.R.T
     return 0.5 * sim.model.params.body.alpha * float(((sim.X[:len(Y)] - Y) ** 2).sum())
 
 
@@ -74,7 +74,7 @@ def one(name: str, fl: dict, dt: float, t_run: float, guard: bool, coupling: str
         pre.t = WARMUP
     sim = Simulation(SimulationParams(swimmer=sw, integrator=IntegratorParams(method="imex", dt=dt, order=order,
                                                                              **big)))
-    sim.X, sim.D, sim.t, sim.C, sim.R = pre.X, pre.D, pre.t, pre.C, pre.R
+    sim.X, sim.D, sim.t, sim.guess = pre.X, pre.D, pre.t, pre.guess
     t_run = WARMUP + (t_run if n_flagella else max(t_run, 20 * dt))   # the body: 20 steps
     w0 = time.perf_counter()
     E = [] if n_flagella else [_energy(sim)]         # the body: from its kicked state
