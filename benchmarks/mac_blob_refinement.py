@@ -1,0 +1,116 @@
+"""The MAC blob route under grid refinement, against the unsplit periodic blob sum (issue 16).
+
+A cluster of blobs with forces and torques in a periodic cube; for each n the MAC solver with
+``kernel="blob"`` (FFT-diagonalised MAC solve: the Krylov solve equals it to its rtol,
+tests/test_ewald.py) is compared with the ``fft`` blob solver *without* a split, resolved to
+ε/h_ref = 8 (its truncation is 7e−11 there, docs/grid.md), which does not share the split's
+machinery. One JSON line per (setting, n): the split width ξ actually used (None: the unsplit
+route), its near cutoff r_c, the relative errors max|a − b|/max|b| of U and W, the observed
+order against the previous n of the same setting, and the wall times of construction and of
+one evaluation. A setting that raises prints its message instead.
+
+    NUMBA_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 OMP_NUM_THREADS=1 \
+    .venv/bin/python benchmarks/mac_blob_refinement.py --n 16 24 32 48 64 \
+        --xi default auto grid 1.0 --out benchmarks/results/mac-blob-refinement-DATE.jsonl
+
+``--xi default`` uses MACOptions' own defaults (no ewald_xi, no ewald_tol given); the others
+pass ``ewald_xi`` and ``--tol`` (if given).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "benchmarks"))
+
+MU = 1e-6
+
+
+def cluster(count: int, box: float, width: float, seed: int):
+    """Blob centres uniform in a centred cube of side ``width``; zero-mean forces, torques."""
+    rng = np.random.default_rng(seed)
+    X = box / 2 + rng.uniform(-width / 2, width / 2, (count, 3))
+    G = rng.standard_normal((count, 3))
+    return X, G - G.mean(0), 0.5 * rng.standard_normal((count, 3))
+
+
+def rel(a: np.ndarray, b: np.ndarray) -> float:
+    return float(np.abs(a - b).max() / np.abs(b).max())
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--n", type=int, nargs="+", default=[16, 24, 32, 48, 64])
+    ap.add_argument("--xi", nargs="+", default=["default"],
+                    help="'default', 'auto', 'grid' or a width [µm]")
+    ap.add_argument("--tol", type=float, default=None, help="ewald_tol (default: MACOptions')")
+    ap.add_argument("--eps", type=float, default=0.5)
+    ap.add_argument("--box", type=float, default=10.0)
+    ap.add_argument("--count", type=int, default=20)
+    ap.add_argument("--width", type=float, default=4.0)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--out", default=None)
+    a = ap.parse_args()
+    from _machine import machine
+
+    from ibsolver.fluids import make_solver
+
+    X, G, M = cluster(a.count, a.box, a.width, a.seed)
+    n_ref = int(math.ceil(8 * a.box / a.eps))
+    t0 = time.perf_counter()
+    ref = make_solver("fft", mu=MU, eps=a.eps, box=a.box, n=n_ref)
+    Ur, Wr = ref.velocities(X, G, M)
+    t_ref = time.perf_counter() - t0
+    head = {"what": "reference", "solver": "fft blob, unsplit", "n": n_ref, "eps": a.eps,
+            "box": a.box, "markers": a.count, "cluster_width": a.width, "seed": a.seed,
+            "time_s": round(t_ref, 2), "date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
+            **machine()}
+    lines = [head]
+    print(json.dumps(head), flush=True)
+    for setting in a.xi:
+        kw = {}
+        if setting != "default":
+            kw["ewald_xi"] = setting if setting in ("auto", "grid") else float(setting)
+            if a.tol is not None:
+                kw["ewald_tol"] = a.tol
+        prev = None
+        for n in a.n:
+            row = {"what": "mac blob", "xi_setting": setting, "tol": a.tol, "n": n,
+                   "h": a.box / n}
+            try:
+                t0 = time.perf_counter()
+                s = make_solver("mac", mu=MU, eps=a.eps, box=a.box, n=n, kernel="blob",
+                                linear_solver="fft", **kw)
+                t1 = time.perf_counter()
+                U, W = s.velocities(X, G, M)
+                t2 = time.perf_counter()
+            except ValueError as exc:
+                row["error"] = str(exc)
+                prev = None
+            else:
+                o = s.info().options
+                row.update(ewald_xi=o.get("ewald_xi"), ewald_rc=o.get("ewald_rc"),
+                           ewald_tol=o.get("ewald_tol"), route=o.get("ewald_route"),
+                           err_U=rel(U, Ur), err_W=rel(W, Wr),
+                           setup_s=round(t1 - t0, 2), eval_s=round(t2 - t1, 2))
+                if prev is not None:   # the total error's order, whether or not ξ moved
+                    row["order_U"] = math.log(prev[1] / row["err_U"]) / math.log(n / prev[0])
+                    row["order_W"] = math.log(prev[2] / row["err_W"]) / math.log(n / prev[0])
+                prev = (n, row["err_U"], row["err_W"])
+                s.close()
+            lines.append(row)
+            print(json.dumps(row), flush=True)
+    if a.out:
+        Path(a.out).write_text("".join(json.dumps(r) + "\n" for r in lines))
+
+
+if __name__ == "__main__":
+    main()
