@@ -14,7 +14,7 @@ one evaluation. A setting that raises prints its message instead.
         --xi default auto grid 1.0 --out benchmarks/results/mac-blob-refinement-DATE.jsonl
 
 ``--xi default`` uses MACOptions' own defaults (no ewald_xi, no ewald_tol given); the others
-pass ``ewald_xi`` and ``--tol`` (if given).
+pass ``ewald_xi`` ('none': None, the unsplit route) and ``--tol`` (if given).
 """
 from __future__ import annotations
 
@@ -50,7 +50,7 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--n", type=int, nargs="+", default=[16, 24, 32, 48, 64])
     ap.add_argument("--xi", nargs="+", default=["default"],
-                    help="'default', 'auto', 'grid' or a width [µm]")
+                    help="'default', 'auto', 'grid', 'none' (unsplit) or a width [µm]")
     ap.add_argument("--tol", type=float, default=None, help="ewald_tol (default: MACOptions')")
     ap.add_argument("--eps", type=float, default=0.5)
     ap.add_argument("--box", type=float, default=10.0)
@@ -78,7 +78,8 @@ def main() -> None:
     for setting in a.xi:
         kw = {}
         if setting != "default":
-            kw["ewald_xi"] = setting if setting in ("auto", "grid") else float(setting)
+            kw["ewald_xi"] = None if setting == "none" else \
+                setting if setting in ("auto", "grid") else float(setting)
             if a.tol is not None:
                 kw["ewald_tol"] = a.tol
         prev = None

@@ -125,12 +125,13 @@ def test_near_sum_in_target_chunks_is_the_same(monkeypatch):
 
 @pytest.mark.parametrize("settings, match", [
     (dict(kernel="peskin4", ewald_xi=0.5), "ewald_xi: the Ewald split is for kernel 'blob'"),
-    (dict(ewald_xi=-1.0), "ewald_xi: expected 'auto' or a positive width"),
-    (dict(ewald_xi="big"), "ewald_xi: expected 'auto' or a positive width"),
+    (dict(ewald_xi=-1.0), "ewald_xi: expected one of \\('auto', 'grid'\\), a positive width"),
+    (dict(ewald_xi="big"), "ewald_xi: expected one of \\('auto', 'grid'\\), a positive width"),
     (dict(ewald_xi=0.05), "ewald_xi: 0.05 µm is not resolved by n"),
     (dict(ewald_xi="auto", ewald_tol=0.5), "ewald_tol"),
     (dict(ewald_xi=1.0), "must be below half the smallest box edge"),
     (dict(ewald_xi="auto", n=24), "must be below half the smallest box edge"),
+    (dict(ewald_xi="grid", n=24), "must be below half the smallest box edge"),
 ])
 def test_bad_split_settings_are_named(settings, match):
     kw = dict(mu=MU, eps=0.1, box=8.0, n=48)
@@ -183,7 +184,9 @@ def test_mac_blob_krylov_equals_fft_and_is_symmetric():
 @pytest.mark.parametrize("settings, match", [
     (dict(walls="z"), "periodic box only"),
     (dict(eps=None), "eps: kernel 'blob' needs"),
-    (dict(ewald_xi=None), "the MAC blob route always splits"),
+    (dict(ewald_xi="box"), "ewald_xi: expected one of"),
+    (dict(ewald_xi=0.0), "ewald_xi: expected one of"),
+    (dict(ewald_tol=0.0), "ewald_tol"),
     (dict(eps=[0.2, 0.3]), "single blob width"),
 ])
 def test_mac_blob_bad_settings(settings, match):

@@ -43,8 +43,8 @@ from ibsolver.fluids.kernels import blob_hat, crossing
 from ibsolver.fluids.stokeslet import blob_coefficients
 
 __all__ = ["screen_hat", "far_symbol", "mode_symbol", "radial_coefficients", "closed_form_coefficients",
-           "NearTable", "near_table", "auto_xi", "make_split", "check_xi_setting",
-           "near_field"]
+           "NearTable", "near_cutoff", "near_table", "grid_xi", "box_xi", "mode_truncation",
+           "make_split", "mac_split", "check_xi_setting", "XI_SETTINGS", "near_field"]
 
 _NCOEF = 5
 _MAX_PAIRS = 2e7   # pair-list bound per chunk of targets (~0.6 GB of pair data)
@@ -66,28 +66,45 @@ def mode_symbol(k: np.ndarray, eps: float, split: "NearTable | None") -> np.ndar
     return blob_hat(k, eps) if split is None else far_symbol(k, eps, split.xi)
 
 
-def _jn_over_xn(n: int, x: np.ndarray) -> np.ndarray:
-    """j_n(x)/x^n for n = 0, 1, 2 (smooth, even); Taylor series below x = 0.5."""
-    x = np.asarray(x, dtype=np.float64)
-    out = np.empty_like(x)
-    small = x < 0.5
-    xs = x[small]
-    # j_n(x)/x^n = Σ_m (−x²/2)^m / (m! (2n+2m+1)!!)
-    acc = np.zeros_like(xs)
-    term = np.full_like(xs, 1.0 / float(np.prod(np.arange(1, 2 * n + 2, 2))))
+@njit(cache=True, inline="always")
+def _series(n, q):
+    """j_n(x)/x^n = Σ_m q^m / (m! (2n+2m+1)!!) with q = −x²/2 (9 terms: x < 0.5)."""
+    term = 1.0
+    for j in range(1, 2 * n + 2, 2):
+        term /= j
+    acc = 0.0
     for m in range(9):
         acc += term
-        term = term * (-0.5 * xs * xs) / ((m + 1) * (2 * n + 2 * m + 3))
-    out[small] = acc
-    xl = x[~small]
-    s, c = np.sin(xl), np.cos(xl)
-    if n == 0:
-        out[~small] = s / xl
-    elif n == 1:
-        out[~small] = (s - xl * c) / xl**3
-    else:
-        out[~small] = (3.0 * s - 3.0 * xl * c - xl * xl * s) / xl**5
-    return out
+        term *= q / ((m + 1) * (2 * n + 2 * m + 3))
+    return acc
+
+
+@njit(cache=True, inline="always")
+def _bessel_ratios(x):
+    """(j0(x), j1(x)/x, j2(x)/x²) (smooth, even); the series below x = 0.5, where the closed
+    forms cancel."""
+    if x < 0.5:
+        q = -0.5 * x * x
+        return _series(0, q), _series(1, q), _series(2, q)
+    s, c = np.sin(x), np.cos(x)
+    return s / x, (s - x * c) / x**3, (3.0 * s - 3.0 * x * c - x * x * s) / x**5
+
+
+@njit(parallel=True, cache=True)
+def _hankel_sums(r, k, wk, out):
+    """out[:, i] = the five weighted sums over k of radial_coefficients at r[i] (before the
+    2π²μ-type factors); sin and cos once per (r, k)."""
+    for i in prange(r.shape[0]):
+        a = b = c = d = e = 0.0
+        for q in range(k.shape[0]):
+            j0, j1x, j2x2 = _bessel_ratios(r[i] * k[q])
+            k2w = k[q] * k[q] * wk[q]
+            a += (j0 - j1x) * wk[q]
+            b += j2x2 * k2w
+            c += j1x * k2w
+            d += (j0 - j1x) * k2w
+            e += j2x2 * k[q] * k[q] * k2w
+        out[0, i], out[1, i], out[2, i], out[3, i], out[4, i] = a, b, c, d, e
 
 
 def radial_coefficients(r: np.ndarray, symbol: Callable[[np.ndarray], np.ndarray], kmax: float,
@@ -95,24 +112,14 @@ def radial_coefficients(r: np.ndarray, symbol: Callable[[np.ndarray], np.ndarray
     """(5, len(r)) coefficients (a, b, c, d, e) of the free-space kernel with symbol
     s(k)/(μk²), by composite Gauss–Legendre quadrature of the 1-D transforms on [0, kmax]
     (s must be negligible beyond kmax)."""
-    r = np.abs(np.asarray(r, dtype=np.float64))
+    r = np.ascontiguousarray(np.abs(np.asarray(r, dtype=np.float64)).ravel())
     t, w = np.polynomial.legendre.leggauss(order)
     edges = np.linspace(0.0, kmax, panels + 1)
     half = 0.5 * np.diff(edges)
     k = (edges[:-1, None] + half[:, None] * (t[None, :] + 1.0)).ravel()
-    wk = (half[:, None] * w[None, :]).ravel() * symbol(k)
+    wk = np.ascontiguousarray((half[:, None] * w[None, :]).ravel() * symbol(k))
     out = np.zeros((_NCOEF, r.size))
-    for lo in range(0, r.size, 256):   # chunks keep the (r, k) arrays small
-        rr = r[lo:lo + 256, None]
-        x = rr * k[None, :]
-        j0 = _jn_over_xn(0, x)
-        j1x = _jn_over_xn(1, x)
-        j2x2 = _jn_over_xn(2, x)
-        out[0, lo:lo + 256] = (j0 - j1x) @ wk
-        out[1, lo:lo + 256] = (j2x2 * k**2) @ wk
-        out[2, lo:lo + 256] = (j1x * k**2) @ wk
-        out[3, lo:lo + 256] = ((j0 - j1x) * k**2) @ wk
-        out[4, lo:lo + 256] = (j2x2 * k**4) @ wk
+    _hankel_sums(r, k, wk, out)
     return out * (np.array([2.0, 2.0, 4.0, 8.0, 8.0]) * np.pi**2 * mu)[:, None] ** -1.0
 
 
@@ -165,27 +172,44 @@ def _near_magnitude(r: np.ndarray, coef: np.ndarray, eps: float, mu: float) -> n
     return np.maximum(np.maximum(u, c), w)
 
 
+def _probe(eps: float, xi: float) -> np.ndarray:
+    """Radii at which the near part is sampled to find r_c: well past e^{−r²/ξ²} and the
+    blob's algebraic tail (25 max(ξ, ε)); steps of min(ξ, ε)/20 within 10ε, where the blob has
+    structure, and ξ/20 beyond (the blob is a Stokeslet plus smooth corrections there and the
+    far kernel is smooth on the scale ξ)."""
+    inner = np.arange(0.0, 10.0 * eps, 0.05 * min(xi, eps))
+    outer = np.arange(0.0, 25.0 * max(xi, eps) + 0.05 * xi, 0.05 * xi)
+    return np.union1d(inner, outer[outer >= 10.0 * eps])
+
+
+@functools.lru_cache(maxsize=256)
+def near_cutoff(eps: float, xi: float, tol: float) -> float | None:
+    """r_c [µm]: the smallest probe radius beyond which every near coefficient is below ``tol``
+    relative to the blob's self-mobilities (μ cancels); None when the near part is still above
+    ``tol`` at the end of the probe."""
+    r = _probe(eps, xi)
+    near = closed_form_coefficients(r, eps, 1.0) - \
+        radial_coefficients(r, lambda k: far_symbol(k, eps, xi), _kmax(xi), 1.0)
+    big = np.nonzero(_near_magnitude(r, near, eps, 1.0) >= tol)[0]
+    if big.size and big[-1] == r.size - 1:
+        return None
+    return float(r[big[-1] + 1]) if big.size else float(r[1])
+
+
 @functools.lru_cache(maxsize=16)
 def near_table(eps: float, xi: float, mu: float, tol: float = 1e-10,
                points_per_xi: int = 400) -> NearTable:
-    """Tabulate the near kernel for (ε, ξ, μ) and choose r_c: the smallest radius beyond which
-    every coefficient is below ``tol`` relative to the blob's self-mobilities. Kept for the
-    next solver of the same (ε, ξ, μ, tol) (a run builds its solver for the preflight checks
-    and again for the run; the Hankel transforms take seconds); the table is never written."""
-    dr = xi / points_per_xi
-    # e^{−r²/ξ²} first, then the algebraic tail: probe well past both scales
-    rprobe = np.arange(0.0, 25.0 * max(xi, eps) + dr, 0.05 * min(xi, eps))
-    sym = lambda k: far_symbol(k, eps, xi)   # noqa: E731
-    near = closed_form_coefficients(rprobe, eps, mu) - \
-        radial_coefficients(rprobe, sym, _kmax(xi), mu)
-    big = np.nonzero(_near_magnitude(rprobe, near, eps, mu) >= tol)[0]
-    if big.size and big[-1] == rprobe.size - 1:
+    """Tabulate the near kernel for (ε, ξ, μ) with the cutoff r_c of :func:`near_cutoff`. Kept
+    for the next solver of the same (ε, ξ, μ, tol) (a run builds its solver for the preflight
+    checks and again for the run; the Hankel transforms take seconds); never written."""
+    rc = near_cutoff(float(eps), float(xi), float(tol))
+    if rc is None:
         raise ValueError(f"ewald: the near part for eps = {eps:g}, xi = {xi:g} µm does not fall "
-                         f"below ewald_tol = {tol:g} within {rprobe[-1]:.3g} µm; use a larger "
-                         "tolerance or a larger xi")
-    rc = float(rprobe[big[-1] + 1]) if big.size else float(rprobe[1])
+                         f"below ewald_tol = {tol:g} within {_probe(eps, xi)[-1]:.3g} µm; use a "
+                         "larger tolerance or a larger xi")
+    dr = xi / points_per_xi
     r = (np.arange(int(np.ceil(rc / dr)) + 4) - 1) * dr
-    table = radial_coefficients(r, sym, _kmax(xi), mu)
+    table = radial_coefficients(r, lambda k: far_symbol(k, eps, xi), _kmax(xi), mu)
     return NearTable(eps=float(eps), xi=float(xi), mu=float(mu), rc=rc, dr=dr,
                      table=np.ascontiguousarray(table))
 
@@ -195,7 +219,7 @@ def mode_cutoff(box: Sequence[float], n: Sequence[int]) -> float:
     return min(2.0 * np.pi * ((int(m) + 1) // 2) / float(L) for L, m in zip(box, n))
 
 
-def auto_xi(box: Sequence[float], n: Sequence[int], eps: float, tol: float = 1e-10) -> float:
+def grid_xi(box: Sequence[float], n: Sequence[int], eps: float, tol: float = 1e-10) -> float:
     """Smallest ξ whose far symbol s = ψ̂_ε φ_ξ is below ``tol`` at the first dropped mode
     (so the modes resolve the far part); φ_ξ(k) is decreasing in kξ."""
     kc = mode_cutoff(box, n)
@@ -205,34 +229,98 @@ def auto_xi(box: Sequence[float], n: Sequence[int], eps: float, tol: float = 1e-
     return crossing(lambda x: screen_hat(np.array([x]), 1.0)[0], target, 60.0) / kc   # x = k_c ξ
 
 
+def mode_truncation(box: Sequence[float], n: Sequence[int], eps: float,
+                    split: NearTable | None) -> float:
+    """What the modes carry at the first dropped mode, s(k_c) (ψ̂_ε unsplit; s(0) = 1): the
+    relative size of the far part the mode set leaves out."""
+    return float(mode_symbol(np.array([mode_cutoff(box, n)]), eps, split)[0])
+
+
+#: ratio of the widths box_xi picks from, (L_min/4)·2^{−j/8} (j = 0, 1, …) down to ε/4: the
+#: same rungs for every n, so ξ does not move under refinement
+_RUNG = 2.0 ** (-1.0 / 8.0)
+
+
+@functools.lru_cache(maxsize=64)
+def box_xi(box: tuple[float, ...], eps: float, tol: float) -> float | None:
+    """The largest rung ξ whose near cutoff r_c(ξ, tol) is below half the smallest box edge;
+    None when no rung down to ε/4 has one (the blob's own algebraic tail, ~ε⁴ξ⁴/r⁹, is then too
+    long for the box at this tolerance). r_c grows with ξ (docs/grid.md): a bisection on the
+    rungs."""
+    half = 0.5 * min(box)
+    top = 0.5 * half
+    last = int(np.floor(np.log(0.25 * eps / top) / np.log(_RUNG)))   # the rung nearest ε/4
+    if last < 0:
+        return None
+
+    def fits(j: int) -> bool:
+        rc = near_cutoff(float(eps), top * _RUNG**j, float(tol))
+        return rc is not None and rc < half
+
+    if not fits(last):
+        return None
+    lo, hi = -1, last                     # fits(hi); the smallest such j is the widest ξ
+    while hi - lo > 1:
+        mid = (lo + hi) // 2
+        lo, hi = (lo, mid) if fits(mid) else (mid, hi)
+    return top * _RUNG**hi
+
+
+#: ewald_xi's words: "grid" the smallest ξ the modes resolve; "auto" each backend's default
+#: ("fft": "grid", every resolved ξ gives the same sum and the smallest is the cheapest;
+#: "mac": box_xi, its error falls as (h/ξ)²)
+XI_SETTINGS = ("auto", "grid")
+
+
 def check_xi_setting(xi: Any) -> None:
-    """ValueError unless ξ is None, "auto" or a positive finite width."""
-    if xi is None or xi == "auto":
+    """ValueError unless ξ is None, one of XI_SETTINGS or a positive finite width."""
+    if xi is None or (isinstance(xi, str) and xi in XI_SETTINGS):
         return
     if not (isinstance(xi, (int, float)) and not isinstance(xi, bool) and np.isfinite(xi)
             and xi > 0):
-        raise ValueError(f"ewald_xi: expected 'auto' or a positive width [µm], got {xi!r}")
+        raise ValueError(f"ewald_xi: expected one of {XI_SETTINGS}, a positive width [µm] or "
+                         f"none, got {xi!r}")
 
 
 def make_split(box: Sequence[float], n: Sequence[int], eps: float, mu: float,
                xi: float | str, tol: float) -> NearTable | None:
-    """The split for a mode set: ξ ("auto": the smallest the modes resolve to tol), its near
+    """The split for a mode set: ξ ("grid" or "auto": the smallest the modes resolve to tol), its near
     table and r_c; None when the modes resolve ψ̂_ε itself. ValueError naming the setting when
     the modes do not resolve the given ξ or r_c is not below half the smallest box edge."""
-    xi_modes = auto_xi(box, n, eps, tol)
-    x = xi_modes if xi == "auto" else float(xi)
+    xi_modes = grid_xi(box, n, eps, tol)
+    x = xi_modes if xi in XI_SETTINGS else float(xi)
     if x == 0.0:
         return None
     if x < xi_modes * (1.0 - 1e-9):
         raise ValueError(f"ewald_xi: {x:.4g} µm is not resolved by n = {tuple(n)} over the box "
                          f"{tuple(box)} to ewald_tol {tol:g}; use ewald_xi ≥ {xi_modes:.4g} µm, "
-                         "'auto', or more modes")
+                         "'grid', or more modes")
     tab = near_table(eps, x, mu, tol)
     if tab.rc >= 0.5 * min(box):
         raise ValueError(f"ewald_xi: the near cutoff r_c = {tab.rc:.4g} µm for ξ = {x:.4g} µm "
                          f"must be below half the smallest box edge, {0.5 * min(box):.4g} µm; "
                          "use more modes n (a smaller ξ) or no split")
     return tab
+
+
+def mac_split(box: Sequence[float], n: Sequence[int], eps: float, mu: float,
+              xi: float | str | None, tol: float) -> tuple[NearTable | None, str]:
+    """The MAC blob route's split and a line saying which route it is. None: unsplit (the modes
+    carry ψ̂_ε). "auto": ξ = box_xi, fixed for every n (the MAC error of the far part is
+    O((h/ξ)²), docs/grid.md), unsplit when no ξ fits the box; "grid" or a width: make_split
+    (ValueError where it does not fit)."""
+    if xi is None:
+        return None, "unsplit (ewald_xi none): the modes carry the blob transform itself"
+    if xi != "auto":
+        tab = make_split(box, n, eps, mu, xi, tol)
+        return tab, (f"split at ewald_xi = {xi!r}: xi = {tab.xi:.4g} µm, r_c = {tab.rc:.4g} µm"
+                     if tab is not None else "unsplit: the modes resolve the blob to ewald_tol")
+    x = box_xi(tuple(float(L) for L in box), float(eps), float(tol))
+    if x is None:
+        return None, (f"unsplit: no split width has its near cutoff below half the box "
+                      f"({0.5 * min(box):.4g} µm) at ewald_tol = {tol:g} for eps = {eps:g} µm")
+    tab = near_table(eps, x, mu, tol)
+    return tab, f"split at xi = {x:.4g} µm (ewald_xi 'auto'), r_c = {tab.rc:.4g} µm"
 
 
 @njit(cache=True, inline="always")

@@ -54,6 +54,7 @@ with ghosted spreading and interpolation (mac_stag.py).
 """
 from __future__ import annotations
 
+import logging
 import sys
 import time
 from typing import Any, Mapping
@@ -77,6 +78,8 @@ except ImportError as exc:  # registry's available() treats this backend as miss
 
 __all__ = ["MACStokes", "MACOptions", "mac_fft_solve", "edge_curl", "face_curl_T",
            "DEFAULT_PETSC_OPTIONS"]
+
+LOG = logging.getLogger("ibsolver.fluids.mac")
 
 #: the default linear solver (docs/grid.md); every key can be overridden
 DEFAULT_PETSC_OPTIONS: dict[str, str] = {
@@ -479,7 +482,10 @@ class MACStokes(FluidSolver):
         """Mode symbols of the blob route: the far filter s(k)/V (Nyquist and k = 0 dropped),
         the half-cell phases of each face component, and the near table."""
         o = self.opts
-        self._near = _ew.make_split(o.box, o.n, o.eps, self.mu, o.ewald_xi, o.ewald_tol)
+        self._near, route = _ew.mac_split(o.box, o.n, o.eps, self.mu, o.ewald_xi, o.ewald_tol)
+        self._truncation = _ew.mode_truncation(o.box, o.n, o.eps, self._near)
+        self.route = f"mac blob route: {route}; first dropped mode carries {self._truncation:.2g}"
+        (LOG.info if self._truncation <= o.ewald_tol else LOG.warning)(self.route)
         keep, mask = _s.kept_modes(o.n)
         k = [np.where(kp, kd, 0.0) for kd, kp in zip(_s.wavenumbers(o.box, o.n), keep)]
         ks = np.meshgrid(*k, indexing="ij", sparse=True)
@@ -541,7 +547,8 @@ class MACStokes(FluidSolver):
         if o.kernel == "blob":
             d.update(ewald_xi=None if self._near is None else self._near.xi,
                      ewald_rc=None if self._near is None else self._near.rc,
-                     ewald_tol=o.ewald_tol)
+                     ewald_tol=o.ewald_tol, ewald_route="unsplit" if self._near is None
+                     else "split", mode_truncation=self._truncation)
         if self.ksp is not None:
             d["petsc"] = dict(self.resolved_options)
             d["ksp_type"] = self.ksp.getType()

@@ -35,8 +35,13 @@ class MACOptions:
     linear_solver : "krylov" (PETSc) or "fft" (exact FFT diagonalisation; periodic, serial).
     petsc : PETSc options (without the prefix) copied into the options database.
     prefix : PETSc option prefix.
-    ewald_xi, ewald_tol : kernel "blob" only: the split width ξ [µm] ("auto": the smallest the
-        cells' modes resolve to ewald_tol) and its tolerance.
+    ewald_xi, ewald_tol : kernel "blob" only: the split width ξ [µm] and its tolerance.
+        "auto": the widest ξ whose near cutoff fits in half the box (ewald.box_xi; the same for
+        every n, so the MAC error O((h/ξ)²) falls at second order), the unsplit route where
+        none fits; "grid": the smallest ξ the cells' modes resolve (a ValueError where its
+        cutoff does not fit); None: unsplit (the modes carry ψ̂_ε). ewald_tol 1e−6: the split's
+        own error, far below the MAC error C (h/ξ)² (C ≈ 0.08 measured, ξ ≤ L/6.6) at any grid
+        up to ~1000³, while a tighter tolerance shrinks the ξ that fits the box (docs/grid.md).
     backend : "slab" (z-slabs, scipy-assembled matrix) or "dmstag" (PETSc DMStag, mac_stag.py).
     ranks : backend "dmstag": the processor grid (None: PETSc's choice).
     pc_shift : periodic box only: the velocity block of the *preconditioning* matrix is shifted
@@ -57,7 +62,7 @@ class MACOptions:
     petsc: Mapping[str, Any] = field(default_factory=dict)
     prefix: str = "mac_"
     ewald_xi: float | str = "auto"
-    ewald_tol: float = 1e-10
+    ewald_tol: float = 1e-6
     backend: str = "slab"
     ranks: tuple[int, int, int] | None = None
     pc_shift: float = 1e-3
@@ -92,9 +97,6 @@ class MACOptions:
                 raise ValueError("kernel: 'blob' on the MAC grid is for the periodic box only "
                                  "(its far part lives on the grid's Fourier modes); use an IB "
                                  "kernel with walls")
-            if self.ewald_xi is None:
-                raise ValueError("ewald_xi: the MAC blob route always splits; give 'auto' or a "
-                                 "width [µm]")
             _ew.check_xi_setting(self.ewald_xi)
             if not (0.0 < self.ewald_tol < 1e-2):
                 raise ValueError(f"ewald_tol: expected a value in (0, 1e-2), got "

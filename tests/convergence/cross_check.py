@@ -144,7 +144,7 @@ def _modes_for(L: float, xi: float, eps: float, tol: float) -> int:
     """Smallest even mode count per side whose first dropped mode has ψ̂φ_ξ ≤ tol."""
     from ibsolver.fluids import ewald as ew
     n = 8
-    while ew.auto_xi((L,) * 3, (n,) * 3, eps, tol) > xi:
+    while ew.grid_xi((L,) * 3, (n,) * 3, eps, tol) > xi:
         n += 2
     return n
 
