@@ -187,6 +187,8 @@ def test_mac_blob_krylov_equals_fft_and_is_symmetric():
     (dict(ewald_xi="box"), "ewald_xi: expected one of"),
     (dict(ewald_xi=0.0), "ewald_xi: expected one of"),
     (dict(ewald_tol=0.0), "ewald_tol"),
+    (dict(ewald_xi=0.05), "ewald_xi: 0.05 µm is not resolved by n"),      # explicit ξ: as before
+    (dict(ewald_xi=3.0), "must be below half the smallest box edge"),
     (dict(eps=[0.2, 0.3]), "single blob width"),
 ])
 def test_mac_blob_bad_settings(settings, match):
@@ -197,3 +199,75 @@ def test_mac_blob_bad_settings(settings, match):
         kw["linear_solver"] = "krylov"
     with pytest.raises(ValueError, match=match):
         make_solver("mac", **kw)
+
+
+# --------------------------------------- the MAC blob route under refinement (issue 16)
+@pytest.fixture(scope="module")
+def cluster_ref():
+    """20 blobs (ε = 0.5) in a 10 µm box, and the unsplit periodic blob sum at ε/h = 5.6 (it
+    differs from ε/h = 8 by 1e−7 in U, 8e−6 in W: far below the MAC errors here)."""
+    X, G, M = cloud(20, 10.0, 4.0, seed=0)
+    ref = make_solver("fft", mu=MU, eps=0.5, box=10.0, n=112, **FAST)
+    return X, G, M, ref.velocities(X, G, M)
+
+
+def mac_blob_errors(cluster_ref, n, **kw):
+    """(rel. error of U, of W, info options) of the MAC blob route at n³ against the reference."""
+    X, G, M, (Ur, Wr) = cluster_ref
+    s = make_solver("mac", mu=MU, eps=0.5, box=10.0, n=n, kernel="blob", linear_solver="fft",
+                    **kw)
+    U, W = s.velocities(X, G, M)
+    return rel(U, Ur), rel(W, Wr), s.info().options
+
+
+def test_box_xi_is_the_widest_rung_that_fits():
+    """ξ does not depend on n; its cutoff fits in half the box and the next rung's does not."""
+    xi = ew.box_xi((10.0,) * 3, 0.5, 1e-6)
+    assert ew.near_cutoff(0.5, xi, 1e-6) < 5.0
+    wider = ew.near_cutoff(0.5, xi / ew._RUNG, 1e-6)
+    assert wider is None or wider >= 5.0
+    assert ew.box_xi((10.0,) * 3, 0.5, 1e-10) is None   # the blob's own tail is too long
+
+
+def test_mac_blob_default_route_converges_at_second_order(cluster_ref):
+    """Default settings: ξ is the same at 24³ and 48³, so the error (MAC error of the far part,
+    O((h/ξ)²)) falls 4× (measured U 1.27e−2 → 3.07e−3, W 8.1e−3 → 2.0e−3: 4.1× each); with ξ
+    tied to the grid ("grid") it does not fall (1.3 %, 1.5 % at 24³, 48³: docs/grid.md)."""
+    pytest.importorskip("petsc4py")
+    coarse, fine = mac_blob_errors(cluster_ref, 24), mac_blob_errors(cluster_ref, 48)
+    assert coarse[2]["ewald_xi"] == fine[2]["ewald_xi"] and fine[2]["ewald_route"] == "split"
+    for q in range(2):
+        assert coarse[q] / fine[q] > 3.0, (coarse, fine)
+    assert fine[0] < 5e-3 and fine[1] < 3e-3
+
+
+def test_mac_blob_coarse_grid_runs(cluster_ref, caplog):
+    """16³: the old rule raised (r_c ≥ half the box); the default splits at the box's ξ, which
+    these cells do not resolve to ewald_tol (logged as a warning), and is still several times
+    closer to the blob sum than the unsplit route (measured 3.0 % / 1.9 % against 7.4 % / 54 %
+    for U / W)."""
+    pytest.importorskip("petsc4py")
+    with pytest.raises(ValueError, match="must be below half the smallest box edge"):
+        mac_blob_errors(cluster_ref, 16, ewald_xi="grid")
+    with caplog.at_level("INFO", logger="ibsolver.fluids.mac"):
+        eU, eW, opts = mac_blob_errors(cluster_ref, 16)
+    assert opts["ewald_route"] == "split" and opts["mode_truncation"] > opts["ewald_tol"]
+    assert any(r.levelname == "WARNING" and "split at xi" in r.getMessage()
+               for r in caplog.records)
+    assert eU < 4e-2 and eW < 2.5e-2
+    uU, uW, _ = mac_blob_errors(cluster_ref, 16, ewald_xi=None)
+    assert uU > 2 * eU and uW > 2 * eW
+
+
+def test_mac_blob_unsplit_where_no_split_fits(cluster_ref, caplog):
+    """ewald_tol 1e−10: no ξ fits the 10 µm box for ε = 0.5, so "auto" takes the unsplit route
+    (the modes carry ψ̂_ε, truncated at k_c) with a warning, exactly ewald_xi = None; its error
+    is set by the modes it drops, ψ̂_ε(k_c) (measured 7.0 % / 6.2 % for U / W at 32³; docs/grid.md)."""
+    pytest.importorskip("petsc4py")
+    with caplog.at_level("INFO", logger="ibsolver.fluids.mac"):
+        eU, eW, opts = mac_blob_errors(cluster_ref, 32, ewald_tol=1e-10)
+    assert opts["ewald_route"] == "unsplit" and opts["ewald_xi"] is None
+    assert any(r.levelname == "WARNING" and "unsplit: no split width" in r.getMessage()
+               for r in caplog.records)
+    assert mac_blob_errors(cluster_ref, 32, ewald_xi=None)[:2] == (eU, eW)
+    assert eU < 0.1 and eW < 0.1
