@@ -1,8 +1,8 @@
 """The MAC blob route under grid refinement, against the unsplit periodic blob sum (issue 16).
 
 A cluster of blobs with forces and torques in a periodic cube; for each n the MAC solver with
-``kernel="blob"`` (FFT-diagonalised MAC solve: the Krylov solve equals it to its rtol,
-tests/test_ewald.py) is compared with the ``fft`` blob solver *without* a split, resolved to
+``kernel="blob"`` (``--linear-solver fft``, the default: the FFT-diagonalised MAC solve, which
+the Krylov solve equals to its rtol, tests/test_ewald.py; or ``krylov``) is compared with the ``fft`` blob solver *without* a split, resolved to
 ε/h_ref = 8 (its truncation is 7e−11 there, docs/grid.md), which does not share the split's
 machinery. One JSON line per (setting, n): the split width ξ actually used (None: the unsplit
 route), its near cutoff r_c, the relative errors max|a − b|/max|b| of U and W, the observed
@@ -57,6 +57,7 @@ def main() -> None:
     ap.add_argument("--count", type=int, default=20)
     ap.add_argument("--width", type=float, default=4.0)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--linear-solver", default="fft", choices=("fft", "krylov"))
     ap.add_argument("--out", default=None)
     a = ap.parse_args()
     from _machine import machine
@@ -85,11 +86,11 @@ def main() -> None:
         prev = None
         for n in a.n:
             row = {"what": "mac blob", "xi_setting": setting, "tol": a.tol, "n": n,
-                   "h": a.box / n}
+                   "h": a.box / n, "linear_solver": a.linear_solver}
             try:
                 t0 = time.perf_counter()
                 s = make_solver("mac", mu=MU, eps=a.eps, box=a.box, n=n, kernel="blob",
-                                linear_solver="fft", **kw)
+                                linear_solver=a.linear_solver, **kw)
                 t1 = time.perf_counter()
                 U, W = s.velocities(X, G, M)
                 t2 = time.perf_counter()
