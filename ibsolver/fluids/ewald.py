@@ -14,7 +14,9 @@ stokeslet.py, exact) − (free-space far kernel, smooth on the scale ξ, tabulat
 Hankel transforms of s(k) = ψ̂_ε φ_ξ), for pairs closer than r_c (minimum image, r_c < L/2).
 The near part decays like e^{−r²/ξ²} and then algebraically (~r⁻⁹, from the blob's own algebraic
 tail): r_c ≈ 4.9ξ for a tolerance 1e−8, 7.8ξ for 1e−10 (ε = 0.1, ξ = 0.5). The sum is
-independent of ξ to the tolerance: that is the test of the split.
+independent of ξ to the tolerance: that is the test of the split. On the MAC grid the far part
+carries an O((h/ξ)²) discretisation error instead, so there ξ is fixed by the box (box_xi), not
+by the grid (grid_xi); mac_split chooses the route (docs/grid.md).
 
 Radial form of a kernel with symbol s(k)/(μk²) and its curls (point force g, torque m at the
 origin, r the displacement to the target; compare stokeslet.py's H1, H2, Q, D1, D2):

@@ -29,8 +29,8 @@ is formed.
 
 ``ewald_xi`` (blob only): split the blob's Stokes symbol with the screening φ_ξ (ewald.py):
 the modes carry ψ̂_ε φ_ξ (so they need to resolve ξ, not ε) and the short-ranged rest is summed
-over marker pairs closer than r_c in real space. ``"auto"`` picks the smallest ξ the modes
-resolve to ``ewald_tol``; the result is the same periodic sum to that tolerance, at a mode count
+over marker pairs closer than r_c in real space. ``"auto"`` (the same as ``"grid"`` here) picks
+the smallest ξ the modes resolve to ``ewald_tol``; the result is the same periodic sum to that tolerance, at a mode count
 set by ξ instead of ε (a box of many swimmer lengths at the filament's ε).
 
 IB kernels (``peskin4``, ``bkp6``, ``gaussian``): forces and torques are spread to the nodes
@@ -76,8 +76,9 @@ class FFTOptions:
     nufft_opts : dict, further FINUFFT options, e.g. ``{"upsampfac": 1.25, "nthreads": 1}``
         (about 3× faster at 64³ on the development machine; upsampfac 1.25 limits the accuracy
         to ~1e−9).
-    ewald_xi : None (no split: ψ̂_ε resolved on the modes), "auto" (the smallest ξ the modes
-        resolve to ``ewald_tol``) or a float ξ [µm] (a ValueError if the modes do not resolve
+    ewald_xi : None (no split: ψ̂_ε resolved on the modes), "auto" or "grid" (the smallest ξ the
+        modes resolve to ``ewald_tol``: every resolved ξ gives the same sum, the smallest has the
+        fewest near pairs) or a float ξ [µm] (a ValueError if the modes do not resolve
         it): the Ewald split of the blob sum (module docstring; blob only).
     ewald_tol : float, tolerance of the split (near cutoff, and mode resolution of the far part).
     """

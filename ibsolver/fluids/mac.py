@@ -41,8 +41,11 @@ sampled on each component's own faces (an inverse FFT with the half-cell phase),
 is solved for it (Krylov or FFT), the face velocities are transformed back (the adjoint phase)
 and evaluated at the markers with ω = ½ i k × û (a type-2 NUFFT); the near part (closed-form blob
 minus the free-space far kernel, pairs within r_c) is added exactly. Only the MAC
-discretisation of the smooth far part differs from the ``fft`` solver, an O((h/ξ)²) error; the
-periodic MAC operator is diagonal in k, so the mobility stays symmetric. The transforms are
+discretisation of the smooth far part differs from the ``fft`` solver, an O((h/ξ)²) error, so
+the default ξ (``ewald_xi="auto"``: ewald.box_xi, the widest whose cutoff fits half the box) does
+not depend on h and the error falls at second order; where no ξ fits, the modes carry ψ̂_ε
+unsplit (logged; docs/grid.md, "The MAC blob route under refinement"). The periodic MAC
+operator is diagonal in k, so the mobility stays symmetric. The transforms are
 global and replicated on every rank (only the linear solve is distributed).
 
 Parallel: the grid is split into slabs of z-planes over the communicator's ranks (PETSc's row
