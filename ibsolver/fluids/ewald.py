@@ -297,12 +297,12 @@ def make_split(box: Sequence[float], n: Sequence[int], eps: float, mu: float,
         raise ValueError(f"ewald_xi: {x:.4g} µm is not resolved by n = {tuple(n)} over the box "
                          f"{tuple(box)} to ewald_tol {tol:g}; use ewald_xi ≥ {xi_modes:.4g} µm, "
                          "'grid', or more modes")
-    tab = near_table(eps, x, mu, tol)
-    if tab.rc >= 0.5 * min(box):
-        raise ValueError(f"ewald_xi: the near cutoff r_c = {tab.rc:.4g} µm for ξ = {x:.4g} µm "
+    rc = near_cutoff(float(eps), x, float(tol))   # before the table: the cheap refusal
+    if rc is not None and rc >= 0.5 * min(box):
+        raise ValueError(f"ewald_xi: the near cutoff r_c = {rc:.4g} µm for ξ = {x:.4g} µm "
                          f"must be below half the smallest box edge, {0.5 * min(box):.4g} µm; "
                          "use more modes n (a smaller ξ) or no split")
-    return tab
+    return near_table(eps, x, mu, tol)
 
 
 def mac_split(box: Sequence[float], n: Sequence[int], eps: float, mu: float,
