@@ -13,6 +13,9 @@ one evaluation. A setting that raises prints its message instead.
     .venv/bin/python benchmarks/mac_blob_refinement.py --n 16 24 32 48 64 \
         --xi default auto grid 1.0 --out benchmarks/results/mac-blob-refinement-DATE.jsonl
 
+``--plot-from RESULTS.json --plot OUT.png`` draws the error against n of the runs stored in
+a results file (benchmarks/results/mac-blob-refinement-*.json) and exits.
+
 ``--xi default`` uses MACOptions' own defaults (no ewald_xi, no ewald_tol given); the others
 pass ``ewald_xi`` ('none': None, the unsplit route) and ``--tol`` (if given).
 """
@@ -46,6 +49,48 @@ def rel(a: np.ndarray, b: np.ndarray) -> float:
     return float(np.abs(a - b).max() / np.abs(b).max())
 
 
+def plot(results: str, out: str) -> None:
+    """Error of U against n for every setting of every run in a results file, log–log, with an
+    h² guide."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import matplotlib.ticker  # noqa: F401  (matplotlib.ticker below)
+
+    data = json.loads(Path(results).read_text())
+    fig, ax = plt.subplots(figsize=(6.4, 4.4))
+    for name, run in data["runs"].items():
+        rows = [r for r in run["rows"] if r.get("what") == "mac blob" and "err_U" in r
+                and r.get("linear_solver", "fft") == "fft"]
+        for setting in dict.fromkeys(r["xi_setting"] for r in rows):
+            pts = sorted((r["n"], r["err_U"]) for r in rows if r["xi_setting"] == setting)
+            xi = rows[0].get("ewald_xi") if setting == "default" else None
+            label = {"default": f"default 'auto': ξ = {xi:.3g} µm fixed by the box" if xi
+                     else "default", "auto": "old 'auto' (now 'grid'): ξ from the grid",
+                     "grid": "'grid'", "none": "unsplit (ewald_xi None)"}.get(
+                         setting, f"ξ = {setting} µm fixed")
+            if name == "after_grid":
+                continue   # the same numbers as before_tol6 (the old 'auto' is 'grid')
+            tol = run["rows"][1].get("tol") or rows[0].get("ewald_tol")
+            ax.loglog(*zip(*pts), "o-", label=f"{label}, τ = {tol:g}")
+        failed = [r["n"] for r in run["rows"] if r.get("what") == "mac blob" and "error" in r
+                  and r["xi_setting"] == "default"]
+        if failed:
+            ax.plot([], [], " ", label=f"old default (τ = 1e-10): ValueError at n = "
+                    f"{', '.join(map(str, failed))}")
+    n = np.array([16, 64])
+    ax.loglog(n, 3.0e-2 * (16 / n) ** 2, "k--", lw=0.8, label="h²")
+    ax.set_xticks([12, 16, 24, 32, 48, 64])
+    ax.get_xaxis().set_major_formatter(matplotlib.ticker.ScalarFormatter())
+    ax.minorticks_off()
+    ax.set_xlabel("cells per side n (box 10 µm, ε = 0.5 µm)")
+    ax.set_ylabel("max |U − U_ref| / max |U_ref|")
+    ax.set_title("MAC blob route vs the unsplit blob sum (20 blobs)")
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(out, dpi=120)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--n", type=int, nargs="+", default=[16, 24, 32, 48, 64])
@@ -59,7 +104,12 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--linear-solver", default="fft", choices=("fft", "krylov"))
     ap.add_argument("--out", default=None)
+    ap.add_argument("--plot-from", default=None)
+    ap.add_argument("--plot", default=None)
     a = ap.parse_args()
+    if a.plot_from:
+        plot(a.plot_from, a.plot or "mac_blob_refinement.png")
+        return
     from _machine import machine
 
     from ibsolver.fluids import make_solver
