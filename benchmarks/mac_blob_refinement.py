@@ -55,7 +55,7 @@ def plot(results: str, out: str) -> None:
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    import matplotlib.ticker  # noqa: F401  (matplotlib.ticker below)
+    import matplotlib.ticker
 
     data = json.loads(Path(results).read_text())
     fig, ax = plt.subplots(figsize=(6.4, 4.4))
