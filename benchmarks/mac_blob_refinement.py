@@ -2,16 +2,16 @@
 
 A cluster of blobs with forces and torques in a periodic cube; for each n the MAC solver with
 ``kernel="blob"`` (``--linear-solver fft``, the default: the FFT-diagonalised MAC solve, which
-the Krylov solve equals to its rtol, tests/test_ewald.py; or ``krylov``) is compared with the ``fft`` blob solver *without* a split, resolved to
-ε/h_ref = 8 (its truncation is 7e−11 there, docs/grid.md), which does not share the split's
-machinery. One JSON line per (setting, n): the split width ξ actually used (None: the unsplit
-route), its near cutoff r_c, the relative errors max|a − b|/max|b| of U and W, the observed
-order against the previous n of the same setting, and the wall times of construction and of
-one evaluation. A setting that raises prints its message instead.
+the Krylov solve equals to its rtol, tests/test_ewald.py; or ``krylov``) is compared with the
+``fft`` blob solver *without* a split, resolved to ε/h_ref = 8 (its truncation is 7e−11 there,
+docs/grid.md), which does not share the split's machinery. One JSON line per (setting, n):
+the split width ξ actually used (None: the unsplit route), its near cutoff r_c, the relative
+errors max|a − b|/max|b| of U and W, the observed order against the previous n of the same
+setting, and the wall times of construction and of one evaluation. A setting that raises prints its message instead.
 
     NUMBA_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 OMP_NUM_THREADS=1 \
     .venv/bin/python benchmarks/mac_blob_refinement.py --n 16 24 32 48 64 \
-        --xi default auto grid 1.0 --out benchmarks/results/mac-blob-refinement-DATE.jsonl
+        --xi default grid none 1.0 --out OUT.jsonl
 
 ``--plot-from RESULTS.json --plot OUT.png`` draws the error against n of the runs stored in
 a results file (benchmarks/results/mac-blob-refinement-*.json) and exits.

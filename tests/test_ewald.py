@@ -262,7 +262,8 @@ def test_mac_blob_coarse_grid_runs(cluster_ref, caplog):
 def test_mac_blob_unsplit_where_no_split_fits(cluster_ref, caplog):
     """ewald_tol 1e−10: no ξ fits the 10 µm box for ε = 0.5, so "auto" takes the unsplit route
     (the modes carry ψ̂_ε, truncated at k_c) with a warning, exactly ewald_xi = None; its error
-    is set by the modes it drops, ψ̂_ε(k_c) (measured 7.0 % / 6.2 % for U / W at 32³; docs/grid.md)."""
+    is set by the modes it drops, ψ̂_ε(k_c) (measured 7.0 % / 6.2 % for U / W at 32³;
+    docs/grid.md)."""
     pytest.importorskip("petsc4py")
     with caplog.at_level("INFO", logger="ibsolver.fluids.mac"):
         eU, eW, opts = mac_blob_errors(cluster_ref, 32, ewald_tol=1e-10)

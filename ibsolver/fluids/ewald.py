@@ -286,9 +286,10 @@ def check_xi_setting(xi: Any) -> None:
 
 def make_split(box: Sequence[float], n: Sequence[int], eps: float, mu: float,
                xi: float | str, tol: float) -> NearTable | None:
-    """The split for a mode set: ξ ("grid" or "auto": the smallest the modes resolve to tol), its near
-    table and r_c; None when the modes resolve ψ̂_ε itself. ValueError naming the setting when
-    the modes do not resolve the given ξ or r_c is not below half the smallest box edge."""
+    """The split for a mode set: ξ ("grid" or "auto": the smallest the modes resolve to tol),
+    its near table and r_c; None when the modes resolve ψ̂_ε itself. ValueError naming the
+    setting when the modes do not resolve the given ξ or r_c is not below half the smallest box
+    edge."""
     xi_modes = grid_xi(box, n, eps, tol)
     x = xi_modes if xi in XI_SETTINGS else float(xi)
     if x == 0.0:

@@ -30,8 +30,9 @@ is formed.
 ``ewald_xi`` (blob only): split the blob's Stokes symbol with the screening φ_ξ (ewald.py):
 the modes carry ψ̂_ε φ_ξ (so they need to resolve ξ, not ε) and the short-ranged rest is summed
 over marker pairs closer than r_c in real space. ``"auto"`` (the same as ``"grid"`` here) picks
-the smallest ξ the modes resolve to ``ewald_tol``; the result is the same periodic sum to that tolerance, at a mode count
-set by ξ instead of ε (a box of many swimmer lengths at the filament's ε).
+the smallest ξ the modes resolve to ``ewald_tol``; the result is the same periodic sum to that
+tolerance, at a mode count set by ξ instead of ε (a box of many swimmer lengths at the
+filament's ε).
 
 IB kernels (``peskin4``, ``bkp6``, ``gaussian``): forces and torques are spread to the nodes
 x_i = i h, the torque density becomes ½∇×(m δ_h) spectrally, and u, w = ½∇×u are interpolated
