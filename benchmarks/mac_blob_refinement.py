@@ -7,7 +7,8 @@ the Krylov solve equals to its rtol, tests/test_ewald.py; or ``krylov``) is comp
 docs/grid.md), which does not share the split's machinery. One JSON line per (setting, n):
 the split width ξ actually used (None: the unsplit route), its near cutoff r_c, the relative
 errors max|a − b|/max|b| of U and W, the observed order against the previous n of the same
-setting, and the wall times of construction and of one evaluation. A setting that raises prints its message instead.
+setting, and the wall times of construction and of one evaluation. A setting that raises
+prints its message instead.
 
     NUMBA_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 OMP_NUM_THREADS=1 \
     .venv/bin/python benchmarks/mac_blob_refinement.py --n 16 24 32 48 64 \
