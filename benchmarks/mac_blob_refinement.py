@@ -61,6 +61,8 @@ def plot(results: str, out: str) -> None:
     data = json.loads(Path(results).read_text())
     fig, ax = plt.subplots(figsize=(6.4, 4.4))
     for name, run in data["runs"].items():
+        if run["rows"][0].get("eps") != 0.5:
+            continue   # one cluster per figure: the first (ε = 0.5 µm, box 10 µm)
         rows = [r for r in run["rows"] if r.get("what") == "mac blob" and "err_U" in r
                 and r.get("linear_solver", "fft") == "fft"]
         for setting in dict.fromkeys(r["xi_setting"] for r in rows):
@@ -103,6 +105,8 @@ def main() -> None:
     ap.add_argument("--count", type=int, default=20)
     ap.add_argument("--width", type=float, default=4.0)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--ref-eps-over-h", type=float, default=8.0,
+                    help="the reference's resolution ε/h (truncation 7e−11 at 8, 3e−8 at 6)")
     ap.add_argument("--linear-solver", default="fft", choices=("fft", "krylov"))
     ap.add_argument("--out", default=None)
     ap.add_argument("--plot-from", default=None)
@@ -116,7 +120,7 @@ def main() -> None:
     from ibsolver.fluids import make_solver
 
     X, G, M = cluster(a.count, a.box, a.width, a.seed)
-    n_ref = int(math.ceil(8 * a.box / a.eps))
+    n_ref = int(math.ceil(a.ref_eps_over_h * a.box / a.eps))
     t0 = time.perf_counter()
     ref = make_solver("fft", mu=MU, eps=a.eps, box=a.box, n=n_ref)
     Ur, Wr = ref.velocities(X, G, M)
