@@ -41,8 +41,11 @@ sampled on each component's own faces (an inverse FFT with the half-cell phase),
 is solved for it (Krylov or FFT), the face velocities are transformed back (the adjoint phase)
 and evaluated at the markers with ω = ½ i k × û (a type-2 NUFFT); the near part (closed-form blob
 minus the free-space far kernel, pairs within r_c) is added exactly. Only the MAC
-discretisation of the smooth far part differs from the ``fft`` solver, an O((h/ξ)²) error; the
-periodic MAC operator is diagonal in k, so the mobility stays symmetric. The transforms are
+discretisation of the smooth far part differs from the ``fft`` solver, an O((h/ξ)²) error, so
+the default ξ (``ewald_xi="auto"``: ewald.box_xi, the widest whose cutoff fits half the box) does
+not depend on h and the error falls at second order; where no ξ fits, the modes carry ψ̂_ε
+unsplit (logged; docs/grid.md, "The MAC blob route under refinement"). The periodic MAC
+operator is diagonal in k, so the mobility stays symmetric. The transforms are
 global and replicated on every rank (only the linear solve is distributed).
 
 Parallel: the grid is split into slabs of z-planes over the communicator's ranks (PETSc's row
@@ -54,6 +57,7 @@ with ghosted spreading and interpolation (mac_stag.py).
 """
 from __future__ import annotations
 
+import logging
 import sys
 import time
 from typing import Any, Mapping
@@ -77,6 +81,8 @@ except ImportError as exc:  # registry's available() treats this backend as miss
 
 __all__ = ["MACStokes", "MACOptions", "mac_fft_solve", "edge_curl", "face_curl_T",
            "DEFAULT_PETSC_OPTIONS"]
+
+LOG = logging.getLogger("ibsolver.fluids.mac")
 
 #: the default linear solver (docs/grid.md); every key can be overridden
 DEFAULT_PETSC_OPTIONS: dict[str, str] = {
@@ -479,7 +485,10 @@ class MACStokes(FluidSolver):
         """Mode symbols of the blob route: the far filter s(k)/V (Nyquist and k = 0 dropped),
         the half-cell phases of each face component, and the near table."""
         o = self.opts
-        self._near = _ew.make_split(o.box, o.n, o.eps, self.mu, o.ewald_xi, o.ewald_tol)
+        self._near, route = _ew.mac_split(o.box, o.n, o.eps, self.mu, o.ewald_xi, o.ewald_tol)
+        self._truncation = _ew.mode_truncation(o.box, o.n, o.eps, self._near)
+        self.route = f"mac blob route: {route}; first dropped mode carries {self._truncation:.2g}"
+        (LOG.info if self._truncation <= o.ewald_tol else LOG.warning)(self.route)
         keep, mask = _s.kept_modes(o.n)
         k = [np.where(kp, kd, 0.0) for kd, kp in zip(_s.wavenumbers(o.box, o.n), keep)]
         ks = np.meshgrid(*k, indexing="ij", sparse=True)
@@ -541,7 +550,8 @@ class MACStokes(FluidSolver):
         if o.kernel == "blob":
             d.update(ewald_xi=None if self._near is None else self._near.xi,
                      ewald_rc=None if self._near is None else self._near.rc,
-                     ewald_tol=o.ewald_tol)
+                     ewald_tol=o.ewald_tol, ewald_route="unsplit" if self._near is None
+                     else "split", mode_truncation=self._truncation)
         if self.ksp is not None:
             d["petsc"] = dict(self.resolved_options)
             d["ksp_type"] = self.ksp.getType()
