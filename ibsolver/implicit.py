@@ -87,9 +87,11 @@ from ibsolver.structures import contact, rod
 from ibsolver.structures.swimmer import SwimmerModel
 
 Array = NDArray[np.float64]
-# Largest step measured stable on the default swimmer past its start-up, guard off
-# (benchmarks/imex_stability.py, docs/stability.md: unstable at 2e-4 s; 5e-5 s at ε = ds).
-MEASURED_STABLE_DT = 1.0e-4
+# Largest step measured stable on the default swimmer past its start-up, guard off, by order
+# (benchmarks/imex_stability.py, docs/stability.md): ROS2 unstable at 2e-4 s (5e-5 s at ε = ds);
+# ROS34PW2 stable at 7.5e-5 s, unstable at 1e-4 s; linearly implicit Euler not measured
+# separately (ROS2's value).
+MEASURED_STABLE_DT = {1: 1.0e-4, 2: 1.0e-4, 3: 7.5e-5}
 Rhs = Callable[[Array, Array, float], tuple[Array, Array, Any]]
 
 __all__ = ["RosenbrockW", "RosenbrockTableau", "TABLEAUS", "ImexStats", "rigid_retract", "rigid_chart_rate", "rod_stiffness",

@@ -362,6 +362,17 @@ def test_imex_warns_above_its_measured_stable_step(tmp_path):
     assert "warning: [integrator] dt = 0.0002 s is above the largest imex step" in log
 
 
+def test_imex_stable_step_warning_is_per_order():
+    """The preflight's limit is the one measured for the method's order: ROS34PW2 (unstable at
+    1e-4 s) is warned about at 8e-5 s, ROS2 (stable at 1e-4 s) is not."""
+    from ibsolver.cases.swimmer import preflight
+    warn = lambda order, dt: preflight({"run": {"check_stability": True}, "params":  # noqa: E731
+                                        _small(method="imex", dt=dt, order=order)})
+    assert "order 3" in warn(3, 8e-5)["warning"]
+    assert warn(3, 7e-5) == {} and warn(2, 8e-5) == {}
+    assert "order 2" in warn(2, 1.5e-4)["warning"]
+
+
 @pytest.mark.parametrize("n_flagella", [0, 1, 3])
 def test_imex_any_number_of_flagella(n_flagella):
     sim = Simulation(_small(motors=(TorqueSchedule.constant(-0.0025),) * n_flagella,

@@ -75,9 +75,11 @@ def preflight(cfg: dict[str, Any]) -> dict[str, Any]:
         # no explicit limit from the stiff terms; a step that moves too far is halved by the
         # guard (ibsolver/implicit.py). Warn above the largest step measured stable.
         from ibsolver.implicit import MEASURED_STABLE_DT
-        if ip.dt > MEASURED_STABLE_DT:
+        limit = MEASURED_STABLE_DT[ip.order]
+        if ip.dt > limit:
             return {"warning": f"[integrator] dt = {ip.dt:.3g} s is above the largest imex step "
-                               f"measured stable on the default swimmer, {MEASURED_STABLE_DT:.3g} s "
+                               f"(order {ip.order}) measured stable on the default swimmer, "
+                               f"{limit:.3g} s "
                                "(docs/stability.md); the step-halving guard may act often"}
         return {}
     from ibsolver.simulation import Simulation
