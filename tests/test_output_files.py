@@ -230,33 +230,38 @@ def test_xdmf_data_file_is_updated_incrementally_and_rebuilt_when_broken(tmp_pat
     assert [(t, float(d["X"][0, 0])) for t, d in steps] == [(0.1, 0.0), (0.2, 1.0), (0.35, 7.0)]
 
 
-def test_view_script_writes_a_nonblank_png_and_mp4(run_out, tmp_path):
-    """``python -m postprocess view`` off-screen on the tiny run (which has a |u| plane)."""
+def run_view_command(run_out, out, frames: int = 3):
+    """``python -m postprocess view RUN --movie`` off-screen: (the PNG as an RGB int array,
+    the MP4's frame reader); the PNG is the last velocity snapshot's frame (the default)."""
     import subprocess
     import sys
     from pathlib import Path
 
     from PIL import Image
     imageio_ffmpeg = pytest.importorskip("imageio_ffmpeg")
-    root = Path(__file__).resolve().parents[1]
-    out = tmp_path / "view"
     res = subprocess.run([sys.executable, "-m", "postprocess", "view", str(run_out), "--out",
-                          str(out), "--movie", "--frames", "3"], cwd=root, capture_output=True,
+                          str(out), "--movie", "--frames", str(frames)],
+                         cwd=Path(__file__).resolve().parents[1], capture_output=True,
                          text=True, timeout=600)
     assert res.returncode == 0, res.stderr[-2000:]
     with io.RunReader(run_out / "run.h5") as r:
-        last_step = r.field("velocity", -1).step      # default: the last snapshot's frame
+        last_step = r.field("velocity", -1).step
     png = out / f"view_{last_step:06d}.png"
     assert res.stdout.split() == [str(png), str(out / "view.mp4")]
     img = np.asarray(Image.open(png).convert("RGB")).astype(int)
     assert img.shape == (768, 1024, 3)
+    return img, imageio_ffmpeg.read_frames(str(out / "view.mp4"))
+
+
+def test_view_script_writes_a_nonblank_png_and_mp4(run_out, tmp_path):
+    """``python -m postprocess view`` off-screen on the tiny run (which has a |u| plane)."""
+    img, frames = run_view_command(run_out, tmp_path / "view")
     colours = np.unique(img.reshape(-1, 3), axis=0)
     assert len(colours) > 200, "blank or nearly uniform picture"
     white = np.all(img > 245, axis=-1).mean()
     assert 0.05 < white < 0.95, white
     blue = (img[..., 2] - img[..., 0] > 60) & (img[..., 2] > 90)   # torsion < 0, RdBu_r
     assert blue.sum() > 500
-    frames = imageio_ffmpeg.read_frames(str(out / "view.mp4"))
     meta = next(frames)
     imgs = [np.frombuffer(f, np.uint8) for f in frames]
     with io.RunReader(run_out / "run.h5") as r:     # frames at the 2 velocity snapshots only

@@ -384,20 +384,9 @@ def test_view_draws_the_comoving_plane_with_streamlines(run_out, offscreen):
 
 
 def test_view_command_writes_png_and_mp4_of_the_comoving_run(run_out, tmp_path, offscreen):
-    from PIL import Image
-    imageio_ffmpeg = pytest.importorskip("imageio_ffmpeg")
-    out = tmp_path / "view"
-    res = subprocess.run([sys.executable, "-m", "postprocess", "view", str(run_out), "--out",
-                          str(out), "--movie", "--frames", "3"], cwd=ROOT, capture_output=True,
-                         text=True, timeout=600)
-    assert res.returncode == 0, res.stderr[-2000:]
-    with io.RunReader(run_out / "run.h5") as r:
-        step = r.field("velocity", -1).step             # default: the last snapshot's frame
-    png = out / f"view_{step:06d}.png"
-    assert res.stdout.split() == [str(png), str(out / "view.mp4")]
-    img = np.asarray(Image.open(png).convert("RGB")).astype(int)
-    assert img.shape == (768, 1024, 3) and len(np.unique(img.reshape(-1, 3), axis=0)) > 200
-    frames = imageio_ffmpeg.read_frames(str(out / "view.mp4"))
+    from test_output_files import run_view_command
+    img, frames = run_view_command(run_out, tmp_path / "view")
+    assert len(np.unique(img.reshape(-1, 3), axis=0)) > 200
     meta = next(frames)
     assert meta["size"] == (960, 720) and len([f for f in frames]) == 3
 
