@@ -66,19 +66,6 @@ def _h5item(h5name: str, dset: str, shape, precision: int = 8, number: str = "Fl
             f'Precision="{precision}" Format="HDF">{escape(h5name)}:{dset}</DataItem>')
 
 
-def _slab(h5name: str, dset: str, full, start, count, out_shape) -> str:
-    """Hyperslab of an HDF5 dataset: rows start/count (stride 1), reshaped to out_shape."""
-    r = len(full)
-    sel = f"{_dims(start)} {_dims([1] * r)} {_dims(count)}"
-    # The comment is the element's first child on purpose: vtkXdmfReader caches a grid's
-    # points keyed on the text of the geometry's first DataItem child; a comment unique to the
-    # slab keeps that cache correct (a bare nested element makes it log an error each step).
-    return (f'<DataItem ItemType="HyperSlab" Dimensions="{_dims(out_shape)}" Type="HyperSlab">'
-            f'<!--{escape(dset)}[{_dims(start)}]-->'
-            f'<DataItem Dimensions="3 {r}" Format="XML">{sel}</DataItem>'
-            f'{_h5item(h5name, dset, full)}</DataItem>')
-
-
 def _umask() -> int:
     mask = os.umask(0)
     os.umask(mask)
@@ -257,46 +244,10 @@ def _trajectory(f: h5py.File, h5name: str, vis: Path, visname: str) -> dict[str,
                    + "".join(rows) + "  </Grid>\n") for part, rows in out.items()}
 
 
-def _fields(f: h5py.File, h5name: str, vis: Path, visname: str) -> dict[str, str]:
+def _fields(f: h5py.File, vis: Path, visname: str) -> dict[str, str]:
     """{field name: XML of its temporal collection, "" if it has no complete snapshot}."""
-    res = {}
-    for name, g in f["fields"].items():
-        n = field_valid(g)
-        out = []
-        if n == 0:
-            res[name] = ""
-            continue
-        if is_moving(g):
-            res[name] = _moving_field(f, name, n, vis, visname)
-            continue
-        nx, ny, nz = (int(s) for s in g.attrs["shape"])
-        o, h = g.attrs["origin"], g.attrs["spacing"]
-        full = g["values"].shape
-        nc = int(g.attrs["n_components"])
-        atype = {1: "Scalar", 3: "Vector", 9: "Tensor", 6: "Tensor6"}.get(nc, "Matrix")
-        times, steps = g["time"][:n], g["step"][:n]
-        dset = f"/fields/{name}/values"
-        out.append(f'  <Grid Name={quoteattr(name)} GridType="Collection" '
-                   f'CollectionType="Temporal">\n')
-        for k in range(n):
-            cnt = (1, nz, ny, nx) + ((nc,) if len(full) == 5 else ())
-            outs = (nz, ny, nx) + ((nc,) if len(full) == 5 else ())
-            out.append(
-                f'   <Grid Name={quoteattr(f"{name}_{k}")} GridType="Uniform">'
-                f'<Time Value="{float(times[k])!r}"/><Information Name="step" Value="{int(steps[k])}"/>'
-                f'<Topology TopologyType="3DCoRectMesh" Dimensions="{nz} {ny} {nx}"/>'
-                f'<Geometry GeometryType="ORIGIN_DXDYDZ">'
-                f'<DataItem Dimensions="3" NumberType="Float" Precision="8" Format="XML">'
-                f'{float(o[2])!r} {float(o[1])!r} {float(o[0])!r}</DataItem>'
-                f'<DataItem Dimensions="3" NumberType="Float" Precision="8" Format="XML">'
-                f'{float(h[2])!r} {float(h[1])!r} {float(h[0])!r}</DataItem></Geometry>'
-                f'<Attribute Name={quoteattr(name)} AttributeType="{atype}" Center="Node">'
-                + _slab(h5name, dset, full, (k,) + (0,) * (len(full) - 1), cnt, outs)
-                + "</Attribute></Grid>\n")
-        out.append("  </Grid>\n")
-        res[name] = "".join(out)
-    return res
-
+    return {name: _grid_field(f, name, n, vis, visname) if n else ""
+            for name, n in ((name, field_valid(g)) for name, g in f["fields"].items())}
 
 
 def _cells(shape) -> tuple[str, np.ndarray]:
@@ -319,66 +270,84 @@ def _cells(shape) -> tuple[str, np.ndarray]:
     return "Polyvertex", I.reshape(1, 1)
 
 
-def _moving_field(f: h5py.File, name: str, n: int, vis: Path, visname: str) -> str:
-    """XML of the temporal collection of a field whose grid moves; copies the first n
-    snapshots' points and values into ``vis`` (group ``fields/<name>``), keeping those
-    already there with the same time and grid."""
+def _field_key(g: h5py.Group) -> str:
+    """What a field's copies in the per-frame data file must match to be reused."""
+    key = (f"placement={g.attrs.get('placement', 'fixed')} shape={g.attrs['shape'].tolist()} "
+           f"components={int(g.attrs['n_components'])} spacing={g.attrs['spacing'].tolist()}")
+    return key if is_moving(g) else key + f" origin={g.attrs['origin'].tolist()}"
+
+
+def _grid_field(f: h5py.File, name: str, n: int, vis: Path, visname: str) -> str:
+    """XML of the temporal collection of a grid field: an unstructured grid (cells of
+    :func:`_cells`) per snapshot, its values copied into ``vis`` (group ``fields/<name>``,
+    keeping the snapshots already there with the same time and grid). A fixed grid's points
+    are one dataset that every snapshot references (meshio: the mesh; VTK: read once); a
+    moving grid's are copied per snapshot and also given as the point vector ``X``."""
     g = f["fields"][name]
+    moving = is_moving(g)
     shape = tuple(int(s) for s in g.attrs["shape"])
+    h = g.attrs["spacing"]
     nc = int(g.attrs["n_components"])
     npts = int(np.prod(shape))
     times, steps = g["time"][:n], g["step"][:n]
     ttype, cells = _cells(shape)
-    key = f"shape={shape} components={nc} spacing={g.attrs['spacing'].tolist()}"
-    h = _open_vis(vis, _vis_key(f))
+
+    def lab_points(k: int) -> np.ndarray:        # (npts, 3), x fastest
+        X = (grid_points(g["origin"][k], h, shape, g["basis"][k]) if moving
+             else grid_points(g.attrs["origin"], h, shape))
+        return np.ascontiguousarray(X.transpose(2, 1, 0, 3).reshape(npts, 3))
+
+    vf = _open_vis(vis, _vis_key(f))
     try:
-        fg = h.require_group("fields")
-        if name in fg and fg[name].attrs.get("key") != key:
+        fg = vf.require_group("fields")
+        if name in fg and fg[name].attrs.get("key") != _field_key(g):
             del fg[name]
         if name not in fg:
             v = fg.create_group(name)
-            v.attrs["key"] = key
+            v.attrs["key"] = _field_key(g)
             v["cells"] = cells
+            if not moving:
+                v["points"] = lab_points(0)
             v.create_dataset("time", shape=(0,), maxshape=(None,), dtype=np.float64,
                              chunks=(1024,))
         v = fg[name]
         old = v["time"][:min(v["time"].shape[0], n)]
         keep = int(np.argmin(np.append(old == times[:len(old)], False)))
         if n > keep:
-            ensure_space(vis, (n - keep) * (npts * (3 + nc) * 8 + 8192) + 64 * 1024)
+            ensure_space(vis, (n - keep) * (npts * (3 * moving + nc) * 8 + 8192) + 64 * 1024)
         v["time"].resize((keep,))       # first: a kill below leaves no stale snapshot counted
         for k in list(v):
             if k.isdigit() and int(k) >= keep:
                 del v[k]
         for k in range(keep, n):
             s = v.create_group(f"{k:06d}")
-            X = grid_points(g["origin"][k], g.attrs["spacing"], shape, g["basis"][k])
-            s["points"] = np.ascontiguousarray(X.transpose(2, 1, 0, 3).reshape(npts, 3))
+            if moving:
+                s["points"] = lab_points(k)
             s["values"] = g["values"][k].reshape((npts,) + ((nc,) if nc > 1 else ()))
             v["time"].resize((k + 1,))
             v["time"][k] = times[k]     # last: a snapshot with its time is complete
-        h.flush()
+        vf.flush()
     finally:
-        h.close()
+        vf.close()
     atype = {1: "Scalar", 3: "Vector", 9: "Tensor", 6: "Tensor6"}.get(nc, "Matrix")
     vshape = (npts,) + ((nc,) if nc > 1 else ())
     base = f"/fields/{name}"
+    topo = (f'<Topology TopologyType="{ttype}" NumberOfElements="{len(cells)}"'
+            + (f' NodesPerElement="{cells.shape[1]}"' if ttype in ("Polyline", "Polyvertex") else "")
+            + f'>{_item(visname, f"{base}/cells", cells.shape, "Int", 4)}</Topology>')
     out = [f'  <Grid Name={quoteattr(name)} GridType="Collection" CollectionType="Temporal">\n']
     for k in range(n):
-        o, B = g["origin"][k], g["basis"][k]
-        pts = f"{base}/{k:06d}/points"
+        o, B = (g["origin"][k], g["basis"][k]) if moving else (g.attrs["origin"], np.eye(3))
+        pts = f"{base}/{k:06d}/points" if moving else f"{base}/points"
         out.append(
             f'   <Grid Name={quoteattr(f"{name}_{k}")} GridType="Uniform">'
             f'<Time Value="{float(times[k])!r}"/><Information Name="step" Value="{int(steps[k])}"/>'
             f'<Information Name="origin" Value="{" ".join(repr(float(x)) for x in o)}"/>'
             f'<Information Name="basis" Value="{" ".join(repr(float(x)) for x in B.ravel())}"/>'
-            f'<Topology TopologyType="{ttype}" NumberOfElements="{len(cells)}"'
-            + (f' NodesPerElement="{cells.shape[1]}"' if ttype in ("Polyline", "Polyvertex") else "")
-            + f'>{_item(visname, f"{base}/cells", cells.shape, "Int", 4)}</Topology>'
-            f'<Geometry GeometryType="XYZ">{_item(visname, pts, (npts, 3))}</Geometry>'
-            f'<Attribute Name="X" AttributeType="Vector" Center="Node">'
-            f'{_item(visname, pts, (npts, 3))}</Attribute>'
-            f'<Attribute Name={quoteattr(name)} AttributeType="{atype}" Center="Node">'
+            + topo + f'<Geometry GeometryType="XYZ">{_item(visname, pts, (npts, 3))}</Geometry>'
+            + (f'<Attribute Name="X" AttributeType="Vector" Center="Node">'
+               f'{_item(visname, pts, (npts, 3))}</Attribute>' if moving else "")
+            + f'<Attribute Name={quoteattr(name)} AttributeType="{atype}" Center="Node">'
             f'{_item(visname, f"{base}/{k:06d}/values", vshape)}</Attribute></Grid>\n')
     out.append("  </Grid>\n")
     return "".join(out)
@@ -407,8 +376,7 @@ def write_xdmf(h5_path: str | os.PathLike, xdmf_path: str | os.PathLike | None =
     vis = xdmf_path.with_name(f"{xdmf_path.stem}_xdmf.h5")
     with h5py.File(h5_path, "r", locking=False) as f:
         traj = _trajectory(f, rel, vis, vis.name)
-        fields = _fields(f, rel, vis, vis.name)
-        moving = any(is_moving(g) and fields[name] for name, g in f["fields"].items())
+        fields = _fields(f, vis, vis.name)
     # A Domain without grids crashes vtkXdmfReader (segfault seen with VTK 9.7), so a sidecar
     # with nothing to show is not written, and a stale one (run cut back to 0 frames) removed.
     written = []
@@ -423,6 +391,6 @@ def write_xdmf(h5_path: str | os.PathLike, xdmf_path: str | os.PathLike | None =
             written.append(path)
         elif path.exists():
             path.unlink()
-    if not traj and not moving and vis.exists():
+    if not traj and not any(fields.values()) and vis.exists():
         vis.unlink()
     return written
