@@ -110,38 +110,101 @@ def test_meshio_reads_the_part_files_exactly_while_the_writer_is_open(run_dir):
                                               fr["D_flagella"][:, :, i, :].reshape(-1, 3))
 
 
-def test_vtk_reads_field_xdmf_exactly(run_dir):
+# A lab-fixed plane y = 1 with a scalar field (the fixture's box carries a vector field);
+# spacings that are not binary fractions, so the points are not trivially exact.
+PLANE = ([0.0, 1.0, -0.3], [0.1, 1.0, 0.3], (5, 1, 3))
+
+
+def pressure(k: int) -> np.ndarray:
+    return np.random.default_rng(70 + k).normal(size=PLANE[2])
+
+
+def grid_of(origin, spacing, shape) -> np.ndarray:
+    """origin + (i dx, j dy, l dz), numbered x fastest (point i + nx (j + ny l))."""
+    l, j, i = np.meshgrid(*(np.arange(n) for n in shape[::-1]), indexing="ij")
+    return np.stack([origin[0] + i * spacing[0], origin[1] + j * spacing[1],
+                     origin[2] + l * spacing[2]], axis=-1).reshape(-1, 3)
+
+
+def x_fastest(values: np.ndarray) -> np.ndarray:
+    """(nx, ny, nz[, c]) -> (n_points[, c]) in the grid's point order."""
+    v = values.transpose((2, 1, 0) + tuple(range(3, values.ndim)))
+    return v.reshape((-1,) + values.shape[3:])
+
+
+@pytest.fixture()
+def fixed_grids(run_dir):
+    """{name: (origin, spacing, shape, cell type, what the cells fill)}: the fixture's box
+    (velocity, 3 snapshots) and a plane (pressure, 2 snapshots), XDMF written."""
     d, w, nb = run_dir
+    for k in range(2):
+        w.append_field(0.5 + 0.25 * k, "pressure", *PLANE, pressure(k), step=2 + k,
+                       units="g um^-1 s^-2")
     write_xdmf(d / "run.h5")
-    reader = pv.get_reader(str(d / "run_field_velocity.xdmf"))
-    assert reader.time_values == [0.25, 0.5, 0.75]
-    for k in (1, 2, 0):
-        g = read_at(reader, 0.25 * (k + 1))
+    box = np.prod(np.multiply(SPACING, np.subtract(SHAPE, 1)))
+    plane = PLANE[1][0] * (PLANE[2][0] - 1) * PLANE[1][2] * (PLANE[2][2] - 1)
+    return d, {"velocity": (ORIGIN, SPACING, SHAPE, "hexahedron", box),
+               "pressure": (*PLANE, "quad", plane)}
+
+
+@pytest.mark.parametrize("name", ["velocity", "pressure"])
+def test_meshio_reads_a_fixed_grid_field_exactly(fixed_grids, name):
+    d, grids = fixed_grids
+    origin, h, shape, ctype, size = grids[name]
+    with RunReader(d / "run.h5") as run:
+        snaps = [run.field(name, k) for k in range(len(run.field_times(name)))]
+    with meshio.xdmf.TimeSeriesReader(d / f"run_field_{name}.xdmf") as r:
+        pts, cells = r.read_points_cells()
+        assert np.array_equal(pts, grid_of(origin, h, shape))
+        n_cells = int(np.prod([m - 1 for m in shape if m > 1]))
+        assert [(c.type, len(c.data)) for c in cells] == [(ctype, n_cells)]
+        corners = pts[cells[0].data]                      # (n_cells, 8 or 4, 3)
+        ext = np.ptp(corners, axis=1)
+        for ax in range(3):                               # each cell spans one grid step
+            assert np.allclose(ext[:, ax], h[ax] if shape[ax] > 1 else 0, rtol=1e-12, atol=0)
+        assert all(len(np.unique(c, axis=0)) == c.shape[0] for c in corners)
+        assert np.prod(ext, axis=1, where=ext > 0).sum() == pytest.approx(size, rel=1e-12)
+        assert r.num_steps == len(snaps)
+        for k in range(r.num_steps):
+            t, pd, _ = r.read_data(k)
+            assert t == snaps[k].t and set(pd) == {name}    # the points do not move: no X
+            assert np.array_equal(pd[name], x_fastest(snaps[k].values)), (name, k)
+
+
+@pytest.mark.parametrize("name", ["velocity", "pressure"])
+def test_vtk_reads_a_fixed_grid_field_exactly(fixed_grids, name):
+    d, grids = fixed_grids
+    origin, h, shape, ctype, size = grids[name]
+    with RunReader(d / "run.h5") as run:
+        snaps = [run.field(name, k) for k in range(len(run.field_times(name)))]
+    reader = pv.get_reader(str(d / f"run_field_{name}.xdmf"))
+    assert reader.time_values == [s.t for s in snaps]
+    cell = {"hexahedron": pv.CellType.HEXAHEDRON, "quad": pv.CellType.QUAD}[ctype]
+    for k in reversed(range(len(snaps))):                 # out of order: no stale VTK cache
+        g = read_at(reader, snaps[k].t)
         g = g[0] if isinstance(g, pv.MultiBlock) else g
-        assert isinstance(g, pv.ImageData)
-        assert g.dimensions == SHAPE and g.origin == tuple(ORIGIN) and g.spacing == tuple(SPACING)
-        V = field(k)
-        # VTK orders points x fastest: point (i, j, l) is index i + nx (j + ny l)
-        assert np.array_equal(g.point_data["velocity"], V.transpose(2, 1, 0, 3).reshape(-1, 3))
-        i, j, l = 3, 1, 1
-        pid = i + SHAPE[0] * (j + SHAPE[1] * l)
-        assert np.array_equal(g.points[pid], np.add(ORIGIN, np.multiply(SPACING, (i, j, l))))
-        assert np.array_equal(g.point_data["velocity"][pid], V[i, j, l])
+        assert isinstance(g, pv.UnstructuredGrid) and np.all(g.celltypes == cell)
+        assert np.array_equal(g.points, grid_of(origin, h, shape))
+        assert np.array_equal(g.point_data[name], x_fastest(snaps[k].values)), (name, k)
+        key = "Volume" if ctype == "hexahedron" else "Area"
+        sizes = g.compute_cell_sizes(length=False, area=key == "Area",
+                                     volume=key == "Volume").cell_data[key]
+        assert np.all(sizes > 0)                          # VTK's corner order: none inverted
+        assert sizes.sum() == pytest.approx(size, rel=1e-12)
 
 
-def test_vtk_reads_a_scalar_field_on_a_plane(run_dir):
-    d, w, nb = run_dir
-    P = np.random.default_rng(4).normal(size=(5, 1, 3))          # plane y = 1
-    w.append_field(0.5, "pressure", [0.0, 1.0, 0.0], [0.5, 1.0, 0.25], (5, 1, 3), P,
-                   units="g um^-1 s^-2")
-    paths = write_xdmf(d / "run.h5")
-    assert [p.name for p in paths][-2:] == ["run_field_pressure.xdmf", "run_field_velocity.xdmf"]
-    reader = pv.get_reader(str(paths[-2]))
-    assert reader.time_values == [0.5]
-    g = read_at(reader, 0.5)
-    g = g[0] if isinstance(g, pv.MultiBlock) else g
-    assert g.dimensions == (5, 1, 3) and g.spacing == (0.5, 1.0, 0.25)
-    assert np.array_equal(g.point_data["pressure"], P.transpose(2, 1, 0).ravel())
+def test_a_resume_replaces_the_cut_back_snapshots_of_a_fixed_grid(run_dir, fixed_grids):
+    d, w, _ = run_dir
+    w.close()
+    with TrajectoryWriter.open_for_resume(d / "run.h5", 2, {"velocity": 1, "pressure": 1}) as w:
+        w.append_field(0.3, "velocity", ORIGIN, SPACING, SHAPE, field(7), step=7)
+    write_xdmf(d / "run.h5")
+    with meshio.xdmf.TimeSeriesReader(d / "run_field_velocity.xdmf") as r:
+        r.read_points_cells()
+        got = [r.read_data(k)[:2] for k in range(r.num_steps)]
+    assert [t for t, _ in got] == [0.25, 0.3]
+    assert np.array_equal(got[0][1]["velocity"], x_fastest(field(0)))
+    assert np.array_equal(got[1][1]["velocity"], x_fastest(field(7)))
 
 
 def test_xdmf_rewritten_during_the_run_and_after_moving_the_directory(run_dir, tmp_path_factory):
