@@ -163,6 +163,14 @@ def test_meshio_reads_a_fixed_grid_field_exactly(fixed_grids, name):
         for ax in range(3):                               # each cell spans one grid step
             assert np.allclose(ext[:, ax], h[ax] if shape[ax] > 1 else 0, rtol=1e-12, atol=0)
         assert all(len(np.unique(c, axis=0)) == c.shape[0] for c in corners)
+        # VTK's corner order: every edge of the cell (a face's cycle, then bottom to top) is
+        # one grid step along one axis, so no face is twisted into a bow tie
+        m = corners.shape[1] // 2 if ctype == "hexahedron" else corners.shape[1]
+        ring = [(a, (a + 1) % m) for a in range(m)]
+        edges = ring if ctype == "quad" else (
+            ring + [(a + m, b + m) for a, b in ring] + [(a, a + m) for a in range(m)])
+        for a, b in edges:
+            assert np.all(np.sum(corners[:, a] != corners[:, b], axis=1) == 1), (a, b)
         assert np.prod(ext, axis=1, where=ext > 0).sum() == pytest.approx(size, rel=1e-12)
         assert r.num_steps == len(snaps)
         for k in range(r.num_steps):
