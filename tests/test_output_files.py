@@ -204,6 +204,39 @@ def test_xdmf_sidecars_read_by_meshio_and_vtk(run_out):
     run.close()
 
 
+def test_every_xdmf_file_opens_with_meshio_and_vtk_at_every_time(run_out):
+    """All the sidecars the run wrote, the lab-fixed field planes included: both readers give
+    the run's times and the same points; the fields' values are RunReader.field's, exactly.
+    run.xdmf (three collections) is ParaView's: meshio reads its last collection only."""
+    paths = sorted(run_out.glob("*.xdmf"))
+    assert {p.name for p in paths} == {"run.xdmf", "run_body.xdmf", "run_flagella.xdmf",
+                                       "run_tracers.xdmf", "run_field_velocity.xdmf",
+                                       "run_field_angular_velocity.xdmf"}
+    run = io.RunReader(run_out / "run.h5")
+    for path in paths:
+        if path.name == "run.xdmf":
+            continue
+        pts, cells, steps = meshio_series(path)
+        field = path.stem[len("run_field_"):] if path.stem.startswith("run_field_") else None
+        times = list(run.field_times(field)) if field else list(run.times)
+        assert [t for t, _ in steps] == times, path.name
+        reader = pv.get_reader(str(path))
+        assert reader.time_values == pytest.approx(times, rel=1e-15, abs=0), path.name
+        for k, t in enumerate(times):
+            _, g = vtk_at(path, t)
+            X = steps[k][1].get("X", pts)                 # moving parts carry their points
+            assert np.array_equal(g.points, X), (path.name, k)
+            if field:
+                fr = run.field(field, k)
+                want = fr.values.transpose(2, 1, 0, 3).reshape(-1, 3)   # x fastest
+                assert np.array_equal(pts, fr.points().transpose(2, 1, 0, 3).reshape(-1, 3))
+                assert np.array_equal(steps[k][1][field], want), (field, k)
+                assert np.array_equal(g.point_data[field], want), (field, k)
+        if field:                                         # the fixture's plane, 3 x 1 x 4
+            assert [(c.type, c.data.shape) for c in cells] == [("quad", (2 * 3, 4))]
+    run.close()
+
+
 def test_xdmf_data_file_is_updated_incrementally_and_rebuilt_when_broken(tmp_path):
     p = tmp_path / "run.h5"
     lay = {"n_body": 0, "n_flagella": 1, "n_points": 3}
