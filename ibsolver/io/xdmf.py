@@ -3,7 +3,7 @@
 :func:`write_xdmf` writes, next to ``run.h5``,
 
 * ``run_body.xdmf``, ``run_flagella.xdmf``, ``run_tracers.xdmf``: one temporal collection each
-  (read by VTK's ``vtkXdmfReader``, ParaView's XDMF readers and ``meshio.xdmf.TimeSeriesReader``)
+  (read by VTK's ``vtkXdmfReader``, ParaView's "XDMF Reader", and ``meshio.xdmf.TimeSeriesReader``)
     - body: triangle surface (static/faces) on the moving body markers (frames/X_body);
     - flagella: one polyline per flagellum (meshio: "line" cells of M points, base first) with
       the point data of :func:`ibsolver.io.vtk.flagella_point_data`: D1-D3, torsion,
@@ -12,30 +12,30 @@
   every step also carries its points as the point vector ``X``: meshio's TimeSeriesReader
   reads the geometry of the first step only, so that is how a meshio user sees them move;
 * ``run.xdmf``: the three collections in one file (ParaView/VTK: a multiblock with the parts;
-  meshio reads only single-collection files: use the three above);
+  meshio's TimeSeriesReader reads its last collection only: use the three above);
 * ``run_xdmf.h5``: the per-frame arrays those files point at, one plain dataset per frame and
   quantity. meshio reads whole HDF5 datasets only (no hyperslabs), and the per-point torsion
   etc. are derived (half points averaged onto the points), so they are written out here. It is
   brought up to date incrementally: frames already there (same time) are kept;
-* ``run_field_<name>.xdmf`` for each grid field: a temporal collection of 3DCoRectMesh
-  (ORIGIN_DXDYDZ) grids with the values as a node attribute, hyperslabs of the .h5 (VTK and
-  ParaView read it as image data; meshio has no reader for structured XDMF grids). A field
-  whose grid moves with the body (``placement = "moving"``) cannot be a CoRectMesh (its axes
-  turn): each snapshot is an unstructured grid (hexahedra for a box, quadrilaterals for a
-  plane, a polyline for a line, a vertex for a point) on that snapshot's lab points, with the
-  points also as the point vector ``X`` and the snapshot's ``origin`` and ``basis`` as
-  Information; points and values are copied per snapshot into ``run_xdmf.h5`` (group
-  ``fields/<name>``), so meshio's TimeSeriesReader reads it too. One file per
+* ``run_field_<name>.xdmf`` for each grid field: a temporal collection of unstructured grids
+  (hexahedra for a box, quadrilaterals for a plane, a polyline for a line, a vertex for a
+  point) with the values as a node attribute, copied per snapshot into ``run_xdmf.h5`` (group
+  ``fields/<name>``; meshio reads no hyperslabs of run.h5), so that both VTK and meshio's
+  TimeSeriesReader read it (meshio has no reader for structured XDMF grids such as a
+  3DCoRectMesh). A lab-fixed grid's points and cells are written once and every snapshot
+  refers to them; a grid that moves with the body (``placement = "moving"``) has each
+  snapshot's own lab points, also as the point vector ``X``; every snapshot's ``origin`` and
+  ``basis`` are Information elements. One file per
   field because vtkXdmfReader reports the union of several collections' times unsorted (seen
   with VTK 9.7: (0.5, 0.25, 0.75)), which a viewer's animation does not expect.
 
-The XML is written atomically (a viewer never reads half a file) and refers to the .h5 files
-by relative path, so the run directory can be moved. It can be rewritten at any time, e.g.
+The XML is written atomically (a viewer never reads half a file) and refers to
+``run_xdmf.h5`` by relative path, so the run directory can be moved. It can be rewritten at any time, e.g.
 after every frame, while the writer keeps the .h5 open. Files get the mode a plain ``open``
 gives (0666 less the umask). Why XDMF 3 and not VTKHDF: docs/output-format.md.
 
-XDMF orders structured dimensions slowest first (z, y, x); the writer stores field values in
-that order and gives Origin and DxDyDz as (z, y, x) accordingly.
+run.h5 stores field values in XDMF's (z, y, x) order, so a snapshot flattened as it is
+numbers the grid's points x fastest, the order of the unstructured grids' points.
 """
 from __future__ import annotations
 
@@ -186,7 +186,7 @@ def _sync_vis(f: h5py.File, vis: Path, n: int, present: dict[str, bool]) -> list
 _VECTOR = {"D1", "D2", "D3", "force", "torque"}
 
 
-def _trajectory(f: h5py.File, h5name: str, vis: Path, visname: str) -> dict[str, str]:
+def _trajectory(f: h5py.File, vis: Path, visname: str) -> dict[str, str]:
     """{part: XML of its temporal collection} for the parts the run has (none without a
     complete frame)."""
     n = valid_length(f)
@@ -372,10 +372,9 @@ def write_xdmf(h5_path: str | os.PathLike, xdmf_path: str | os.PathLike | None =
     """
     h5_path = Path(h5_path)
     xdmf_path = h5_path.with_suffix(".xdmf") if xdmf_path is None else Path(xdmf_path)
-    rel = os.path.relpath(h5_path.resolve(), xdmf_path.resolve().parent)
     vis = xdmf_path.with_name(f"{xdmf_path.stem}_xdmf.h5")
     with h5py.File(h5_path, "r", locking=False) as f:
-        traj = _trajectory(f, rel, vis, vis.name)
+        traj = _trajectory(f, vis, vis.name)
         fields = _fields(f, vis, vis.name)
     # A Domain without grids crashes vtkXdmfReader (segfault seen with VTK 9.7), so a sidecar
     # with nothing to show is not written, and a stale one (run cut back to 0 frames) removed.
