@@ -30,8 +30,8 @@
   with VTK 9.7: (0.5, 0.25, 0.75)), which a viewer's animation does not expect.
 
 The XML is written atomically (a viewer never reads half a file) and refers to
-``run_xdmf.h5`` by relative path, so the run directory can be moved. It can be rewritten at any time, e.g.
-after every frame, while the writer keeps the .h5 open. Files get the mode a plain ``open``
+``run_xdmf.h5`` by relative path, so the run directory can be moved. It can be rewritten at
+any time, e.g. after every frame, while the writer keeps the .h5 open. Files get the mode a plain ``open``
 gives (0666 less the umask). Why XDMF 3 and not VTKHDF: docs/output-format.md.
 
 run.h5 stores field values in XDMF's (z, y, x) order, so a snapshot flattened as it is
