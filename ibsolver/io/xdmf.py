@@ -31,8 +31,8 @@
 
 The XML is written atomically (a viewer never reads half a file) and refers to
 ``run_xdmf.h5`` by relative path, so the run directory can be moved. It can be rewritten at
-any time, e.g. after every frame, while the writer keeps the .h5 open. Files get the mode a plain ``open``
-gives (0666 less the umask). Why XDMF 3 and not VTKHDF: docs/output-format.md.
+any time, e.g. after every frame, while the writer keeps the .h5 open. Files get the mode a
+plain ``open`` gives (0666 less the umask). Why XDMF 3 and not VTKHDF: docs/output-format.md.
 
 run.h5 stores field values in XDMF's (z, y, x) order, so a snapshot flattened as it is
 numbers the grid's points x fastest, the order of the unstructured grids' points.
