@@ -202,11 +202,21 @@ def test_vtk_reads_a_fixed_grid_field_exactly(fixed_grids, name):
 
 
 def test_a_resume_replaces_the_cut_back_snapshots_of_a_fixed_grid(run_dir, fixed_grids):
+    import h5py
     d, w, _ = run_dir
     w.close()
+    with h5py.File(d / "run_xdmf.h5", "r") as g:         # the points once, values per snapshot
+        v = g["fields/velocity"]
+        assert v["points"].shape == (np.prod(SHAPE), 3)
+        assert sorted(v) == ["000000", "000001", "000002", "cells", "points", "time"]
+        assert all(list(v[k]) == ["values"] for k in ("000000", "000001", "000002"))
+        kept = v["000000/values"].id.get_offset()
     with TrajectoryWriter.open_for_resume(d / "run.h5", 2, {"velocity": 1, "pressure": 1}) as w:
         w.append_field(0.3, "velocity", ORIGIN, SPACING, SHAPE, field(7), step=7)
     write_xdmf(d / "run.h5")
+    with h5py.File(d / "run_xdmf.h5", "r") as g:         # snapshot 0 kept, not rewritten
+        assert g["fields/velocity/000000/values"].id.get_offset() == kept
+        assert sorted(g["fields/velocity"]) == ["000000", "000001", "cells", "points", "time"]
     with meshio.xdmf.TimeSeriesReader(d / "run_field_velocity.xdmf") as r:
         r.read_points_cells()
         got = [r.read_data(k)[:2] for k in range(r.num_steps)]
