@@ -3,7 +3,7 @@
 :func:`write_xdmf` writes, next to ``run.h5``,
 
 * ``run_body.xdmf``, ``run_flagella.xdmf``, ``run_tracers.xdmf``: one temporal collection each
-  (read by VTK's ``vtkXdmfReader``, ParaView's XDMF readers and ``meshio.xdmf.TimeSeriesReader``)
+  (read by VTK's ``vtkXdmfReader``, ParaView's "XDMF Reader", and ``meshio.xdmf.TimeSeriesReader``)
     - body: triangle surface (static/faces) on the moving body markers (frames/X_body);
     - flagella: one polyline per flagellum (meshio: "line" cells of M points, base first) with
       the point data of :func:`ibsolver.io.vtk.flagella_point_data`: D1-D3, torsion,
@@ -12,30 +12,30 @@
   every step also carries its points as the point vector ``X``: meshio's TimeSeriesReader
   reads the geometry of the first step only, so that is how a meshio user sees them move;
 * ``run.xdmf``: the three collections in one file (ParaView/VTK: a multiblock with the parts;
-  meshio reads only single-collection files: use the three above);
+  meshio's TimeSeriesReader reads its last collection only: use the three above);
 * ``run_xdmf.h5``: the per-frame arrays those files point at, one plain dataset per frame and
   quantity. meshio reads whole HDF5 datasets only (no hyperslabs), and the per-point torsion
   etc. are derived (half points averaged onto the points), so they are written out here. It is
   brought up to date incrementally: frames already there (same time) are kept;
-* ``run_field_<name>.xdmf`` for each grid field: a temporal collection of 3DCoRectMesh
-  (ORIGIN_DXDYDZ) grids with the values as a node attribute, hyperslabs of the .h5 (VTK and
-  ParaView read it as image data; meshio has no reader for structured XDMF grids). A field
-  whose grid moves with the body (``placement = "moving"``) cannot be a CoRectMesh (its axes
-  turn): each snapshot is an unstructured grid (hexahedra for a box, quadrilaterals for a
-  plane, a polyline for a line, a vertex for a point) on that snapshot's lab points, with the
-  points also as the point vector ``X`` and the snapshot's ``origin`` and ``basis`` as
-  Information; points and values are copied per snapshot into ``run_xdmf.h5`` (group
-  ``fields/<name>``), so meshio's TimeSeriesReader reads it too. One file per
+* ``run_field_<name>.xdmf`` for each grid field: a temporal collection of unstructured grids
+  (hexahedra for a box, quadrilaterals for a plane, a polyline for a line, a vertex for a
+  point) with the values as a node attribute, copied per snapshot into ``run_xdmf.h5`` (group
+  ``fields/<name>``; meshio reads no hyperslabs of run.h5), so that both VTK and meshio's
+  TimeSeriesReader read it (meshio has no reader for structured XDMF grids such as a
+  3DCoRectMesh). A lab-fixed grid's points and cells are written once and every snapshot
+  refers to them; a grid that moves with the body (``placement = "moving"``) has each
+  snapshot's own lab points, also as the point vector ``X``; every snapshot's ``origin`` and
+  ``basis`` are Information elements. One file per
   field because vtkXdmfReader reports the union of several collections' times unsorted (seen
   with VTK 9.7: (0.5, 0.25, 0.75)), which a viewer's animation does not expect.
 
-The XML is written atomically (a viewer never reads half a file) and refers to the .h5 files
-by relative path, so the run directory can be moved. It can be rewritten at any time, e.g.
-after every frame, while the writer keeps the .h5 open. Files get the mode a plain ``open``
-gives (0666 less the umask). Why XDMF 3 and not VTKHDF: docs/output-format.md.
+The XML is written atomically (a viewer never reads half a file) and refers to
+``run_xdmf.h5`` by relative path, so the run directory can be moved. It can be rewritten at
+any time, e.g. after every frame, while the writer keeps the .h5 open. Files get the mode a
+plain ``open`` gives (0666 less the umask). Why XDMF 3 and not VTKHDF: docs/output-format.md.
 
-XDMF orders structured dimensions slowest first (z, y, x); the writer stores field values in
-that order and gives Origin and DxDyDz as (z, y, x) accordingly.
+run.h5 stores field values in XDMF's (z, y, x) order, so a snapshot flattened as it is
+numbers the grid's points x fastest, the order of the unstructured grids' points.
 """
 from __future__ import annotations
 
@@ -64,19 +64,6 @@ def _dims(shape) -> str:
 def _h5item(h5name: str, dset: str, shape, precision: int = 8, number: str = "Float") -> str:
     return (f'<DataItem Dimensions="{_dims(shape)}" NumberType="{number}" '
             f'Precision="{precision}" Format="HDF">{escape(h5name)}:{dset}</DataItem>')
-
-
-def _slab(h5name: str, dset: str, full, start, count, out_shape) -> str:
-    """Hyperslab of an HDF5 dataset: rows start/count (stride 1), reshaped to out_shape."""
-    r = len(full)
-    sel = f"{_dims(start)} {_dims([1] * r)} {_dims(count)}"
-    # The comment is the element's first child on purpose: vtkXdmfReader caches a grid's
-    # points keyed on the text of the geometry's first DataItem child; a comment unique to the
-    # slab keeps that cache correct (a bare nested element makes it log an error each step).
-    return (f'<DataItem ItemType="HyperSlab" Dimensions="{_dims(out_shape)}" Type="HyperSlab">'
-            f'<!--{escape(dset)}[{_dims(start)}]-->'
-            f'<DataItem Dimensions="3 {r}" Format="XML">{sel}</DataItem>'
-            f'{_h5item(h5name, dset, full)}</DataItem>')
 
 
 def _umask() -> int:
@@ -199,7 +186,7 @@ def _sync_vis(f: h5py.File, vis: Path, n: int, present: dict[str, bool]) -> list
 _VECTOR = {"D1", "D2", "D3", "force", "torque"}
 
 
-def _trajectory(f: h5py.File, h5name: str, vis: Path, visname: str) -> dict[str, str]:
+def _trajectory(f: h5py.File, vis: Path, visname: str) -> dict[str, str]:
     """{part: XML of its temporal collection} for the parts the run has (none without a
     complete frame)."""
     n = valid_length(f)
@@ -257,46 +244,10 @@ def _trajectory(f: h5py.File, h5name: str, vis: Path, visname: str) -> dict[str,
                    + "".join(rows) + "  </Grid>\n") for part, rows in out.items()}
 
 
-def _fields(f: h5py.File, h5name: str, vis: Path, visname: str) -> dict[str, str]:
+def _fields(f: h5py.File, vis: Path, visname: str) -> dict[str, str]:
     """{field name: XML of its temporal collection, "" if it has no complete snapshot}."""
-    res = {}
-    for name, g in f["fields"].items():
-        n = field_valid(g)
-        out = []
-        if n == 0:
-            res[name] = ""
-            continue
-        if is_moving(g):
-            res[name] = _moving_field(f, name, n, vis, visname)
-            continue
-        nx, ny, nz = (int(s) for s in g.attrs["shape"])
-        o, h = g.attrs["origin"], g.attrs["spacing"]
-        full = g["values"].shape
-        nc = int(g.attrs["n_components"])
-        atype = {1: "Scalar", 3: "Vector", 9: "Tensor", 6: "Tensor6"}.get(nc, "Matrix")
-        times, steps = g["time"][:n], g["step"][:n]
-        dset = f"/fields/{name}/values"
-        out.append(f'  <Grid Name={quoteattr(name)} GridType="Collection" '
-                   f'CollectionType="Temporal">\n')
-        for k in range(n):
-            cnt = (1, nz, ny, nx) + ((nc,) if len(full) == 5 else ())
-            outs = (nz, ny, nx) + ((nc,) if len(full) == 5 else ())
-            out.append(
-                f'   <Grid Name={quoteattr(f"{name}_{k}")} GridType="Uniform">'
-                f'<Time Value="{float(times[k])!r}"/><Information Name="step" Value="{int(steps[k])}"/>'
-                f'<Topology TopologyType="3DCoRectMesh" Dimensions="{nz} {ny} {nx}"/>'
-                f'<Geometry GeometryType="ORIGIN_DXDYDZ">'
-                f'<DataItem Dimensions="3" NumberType="Float" Precision="8" Format="XML">'
-                f'{float(o[2])!r} {float(o[1])!r} {float(o[0])!r}</DataItem>'
-                f'<DataItem Dimensions="3" NumberType="Float" Precision="8" Format="XML">'
-                f'{float(h[2])!r} {float(h[1])!r} {float(h[0])!r}</DataItem></Geometry>'
-                f'<Attribute Name={quoteattr(name)} AttributeType="{atype}" Center="Node">'
-                + _slab(h5name, dset, full, (k,) + (0,) * (len(full) - 1), cnt, outs)
-                + "</Attribute></Grid>\n")
-        out.append("  </Grid>\n")
-        res[name] = "".join(out)
-    return res
-
+    return {name: _grid_field(f, name, n, vis, visname) if n else ""
+            for name, n in ((name, field_valid(g)) for name, g in f["fields"].items())}
 
 
 def _cells(shape) -> tuple[str, np.ndarray]:
@@ -319,66 +270,84 @@ def _cells(shape) -> tuple[str, np.ndarray]:
     return "Polyvertex", I.reshape(1, 1)
 
 
-def _moving_field(f: h5py.File, name: str, n: int, vis: Path, visname: str) -> str:
-    """XML of the temporal collection of a field whose grid moves; copies the first n
-    snapshots' points and values into ``vis`` (group ``fields/<name>``), keeping those
-    already there with the same time and grid."""
+def _field_key(g: h5py.Group) -> str:
+    """What a field's copies in the per-frame data file must match to be reused."""
+    key = (f"placement={g.attrs.get('placement', 'fixed')} shape={g.attrs['shape'].tolist()} "
+           f"components={int(g.attrs['n_components'])} spacing={g.attrs['spacing'].tolist()}")
+    return key if is_moving(g) else key + f" origin={g.attrs['origin'].tolist()}"
+
+
+def _grid_field(f: h5py.File, name: str, n: int, vis: Path, visname: str) -> str:
+    """XML of the temporal collection of a grid field: an unstructured grid (cells of
+    :func:`_cells`) per snapshot, its values copied into ``vis`` (group ``fields/<name>``,
+    keeping the snapshots already there with the same time and grid). A fixed grid's points
+    are one dataset that every snapshot references (meshio: the mesh; VTK: read once); a
+    moving grid's are copied per snapshot and also given as the point vector ``X``."""
     g = f["fields"][name]
+    moving = is_moving(g)
     shape = tuple(int(s) for s in g.attrs["shape"])
+    h = g.attrs["spacing"]
     nc = int(g.attrs["n_components"])
     npts = int(np.prod(shape))
     times, steps = g["time"][:n], g["step"][:n]
     ttype, cells = _cells(shape)
-    key = f"shape={shape} components={nc} spacing={g.attrs['spacing'].tolist()}"
-    h = _open_vis(vis, _vis_key(f))
+
+    def lab_points(k: int) -> np.ndarray:        # (npts, 3), x fastest
+        X = (grid_points(g["origin"][k], h, shape, g["basis"][k]) if moving
+             else grid_points(g.attrs["origin"], h, shape))
+        return np.ascontiguousarray(X.transpose(2, 1, 0, 3).reshape(npts, 3))
+
+    vf = _open_vis(vis, _vis_key(f))
     try:
-        fg = h.require_group("fields")
-        if name in fg and fg[name].attrs.get("key") != key:
+        fg = vf.require_group("fields")
+        if name in fg and fg[name].attrs.get("key") != _field_key(g):
             del fg[name]
         if name not in fg:
             v = fg.create_group(name)
-            v.attrs["key"] = key
+            v.attrs["key"] = _field_key(g)
             v["cells"] = cells
+            if not moving:
+                v["points"] = lab_points(0)
             v.create_dataset("time", shape=(0,), maxshape=(None,), dtype=np.float64,
                              chunks=(1024,))
         v = fg[name]
         old = v["time"][:min(v["time"].shape[0], n)]
         keep = int(np.argmin(np.append(old == times[:len(old)], False)))
         if n > keep:
-            ensure_space(vis, (n - keep) * (npts * (3 + nc) * 8 + 8192) + 64 * 1024)
+            ensure_space(vis, (n - keep) * (npts * (3 * moving + nc) * 8 + 8192) + 64 * 1024)
         v["time"].resize((keep,))       # first: a kill below leaves no stale snapshot counted
         for k in list(v):
             if k.isdigit() and int(k) >= keep:
                 del v[k]
         for k in range(keep, n):
             s = v.create_group(f"{k:06d}")
-            X = grid_points(g["origin"][k], g.attrs["spacing"], shape, g["basis"][k])
-            s["points"] = np.ascontiguousarray(X.transpose(2, 1, 0, 3).reshape(npts, 3))
+            if moving:
+                s["points"] = lab_points(k)
             s["values"] = g["values"][k].reshape((npts,) + ((nc,) if nc > 1 else ()))
             v["time"].resize((k + 1,))
             v["time"][k] = times[k]     # last: a snapshot with its time is complete
-        h.flush()
+        vf.flush()
     finally:
-        h.close()
+        vf.close()
     atype = {1: "Scalar", 3: "Vector", 9: "Tensor", 6: "Tensor6"}.get(nc, "Matrix")
     vshape = (npts,) + ((nc,) if nc > 1 else ())
     base = f"/fields/{name}"
+    topo = (f'<Topology TopologyType="{ttype}" NumberOfElements="{len(cells)}"'
+            + (f' NodesPerElement="{cells.shape[1]}"' if ttype in ("Polyline", "Polyvertex") else "")
+            + f'>{_item(visname, f"{base}/cells", cells.shape, "Int", 4)}</Topology>')
     out = [f'  <Grid Name={quoteattr(name)} GridType="Collection" CollectionType="Temporal">\n']
     for k in range(n):
-        o, B = g["origin"][k], g["basis"][k]
-        pts = f"{base}/{k:06d}/points"
+        o, B = (g["origin"][k], g["basis"][k]) if moving else (g.attrs["origin"], np.eye(3))
+        pts = f"{base}/{k:06d}/points" if moving else f"{base}/points"
         out.append(
             f'   <Grid Name={quoteattr(f"{name}_{k}")} GridType="Uniform">'
             f'<Time Value="{float(times[k])!r}"/><Information Name="step" Value="{int(steps[k])}"/>'
             f'<Information Name="origin" Value="{" ".join(repr(float(x)) for x in o)}"/>'
             f'<Information Name="basis" Value="{" ".join(repr(float(x)) for x in B.ravel())}"/>'
-            f'<Topology TopologyType="{ttype}" NumberOfElements="{len(cells)}"'
-            + (f' NodesPerElement="{cells.shape[1]}"' if ttype in ("Polyline", "Polyvertex") else "")
-            + f'>{_item(visname, f"{base}/cells", cells.shape, "Int", 4)}</Topology>'
-            f'<Geometry GeometryType="XYZ">{_item(visname, pts, (npts, 3))}</Geometry>'
-            f'<Attribute Name="X" AttributeType="Vector" Center="Node">'
-            f'{_item(visname, pts, (npts, 3))}</Attribute>'
-            f'<Attribute Name={quoteattr(name)} AttributeType="{atype}" Center="Node">'
+            + topo + f'<Geometry GeometryType="XYZ">{_item(visname, pts, (npts, 3))}</Geometry>'
+            + (f'<Attribute Name="X" AttributeType="Vector" Center="Node">'
+               f'{_item(visname, pts, (npts, 3))}</Attribute>' if moving else "")
+            + f'<Attribute Name={quoteattr(name)} AttributeType="{atype}" Center="Node">'
             f'{_item(visname, f"{base}/{k:06d}/values", vshape)}</Attribute></Grid>\n')
     out.append("  </Grid>\n")
     return "".join(out)
@@ -403,12 +372,10 @@ def write_xdmf(h5_path: str | os.PathLike, xdmf_path: str | os.PathLike | None =
     """
     h5_path = Path(h5_path)
     xdmf_path = h5_path.with_suffix(".xdmf") if xdmf_path is None else Path(xdmf_path)
-    rel = os.path.relpath(h5_path.resolve(), xdmf_path.resolve().parent)
     vis = xdmf_path.with_name(f"{xdmf_path.stem}_xdmf.h5")
     with h5py.File(h5_path, "r", locking=False) as f:
-        traj = _trajectory(f, rel, vis, vis.name)
-        fields = _fields(f, rel, vis, vis.name)
-        moving = any(is_moving(g) and fields[name] for name, g in f["fields"].items())
+        traj = _trajectory(f, vis, vis.name)
+        fields = _fields(f, vis, vis.name)
     # A Domain without grids crashes vtkXdmfReader (segfault seen with VTK 9.7), so a sidecar
     # with nothing to show is not written, and a stale one (run cut back to 0 frames) removed.
     written = []
@@ -423,6 +390,6 @@ def write_xdmf(h5_path: str | os.PathLike, xdmf_path: str | os.PathLike | None =
             written.append(path)
         elif path.exists():
             path.unlink()
-    if not traj and not moving and vis.exists():
+    if not traj and not any(fields.values()) and vis.exists():
         vis.unlink()
     return written
