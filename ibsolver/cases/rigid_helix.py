@@ -15,7 +15,7 @@ import meshio
 import numpy as np
 
 from ibsolver.casefile import CaseError, Field, check_table, positive
-from ibsolver.io.xdmf import atomic_write_text
+from ibsolver.io.space import atomic_write_text
 from ibsolver.fluids import make_solver
 from ibsolver.fluids.rigid import swim_with_prescribed_rotation
 

@@ -15,7 +15,7 @@ from typing import Any
 
 from ibsolver.casefile import CaseError
 from ibsolver.driver import drive
-from ibsolver.io.xdmf import atomic_write_text
+from ibsolver.io.space import atomic_write_text
 from ibsolver.params import OutputParams, ParamError, RunParams, SimulationParams
 
 SUPPORTS_RESUME = True

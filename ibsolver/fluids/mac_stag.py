@@ -34,7 +34,7 @@ import scipy.sparse as sp
 
 from ibsolver.fluids import kernels as _k
 from ibsolver.fluids import spreading as _s
-from ibsolver.fluids.mac import EDGE_SHIFT, FACE_SHIFT, edge_curl, face_curl_T
+from ibsolver.fluids.mac_operators import EDGE_SHIFT, FACE_SHIFT, edge_curl, face_curl_T
 
 from petsc4py import PETSc
 

@@ -17,9 +17,10 @@ from __future__ import annotations
 
 import errno
 import os
+import tempfile
 from pathlib import Path
 
-__all__ = ["DiskFull", "MARGIN", "ensure_space", "free_bytes", "is_disk_full", "hdf5_failed",
+__all__ = ["DiskFull", "MARGIN", "atomic_write_text", "ensure_space", "free_bytes", "is_disk_full", "hdf5_failed",
            "mark_hdf5_failed"]
 
 #: bytes kept free below every write of a run (see the module docstring)
@@ -85,3 +86,30 @@ def hdf5_failed() -> bool:
     down cleanly: its exit handlers crashed the process (SIGSEGV, measured on tmpfs), so the
     command line ends such a process with ``os._exit`` once its own cleanup is done."""
     return _HDF5_FAILED
+
+
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
+def atomic_write_text(path: Path, text: str) -> None:
+    """Write ``path`` via a temporary file in the same directory and ``os.replace``, so a
+    reader sees the old or the new text, never half of it. The file gets the mode a plain
+    ``open(path, "w")`` would give (0666 less the umask), not mkstemp's 0600."""
+    path = Path(path)
+    data = text.encode("utf-8")
+    ensure_space(path, len(data))     # the old file stays until the new one is complete
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        os.fchmod(fd, 0o666 & ~_umask())
+        with os.fdopen(fd, "wb") as fh:
+            fh.write(data)
+        os.replace(tmp, path)
+    except BaseException as exc:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        if isinstance(exc, OSError) and exc.filename is None:   # a failed write names no file
+            raise OSError(exc.errno, exc.strerror or str(exc), str(path)) from None
+        raise

@@ -23,8 +23,7 @@ from xml.sax.saxutils import quoteattr
 import meshio
 import numpy as np
 
-from ibsolver.io.space import ensure_space
-from ibsolver.io.xdmf import atomic_write_text
+from ibsolver.io.space import atomic_write_text, ensure_space
 
 __all__ = ["write_vtk_frame", "write_pvd", "flagella_point_data", "half_to_points"]
 

@@ -40,7 +40,6 @@ that order and gives Origin and DxDyDz as (z, y, x) accordingly.
 from __future__ import annotations
 
 import os
-import tempfile
 from pathlib import Path
 from xml.sax.saxutils import escape, quoteattr
 
@@ -49,7 +48,8 @@ import numpy as np
 
 from ibsolver.io.fields import field_valid, grid_points, is_moving
 from ibsolver.io.schema import valid_length
-from ibsolver.io.space import ensure_space
+from ibsolver.io.space import atomic_write_text
+from ibsolver.io.vtk import flagella_point_data
 
 __all__ = ["write_xdmf", "atomic_write_text"]
 
@@ -77,33 +77,6 @@ def _slab(h5name: str, dset: str, full, start, count, out_shape) -> str:
             f'<!--{escape(dset)}[{_dims(start)}]-->'
             f'<DataItem Dimensions="3 {r}" Format="XML">{sel}</DataItem>'
             f'{_h5item(h5name, dset, full)}</DataItem>')
-
-
-def _umask() -> int:
-    mask = os.umask(0)
-    os.umask(mask)
-    return mask
-
-
-def atomic_write_text(path: Path, text: str) -> None:
-    """Write ``path`` via a temporary file in the same directory and ``os.replace``, so a
-    reader sees the old or the new text, never half of it. The file gets the mode a plain
-    ``open(path, "w")`` would give (0666 less the umask), not mkstemp's 0600."""
-    path = Path(path)
-    data = text.encode("utf-8")
-    ensure_space(path, len(data))     # the old file stays until the new one is complete
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        os.fchmod(fd, 0o666 & ~_umask())
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(data)
-        os.replace(tmp, path)
-    except BaseException as exc:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        if isinstance(exc, OSError) and exc.filename is None:   # a failed write names no file
-            raise OSError(exc.errno, exc.strerror or str(exc), str(path)) from None
-        raise
 
 
 def _item(h5name: str, dset: str, shape, number: str = "Float", precision: int = 8) -> str:
@@ -149,7 +122,6 @@ def _vis_key(f: h5py.File) -> str:
 def _sync_vis(f: h5py.File, vis: Path, n: int, present: dict[str, bool]) -> list[list[str]]:
     """Bring ``vis`` up to the first n frames of the run file ``f``; return, per frame, the
     names of its flagella point-data datasets."""
-    from ibsolver.io.vtk import flagella_point_data   # vtk imports this module
 
     fr = f["frames"]
     times = f["scales/time"][:n]
