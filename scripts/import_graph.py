@@ -99,34 +99,44 @@ def strongly_connected(graph: dict[str, set[str]]) -> list[list[str]]:
     return comps
 
 
-def read_layers(doc: Path = DOC) -> dict[str, int]:
-    """The layer table of docs/architecture.md: unit (a repository path, ``ibsolver/params.py``
-    or ``ibsolver/fluids/``) -> layer number. Raises ValueError if the table is missing, a unit
-    is listed twice or a path does not exist."""
+def read_layers(doc: Path = DOC, root: Path = ROOT) -> tuple[dict[str, int], list[tuple[str, str]]]:
+    """The layer map of docs/architecture.md: unit (a repository path, ``ibsolver/params.py`` or
+    ``ibsolver/fluids/``) -> layer number, and the pairs of units kept apart (lines "- `A` and
+    `B` never import each other"). Raises ValueError if the table is missing or empty, a unit
+    is listed twice or is not a module or package of the repository."""
     text = doc.read_text(encoding="utf-8")
     if LAYER_HEADING not in text:
         raise ValueError(f"{doc}: no section {LAYER_HEADING!r}")
     section = text.split(LAYER_HEADING, 1)[1].split("\n## ", 1)[0]
     layers: dict[str, int] = {}
+    apart: list[tuple[str, str]] = []
+
+    def known(unit: str) -> str:
+        if not (unit.endswith("/") or unit.endswith(".py")) or not (root / unit).exists():
+            raise ValueError(f"{doc}: layer map: {unit!r} is not a module or package path of "
+                             "the repository")
+        return unit
+
     for line in section.splitlines():
-        row = re.fullmatch(r"\|\s*(\d+)\s*\|(.*)\|\s*(.*)\|", line.strip())
-        if row is None:
-            continue
-        for unit in re.findall(r"`([^`]+)`", row.group(2)):
-            if unit in layers:
-                raise ValueError(f"{doc}: layer table: {unit} listed twice")
-            if not (ROOT / unit).exists() or not (unit.endswith("/") or unit.endswith(".py")):
-                raise ValueError(f"{doc}: layer table: {unit!r} is not a module or package path "
-                                 "of the repository")
-            layers[unit] = int(row.group(1))
+        line = line.strip()
+        row = re.fullmatch(r"\|\s*(\d+)\s*\|(.*?)\|.*\|", line)
+        if row is not None:
+            for unit in re.findall(r"`([^`]+)`", row.group(2)):
+                if unit in layers:
+                    raise ValueError(f"{doc}: layer map: {unit} listed twice")
+                layers[known(unit)] = int(row.group(1))
+        pair = re.fullmatch(r"- `([^`]+)` and `([^`]+)` never import each other", line)
+        if pair is not None:
+            apart.append((known(pair.group(1)), known(pair.group(2))))
     if not layers:
         raise ValueError(f"{doc}: section {LAYER_HEADING!r} has no layer rows")
-    return layers
+    return layers, apart
 
 
-def unit_of(module: str, layers: dict[str, int], modules: dict[str, Path]) -> str | None:
+def unit_of(module: str, layers: dict[str, int], modules: dict[str, Path],
+            root: Path = ROOT) -> str | None:
     """The unit of the layer map that holds ``module`` (the deepest one), None if none does."""
-    rel = modules[module].relative_to(ROOT).as_posix()
+    rel = modules[module].relative_to(root).as_posix()
     best = None
     for unit in layers:
         if (rel == unit or (unit.endswith("/") and rel.startswith(unit))) and \
@@ -144,20 +154,35 @@ def unit_graph(graph: dict[str, set[str]], units: dict[str, str]) -> dict[str, s
 
 
 def check(root: Path = ROOT, doc: Path = DOC) -> dict[str, list]:
-    """The layer map's breaches: modules in no unit, upward imports (importer, its layer,
-    imported, its layer), cycles between units and cycles between modules."""
+    """The layer map's breaches, each a list: ``unmapped`` (modules in no unit), ``upward``
+    and ``sideways`` (importer, its layer, imported, its layer: to a higher layer, or to
+    another unit of the same layer), ``apart`` (importer, imported: a pair kept apart),
+    ``unit_cycles`` and ``module_cycles`` (the modules or units of each cycle)."""
     modules = module_files(root)
-    layers = read_layers(doc)
+    layers, apart = read_layers(doc, root)
     graph = module_graph(root)
-    units = {m: unit_of(m, layers, modules) for m in modules}
-    unmapped = sorted(m for m, u in units.items() if u is None)
-    if unmapped:
-        return {"unmapped": unmapped, "upward": [], "unit_cycles": [], "module_cycles": []}
-    upward = sorted((a, layers[units[a]], b, layers[units[b]]) for a, targets in graph.items()
-                    for b in targets if layers[units[b]] > layers[units[a]])
-    return {"unmapped": [], "upward": upward,
-            "unit_cycles": strongly_connected(unit_graph(graph, units)),
-            "module_cycles": strongly_connected(graph)}
+    units = {m: unit_of(m, layers, modules, root) for m in modules}
+    found: dict[str, list] = {k: [] for k in ("unmapped", "upward", "sideways", "apart",
+                                              "unit_cycles", "module_cycles")}
+    found["unmapped"] = sorted(m for m, u in units.items() if u is None)
+    if found["unmapped"]:
+        return found
+    kept = {frozenset(p) for p in apart}
+    for a, targets in sorted(graph.items()):
+        for b in sorted(targets):
+            ua, ub = units[a], units[b]
+            if ua == ub:
+                continue
+            la, lb = layers[ua], layers[ub]
+            if lb > la:
+                found["upward"].append((a, la, b, lb))
+            elif lb == la:
+                found["sideways"].append((a, la, b, lb))
+            if frozenset((ua, ub)) in kept:
+                found["apart"].append((a, b))
+    found["unit_cycles"] = strongly_connected(unit_graph(graph, units))
+    found["module_cycles"] = strongly_connected(graph)
+    return found
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -178,8 +203,11 @@ def main(argv: list[str] | None = None) -> int:
         return 1
     for m in found["unmapped"]:
         print(f"in no unit of the layer map: {m}")
-    for a, la, b, lb in found["upward"]:
-        print(f"upward: {a} (layer {la}) imports {b} (layer {lb})")
+    for kind in ("upward", "sideways"):
+        for a, la, b, lb in found[kind]:
+            print(f"{kind}: {a} (layer {la}) imports {b} (layer {lb})")
+    for a, b in found["apart"]:
+        print(f"kept apart: {a} imports {b}")
     for comp in found["unit_cycles"]:
         print("unit cycle:", " <-> ".join(comp))
     return 1 if any(found.values()) else 0
