@@ -2,8 +2,8 @@
 
 Tables: ``[swimmer]`` (with sub-tables body, flagellum, attachment, repulsion; motors),
 ``[fluid]``, ``[integrator]`` — exactly the fields of :class:`ibsolver.params.SimulationParams`
-— ``[run]`` (duration) and ``[output]`` (cadences, flow field, tracers; see
-:mod:`ibsolver.driver`). Units g, µm, s.
+— ``[run]`` (duration) and ``[output]`` (cadences, flow field, tracers:
+:class:`ibsolver.params.OutputParams`, written by :mod:`ibsolver.driver`). Units g, µm, s.
 """
 from __future__ import annotations
 
