@@ -48,7 +48,7 @@ import numpy as np
 
 from ibsolver.io.fields import field_valid, grid_points, is_moving
 from ibsolver.io.schema import valid_length
-from ibsolver.io.space import atomic_write_text
+from ibsolver.io.space import atomic_write_text, ensure_space
 from ibsolver.io.vtk import flagella_point_data
 
 __all__ = ["write_xdmf", "atomic_write_text"]
