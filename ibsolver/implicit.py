@@ -45,7 +45,7 @@ W = I + h A K (h = γ dt), all of it local, none of it a fluid solve:
   h α P_B⁻¹ = R Φ Rᵀ with Φ = h α P_Z⁻¹ fixed in the body frame. The body-mediated term
   G R Φ Rᵀ Gᵀ is symmetric positive semi-definite and
   numerically of low rank, so it is formed from a randomized Nyström approximation of
-  adaptive rank (:func:`nystrom_psd`; 64 on the default swimmer, 14× less work than the
+  adaptive rank (:func:`nystrom_psd`; 64 on the default swimmer, 13× less work than the
   product), rebuilt every ``coupling_interval`` of simulated time (it changes slowly; the
   flagella block itself must be current: docs/stability.md).
 
