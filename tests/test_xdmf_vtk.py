@@ -147,12 +147,17 @@ def fixed_grids(run_dir):
                "pressure": (*PLANE, "quad", plane)}
 
 
-@pytest.mark.parametrize("name", ["velocity", "pressure"])
-def test_meshio_reads_a_fixed_grid_field_exactly(fixed_grids, name):
+def _fixed_grid(fixed_grids, name):
+    """(run directory, (origin, h, shape, cell type, size), the snapshots from RunReader)."""
     d, grids = fixed_grids
-    origin, h, shape, ctype, size = grids[name]
     with RunReader(d / "run.h5") as run:
         snaps = [run.field(name, k) for k in range(len(run.field_times(name)))]
+    return d, grids[name], snaps
+
+
+@pytest.mark.parametrize("name", ["velocity", "pressure"])
+def test_meshio_reads_a_fixed_grid_field_exactly(fixed_grids, name):
+    d, (origin, h, shape, ctype, size), snaps = _fixed_grid(fixed_grids, name)
     with meshio.xdmf.TimeSeriesReader(d / f"run_field_{name}.xdmf") as r:
         pts, cells = r.read_points_cells()
         assert np.array_equal(pts, grid_of(origin, h, shape))
@@ -181,10 +186,7 @@ def test_meshio_reads_a_fixed_grid_field_exactly(fixed_grids, name):
 
 @pytest.mark.parametrize("name", ["velocity", "pressure"])
 def test_vtk_reads_a_fixed_grid_field_exactly(fixed_grids, name):
-    d, grids = fixed_grids
-    origin, h, shape, ctype, size = grids[name]
-    with RunReader(d / "run.h5") as run:
-        snaps = [run.field(name, k) for k in range(len(run.field_times(name)))]
+    d, (origin, h, shape, ctype, size), snaps = _fixed_grid(fixed_grids, name)
     reader = pv.get_reader(str(d / f"run_field_{name}.xdmf"))
     assert reader.time_values == [s.t for s in snaps]
     cell = {"hexahedron": pv.CellType.HEXAHEDRON, "quad": pv.CellType.QUAD}[ctype]
