@@ -270,5 +270,8 @@ def test_mac_blob_unsplit_where_no_split_fits(cluster_ref, caplog):
     assert opts["ewald_route"] == "unsplit" and opts["ewald_xi"] is None
     assert any(r.levelname == "WARNING" and "unsplit: no split width" in r.getMessage()
                for r in caplog.records)
-    assert mac_blob_errors(cluster_ref, 32, ewald_xi=None)[:2] == (eU, eW)
+    # the same route as ewald_xi = None: equal to round-off (threaded reductions differ in the
+    # last bits from run to run; measured 2.3e-15 relative)
+    unsplit = mac_blob_errors(cluster_ref, 32, ewald_xi=None)[:2]
+    assert unsplit == pytest.approx((eU, eW), rel=1e-10)
     assert eU < 0.1 and eW < 0.1
