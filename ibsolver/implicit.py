@@ -94,7 +94,8 @@ Array = NDArray[np.float64]
 MEASURED_STABLE_DT = {1: 1.0e-4, 2: 1.0e-4, 3: 7.5e-5}
 Rhs = Callable[[Array, Array, float], tuple[Array, Array, Any]]
 
-__all__ = ["RosenbrockW", "RosenbrockTableau", "TABLEAUS", "ImexStats", "rigid_retract", "rigid_chart_rate", "rod_stiffness",
+__all__ = ["RosenbrockW", "RosenbrockTableau", "TABLEAUS", "ImexStats", "nystrom_psd",
+           "rigid_retract", "rigid_chart_rate", "rod_stiffness",
            "rod_jacobian",
            "pose_coupling"]
 
@@ -348,13 +349,13 @@ _NYSTROM_RANK = 64
 _NYSTROM_TOL = 1e-6
 
 
-def nystrom_psd(Y: Array, Om: Array, eps: float = float(np.finfo(np.float64).eps)) -> tuple[Array, Array]:
-    """(U, λ) with C ≈ U diag(λ) Uᵀ from Y = C Ω of a symmetric positive semi-definite C, Y
-    computed to relative precision ``eps``: the stabilized Nyström approximation Y (Ωᵀ Y)⁺ Yᵀ
+def nystrom_psd(Y: Array, Om: Array) -> tuple[Array, Array]:
+    """(U, λ) with C ≈ U diag(λ) Uᵀ from Y = C Ω (double precision) of a symmetric positive
+    semi-definite C: the stabilized Nyström approximation Y (Ωᵀ Y)⁺ Yᵀ
     (Tropp, Yurtsever, Udell & Cevher 2017), λ descending. The shift ν, of the size of Y's
     rounding, keeps Ωᵀ(Y + νΩ) positive definite; it grows tenfold while the Cholesky factor
     still fails (a C of lower rank than Ω's, rounded)."""
-    nu = np.sqrt(Y.shape[0]) * eps * np.linalg.norm(Y, 2)
+    nu = np.sqrt(Y.shape[0]) * np.finfo(np.float64).eps * np.linalg.norm(Y, 2)
     for _ in range(6):
         Ynu = Y + nu * Om
         try:
@@ -501,7 +502,7 @@ class RosenbrockW:
         self._MZ = mobility_matrix(model.Z, model.params.body.eps, self.mu, rotlets=False) \
             if self.nB else None
         self._body: dict[float, tuple[Array, Array]] = {}
-        self._body_sqrt: dict[float, Array] = {}
+        self._body_phis: dict[float, Array] = {}
         # the Nyström probes of the body-mediated term: fixed (a run and its resume see the same)
         nf6 = 6 * self.nF * self.M
         self._omega = np.random.default_rng(0).standard_normal(
@@ -555,7 +556,7 @@ class RosenbrockW:
         def make() -> Array:
             PinvZ, _ = self._body_blocks(h)
             return (h * self.model.params.body.alpha) * PinvZ
-        return self._cached(self._body_sqrt, h, make)
+        return self._cached(self._body_phis, h, make)
 
     def _body_term(self, GR: Array, h: float) -> Array:
         """The body-mediated term C = G R Φ Rᵀ Gᵀ of the flagella block (GR = G R: body-frame
