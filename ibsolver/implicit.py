@@ -349,12 +349,15 @@ _NYSTROM_RANK = 64
 _NYSTROM_TOL = 1e-6
 
 
-def nystrom_psd(Y: Array, Om: Array) -> tuple[Array, Array]:
-    """(U, λ) with C ≈ U diag(λ) Uᵀ from Y = C Ω (double precision) of a symmetric positive
+def nystrom_psd(Y: Array, Om: Array) -> tuple[Array, Array, Array]:
+    """(U, λ, M) with C ≈ U diag(λ) Uᵀ from Y = C Ω (double precision) of a symmetric positive
     semi-definite C: the stabilized Nyström approximation Y (Ωᵀ Y)⁺ Yᵀ
     (Tropp, Yurtsever, Udell & Cevher 2017), λ descending. The shift ν, of the size of Y's
     rounding, keeps Ωᵀ(Y + νΩ) positive definite; it grows tenfold while the Cholesky factor
-    still fails (a C of lower rank than Ω's, rounded)."""
+    still fails (a C of lower rank than Ω's, rounded). M (k, k) solves (Y + νΩ) M =
+    U diag(√(λ + ν)): for C = B Bᵀ the approximation is B P Bᵀ, P the orthogonal projector onto
+    the range of BᵀΩ, and the same projection gives any product B P E ≈ U diag(√(λ + ν))
+    (Eᵀ Bᵀ Ω M)ᵀ at the cost of Eᵀ Bᵀ Ω (the body–flagella blocks: RosenbrockW._body_term)."""
     nu = np.sqrt(Y.shape[0]) * np.finfo(np.float64).eps * np.linalg.norm(Y, 2)
     for _ in range(6):
         Ynu = Y + nu * Om
@@ -365,8 +368,8 @@ def nystrom_psd(Y: Array, Om: Array) -> tuple[Array, Array]:
             nu *= 10.0
     else:
         raise np.linalg.LinAlgError("nystrom_psd: Ωᵀ C Ω is not positive semi-definite")
-    U, S, _ = np.linalg.svd(sla.solve_triangular(Lc, Ynu.T, lower=True).T, full_matrices=False)
-    return U, np.maximum(S * S - nu, 0.0)
+    U, S, Vt = np.linalg.svd(sla.solve_triangular(Lc, Ynu.T, lower=True).T, full_matrices=False)
+    return U, np.maximum(S * S - nu, 0.0), sla.solve_triangular(Lc.T, Vt.T, lower=False)
 
 
 @dataclass(frozen=True)
@@ -427,6 +430,16 @@ TABLEAUS = {
 
 
 @dataclass
+class _BodyTerm:
+    """The body-mediated term C = G R Φ Rᵀ Gᵀ (dense) and, from its Nyström approximation, the
+    body side Q (3 n_B, k; body frame; None where C was formed exactly) of its projection
+    G R Φ ≈ (G R Q) Qᵀ."""
+
+    C: Array
+    Q: Array | None
+
+
+@dataclass
 class _FlagellaBlock:
     """All flagella's factorized block of W."""
 
@@ -435,6 +448,8 @@ class _FlagellaBlock:
     G: Array              # (6 n_F M, 3 |N|) near flagella – body-marker mobility
     N3: Array             # the body-marker components of G's columns
     K: Any                # (6 n_F M, 6 n_F M) sparse stiffness K_F
+    P: Array | None       # with the Nyström body term: G R Q at the current G (6 n_F M, k)
+    Q: Array | None       # its body side (3 n_B, k), body frame
 
 
 @dataclass
@@ -486,7 +501,7 @@ class RosenbrockW:
                              "near_xi must be 0 with it")
         self.body_coupling = body_coupling
         self.coupling_interval = float(coupling_interval)
-        self._coupling: tuple[float, Array] | None = None     # (h, C)
+        self._coupling: tuple[float, _BodyTerm] | None = None  # (h, the term)
         self._coupling_age = 0.0                              # simulated s since C was built
         self.model, self.mu, self.order, self.jacobian = model, float(mu), int(order), jacobian
         self.tableau = TABLEAUS[int(order)]
@@ -501,6 +516,9 @@ class RosenbrockW:
         self.last_error = (0.0, 0.0)   # max |ROS2 − embedded Euler| of the last step: x [um], θ [rad]
         self._MZ = mobility_matrix(model.Z, model.params.body.eps, self.mu, rotlets=False) \
             if self.nB else None
+        # M_Z U_B(Z): the flow at the body markers of its six rigid-pose modes (body frame)
+        self._MZ_UZ = self._MZ @ pose_coupling(model, np.eye(3), np.zeros(3), np.zeros(
+            (self.nF, 3)))[0].reshape(-1, 6) if self.nB else None
         self._body: dict[float, tuple[Array, Array]] = {}
         self._body_phis: dict[float, Array] = {}
         # the Nyström probes of the body-mediated term: fixed (a run and its resume see the same)
@@ -544,9 +562,7 @@ class RosenbrockW:
         def make() -> tuple[Array, Array]:
             alpha = self.model.params.body.alpha
             Pinv = np.linalg.inv(np.eye(3 * self.nB) + (h * alpha) * self._MZ)
-            UBZ, _, _ = pose_coupling(self.model, np.eye(3), np.zeros(3),
-                                      np.zeros((self.nF, 3)))
-            return Pinv, Pinv @ (h * (self._MZ @ UBZ.reshape(-1, 6)))
+            return Pinv, Pinv @ (h * self._MZ_UZ)
         return self._cached(self._body, h, make)
 
     def _body_phi(self, h: float) -> Array:
@@ -558,28 +574,33 @@ class RosenbrockW:
             return (h * self.model.params.body.alpha) * PinvZ
         return self._cached(self._body_phis, h, make)
 
-    def _body_term(self, GR: Array, h: float) -> Array:
+    def _body_term(self, GR: Array, h: float) -> _BodyTerm:
         """The body-mediated term C = G R Φ Rᵀ Gᵀ of the flagella block (GR = G R: body-frame
         columns), dense (6 n_F M)², from a randomized Nyström approximation: C is symmetric
         positive semi-definite and numerically of low rank (the body's reflection of the
         flagella's flow is smooth where the filaments are: default swimmer, eigenvalue 50 of
-        1500 is 1e-5 of the first), so C ≈ Y (Ωᵀ Y)⁻¹ Yᵀ with Y = C Ω for a fixed Gaussian Ω of
-        k columns costs 2 × 3 n_B × 6 n_F M × k + (3 n_B)² k instead of the (3 n_B)² × 6 n_F M of
-        the product. The rank doubles until the k-th eigenvalue is below ``_NYSTROM_TOL`` of the
-        first (k is kept for the next rebuild, halved when half was enough); past half the
-        size C is formed exactly."""
+        1500 is 1e-5 of the first), so C ≈ Y (Ωᵀ Y)⁻¹ Yᵀ with Y = G R T, T = Φ (G R)ᵀ Ω for a
+        fixed Gaussian Ω of k columns costs 2 × 3 n_B × 6 n_F M × k + (3 n_B)² k instead of the
+        (3 n_B)² × 6 n_F M of the product. The same projection gives the body–flagella block
+        G R Φ ≈ (G R Q) Qᵀ, Q = T M (:func:`nystrom_psd`), so the solves need no product with
+        the dense body block. The rank
+        doubles until the k-th eigenvalue is below ``_NYSTROM_TOL`` of the first (k is kept for
+        the next rebuild, halved when half was enough); past half the size C is formed
+        exactly (and Q is None)."""
         n = GR.shape[0]
         Phi = self._body_phi(h)
         while 2 * self._rank <= n:
             Om = self._omega[:, :self._rank]
-            U, lam = nystrom_psd(GR @ (Phi @ (GR.T @ Om)), Om)
+            T = Phi @ (GR.T @ Om)
+            Y = GR @ T
+            U, lam, Mny = nystrom_psd(Y, Om)
             if lam[-1] <= _NYSTROM_TOL * lam[0]:
                 if self._rank > _NYSTROM_RANK and lam[self._rank // 2 - 1] <= _NYSTROM_TOL * lam[0]:
                     self._rank //= 2                             # half would have done
-                return (U * lam) @ U.T
+                return _BodyTerm((U * lam) @ U.T, T @ Mny)
             self._rank *= 2
         C = GR @ Phi @ GR.T
-        return 0.5 * (C + C.T)
+        return _BodyTerm(0.5 * (C + C.T), None)
 
     def _stiffness(self, X: Array, D: Array, rep: Any) -> sp.csc_matrix:
         """K_F of all flagella, [x of all points; θ of all points]: each flagellum's own
@@ -641,6 +662,7 @@ class RosenbrockW:
         fl = self.model.layout.flagella
         AF = mobility_matrix(X[fl], self.model.eps[fl], self.mu)
         AFe, G, N3 = AF, np.zeros((AF.shape[0], 0)), np.zeros(0, dtype=np.int64)
+        body_term = None
         if self.body_coupling == "full" and self.nB:
             body = self.model.layout.body
             G = cross_mobility(X[fl], self.model.eps[fl], X[body], self.model.eps[body], self.mu)
@@ -653,7 +675,8 @@ class RosenbrockW:
                 self._coupling = cached = (h, self._body_term(GR, h))
                 self._coupling_age = 0.0
                 self.stats.couplings += 1
-            AFe = AF - cached[1]
+            body_term = cached[1]
+            AFe = AF - body_term.C
         elif self._near_tab is not None:
             G, N = near_cross_mobility(X[fl], X[self.model.layout.body], self._near_tab)
             N3 = (3 * N[:, None] + np.arange(3)).ravel()
@@ -667,7 +690,13 @@ class RosenbrockW:
         _add_mob_times_sparse(PT, AFe, K.indptr, K.indices, K.data, h)
         lu = sla.lu_factor(PT.T, overwrite_a=True, check_finite=False)   # Fortran order: in place
         self.stats.factorizations += 1
-        return _FlagellaBlock(lu, AF, G, N3, K)
+        P = Q = None
+        if body_term is not None and body_term.Q is not None:
+            # the projection's body side is kept with C; its flagella side follows G (a stale
+            # G R Φ in the solves was 10× less accurate on the small swimmer when C is kept)
+            Q = body_term.Q
+            P = G @ _rot3(Q, rep.R)
+        return _FlagellaBlock(lu, AF, G, N3, K, P, Q)
 
     @property
     def _base_cols(self) -> list[int]:
@@ -708,20 +737,25 @@ class RosenbrockW:
             PinvZ, YZ = self._body_blocks(h)
             PinvZN = PinvZ if len(N3) == 3 * self.nB else PinvZ[:, N3]   # "full": every marker
 
-        def body_inv(v: Array) -> Array:                         # P_B⁻¹ v, v (3 nB,) or (3 nB, c)
-            return _rot3(PinvZ @ _rot3(v, R.T), R)
-
         def body_inv_N(c: Array) -> Array:                       # P_B⁻¹[:, N] c
             return _rot3(PinvZN @ _rot3(c, R.T), R)
 
-        def w0(zB: Array | None, bF: Array | None) -> tuple[Array | None, Array | None]:
+        # with the Nyström blocks G R Φ ≈ P Qᵀ the solves need no product with G or P_B⁻¹[:, N]:
+        # h α G P_B⁻¹ b_B ≈ P Qᵀ Rᵀ b_B and P_B⁻¹ h Gᵀ v ≈ R Q Pᵀ v / α
+        low = flag if nF and flag.P is not None else None
+
+        def w0(zB: Array | None, bF: Array | None,
+               bBz: Array | None) -> tuple[Array | None, Array | None]:
+            """(z_B, x_F) from z_B = P_B⁻¹ b_B, b_F (and b_B in the body frame, bBz)."""
             if not nF:
                 return zB, None
             if zB is not None and len(N3):
-                bF = bF - (h * alpha) * (flag.G @ zB[N3])
+                bF = bF - (low.P @ (low.Q.T @ bBz) if low else (h * alpha) * (flag.G @ zB[N3]))
             xF = sla.lu_solve(flag.lu, bF.astype(np.float32), check_finite=False).astype(np.float64)
             if zB is not None and len(N3):
-                zB = zB - body_inv_N(h * (flag.G.T @ (flag.K @ xF)))
+                KxF = flag.K @ xF
+                zB = zB - (_rot3(low.Q @ (low.P.T @ KxF), R) / alpha if low
+                           else body_inv_N(h * (flag.G.T @ KxF)))
             return zB, xF
 
         def split(v: Array) -> Array:                            # the flagella's components
@@ -732,9 +766,10 @@ class RosenbrockW:
 
         U = np.zeros((self.n, 6))
         U[:nB3] = UB.reshape(-1, 6)
-        zB = bF = None
+        zB = bF = bBz = None
         if self.nB:
             zB = _rot3(YZ, R) @ Qt                               # P_B⁻¹ h M_B U_B
+            bBz = (h * self._MZ_UZ) @ Qt                         # h M_B U_B, body frame
         if nF:
             UFb = UF.reshape(-1, 6)                              # base rows [x_0; θ_0] per rod
             Uf = np.zeros((6 * nF * self.M, 6))
@@ -743,8 +778,11 @@ class RosenbrockW:
             bF = h * (flag.AF[:, self._base_cols] @ UFb)         # h A_F U_F
             if self.nB and len(N3):
                 bF = bF + h * (flag.G @ U[:nB3][N3])             # + h A_FN U_B
-                zB = zB + body_inv_N(h * (flag.G[self._base_cols].T @ UFb))   # P_B⁻¹ h A_NF U_F
-        xB, xF = w0(zB, bF)
+                AU = h * (flag.G[self._base_cols].T @ UFb)       # h A_NF U_F
+                zB = zB + body_inv_N(AU)
+                if low:                                          # N = every body marker
+                    bBz = bBz + _rot3(AU, R.T)
+        xB, xF = w0(zB, bF, bBz)
         Y = np.zeros((self.n, 6))
         if self.nB:
             Y[:nB3] = xB
@@ -753,7 +791,8 @@ class RosenbrockW:
         S = sla.lu_factor(Hqq - U.T @ Y, check_finite=False)
 
         def solve(b: Array) -> Array:
-            xB, xF = w0(body_inv(b[:nB3]) if self.nB else None, split(b) if nF else None)
+            bBz = _rot3(b[:nB3], R.T) if self.nB else None
+            xB, xF = w0(_rot3(PinvZ @ bBz, R) if self.nB else None, split(b) if nF else None, bBz)
             z = np.empty_like(b)
             if self.nB:
                 z[:nB3] = xB

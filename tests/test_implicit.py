@@ -135,17 +135,17 @@ def test_body_term_low_rank_equals_the_product():
     G = cross_mobility(sim.X[fl], m.eps[fl], sim.X[:nB], m.eps[:nB], imp.mu)
     GR = (G.reshape(-1, 3) @ sim.guess.R).reshape(G.shape)
     Cex = GR @ ((h * m.params.body.alpha) * imp._body_blocks(h)[0]) @ GR.T
-    assert np.abs(imp._body_term(GR, h) - Cex).max() < 1e-6 * np.abs(Cex).max()
+    assert np.abs(imp._body_term(GR, h).C - Cex).max() < 1e-6 * np.abs(Cex).max()
     assert imp._rank == 64
     rng = np.random.default_rng(2)
     Q, _ = np.linalg.qr(rng.normal(size=(GR.shape[0], GR.shape[0])))
     lam = 1.0 / (1.0 + np.arange(GR.shape[0]))              # slow decay: no low rank
     Cslow = (Q * lam) @ Q.T
-    U, l = nystrom_psd(Cslow @ imp._omega[:, :64], imp._omega[:, :64])
+    U, l, _ = nystrom_psd(Cslow @ imp._omega[:, :64], imp._omega[:, :64])
     assert l[-1] > 1e-3 * l[0]                              # rank 64 is not enough here
     imp._body_phi = lambda h_: np.diag(lam)                  # GR = Q: the term is Cslow
     imp._rank = 64
-    assert np.abs(imp._body_term(Q, h) - Cslow).max() < 1e-10
+    assert np.abs(imp._body_term(Q, h).C - Cslow).max() < 1e-10
 
 
 def test_full_body_coupling_converges_and_is_rebuilt_at_its_cadence(reference):
@@ -387,12 +387,20 @@ def test_imex_any_number_of_flagella(n_flagella):
     assert np.all(np.isfinite(sim.X)) and sim.implicit.stats.steps >= 10
 
 
-@pytest.mark.parametrize("near_xi, coupling", [(0.0, "none"), (0.15, "none"), (0.0, "full")])
-def test_direct_solve_equals_the_assembled_W(near_xi, coupling):
+@pytest.mark.parametrize("near_xi, coupling, nystrom_tol, tol", [
+    (0.0, "none", None, 2e-4), (0.15, "none", None, 2e-4),
+    (0.0, "full", 1e-12, 2e-4),     # Nyström rank 128: the algebra, to the single-precision LU
+    (0.0, "full", None, 1.5e-3)])   # rank 64: its blocks G R Φ ≈ P Qᵀ are off by ~√(1e-6)
+def test_direct_solve_equals_the_assembled_W(near_xi, coupling, nystrom_tol, tol, monkeypatch):
     """The block / Schur / Woodbury solve reproduces W⁻¹ b of W = I + h A K assembled densely
     (A = the body and all-flagella blocks, with near_xi their near coupling computed here from
     the split's quadrature, not the code's table, or with body_coupling = "full" the whole
-    cross blocks of the mobility of all markers; K with the body pose eliminated)."""
+    cross blocks of the mobility of all markers; K with the body pose eliminated). With "full"
+    the solve's body–flagella blocks come from the Nyström projection of the body term, exact
+    as its rank grows."""
+    import ibsolver.implicit as implicit
+    if nystrom_tol is not None:
+        monkeypatch.setattr(implicit, "_NYSTROM_TOL", nystrom_tol)
     from ibsolver.fluids.ewald import closed_form_coefficients, far_symbol, radial_coefficients
     from ibsolver.fluids.stokeslet import mobility_matrix
     from ibsolver.rotations import skew
@@ -443,7 +451,7 @@ def test_direct_solve_equals_the_assembled_W(near_xi, coupling):
     b = np.random.default_rng(7).normal(size=n)
     xe = np.linalg.solve(W, b)
     assert (n_near > 0) == (near_xi > 0 or coupling == "full")
-    assert np.abs(solve(b) - xe).max() < 2e-4 * np.abs(xe).max()   # single-precision LU
+    assert np.abs(solve(b) - xe).max() < tol * np.abs(xe).max()    # single-precision LU
     if n_near:   # and the coupling matters: without it the solve is far off
         A0 = A.copy()
         A0[:3 * nB, 3 * nB:] = 0.0
