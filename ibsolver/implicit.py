@@ -121,16 +121,8 @@ def rigid_retract(P: Array, d: Array) -> Array:
     size: P + d alone pushes every point out by |w|²r/2 per step, which the soft modes of a
     helix cannot take back within a step and which changed its pitch and radius, and the
     swimming speed, at large steps."""
-    r = P - P.mean(axis=0)
-    w = _rigid_rate(r, d)
-    Rw = rotate_frames(np.eye(3)[None], w[None])[0].T        # exp([w]_x)
-    return P + d + r @ (Rw - np.eye(3) - skew(w)).T
-
-
-def _rigid_rate(r: Array, d: Array) -> Array:
-    """w of the least-squares rigid part v + w × r of d (r about the centroid)."""
-    Ic = (r * r).sum() * np.eye(3) - r.T @ r
-    return np.linalg.solve(Ic, np.cross(r, d - d.mean(axis=0)).sum(axis=0))
+    return _rigid_retract(np.ascontiguousarray(P, dtype=np.float64),
+                          np.ascontiguousarray(d, dtype=np.float64))
 
 
 def rigid_chart_rate(P: Array, d: Array, U: Array) -> Array:
@@ -140,14 +132,95 @@ def rigid_chart_rate(P: Array, d: Array, U: Array) -> Array:
     L(a × r') = ω (ω the rigid rate of U; a 3 × 3 system) and ḋ = U − a × r' + ẇ × r. Its first
     order, U − ½(ω × (w × r) + w × (ω × r)), is enough for a second-order method; the
     third-order one needs the second (like dexp⁻¹ for the triads)."""
-    r = P - P.mean(axis=0)
+    return _rigid_chart_rate(*(np.ascontiguousarray(a, dtype=np.float64) for a in (P, d, U)))
+
+
+# Compiled: called for every structure at every stage, where numpy's per-call overhead on
+# (k, 3) arrays cost ~15 ms of a step.
+@njit(cache=True)
+def _cross(a, b):
+    return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2],
+                     a[0] * b[1] - a[1] * b[0]])
+
+
+@njit(cache=True)
+def _inertia(r):
+    """Σ (|r|² I − r rᵀ) of points r (k, 3) about their centroid."""
+    return (r * r).sum() * np.eye(3) - r.T @ r
+
+
+@njit(cache=True)
+def _rigid_rate(r, d):
+    """w of the least-squares rigid part v + w × r of d (r about the centroid)."""
+    dm = np.zeros(3)
+    for i in range(r.shape[0]):
+        dm += d[i]
+    dm /= r.shape[0]
+    m = np.zeros(3)
+    for i in range(r.shape[0]):
+        m += _cross(r[i], d[i] - dm)
+    return np.linalg.solve(_inertia(r), m)
+
+
+@njit(cache=True)
+def _exp_so3(w):
+    """exp([w]_x) (Rodrigues; Taylor series below |w| = 1e-4 as in rotations.rodrigues)."""
+    a2 = w @ w
+    if a2 < 1e-8:
+        c1, c2 = 1.0 - a2 / 6.0 + a2 * a2 / 120.0, 0.5 - a2 / 24.0 + a2 * a2 / 720.0
+    else:
+        a = np.sqrt(a2)
+        c1, c2 = np.sin(a) / a, (1.0 - np.cos(a)) / a2
+    K = np.array([[0.0, -w[2], w[1]], [w[2], 0.0, -w[0]], [-w[1], w[0], 0.0]])
+    return np.eye(3) + c1 * K + c2 * (K @ K)
+
+
+@njit(cache=True)
+def _dexp_inv1(th, w):
+    """rotations.dexp_inv for one vector."""
+    a2 = th @ th
+    if a2 < 1e-6:
+        c = 1.0 / 12.0 + a2 / 720.0
+    else:
+        a = np.sqrt(a2)
+        c = (1.0 - 0.5 * a / np.tan(0.5 * a)) / a2
+    tw = _cross(th, w)
+    return w - 0.5 * tw + c * _cross(th, tw)
+
+
+@njit(cache=True)
+def _centred(P):
+    c = np.zeros(3)
+    for i in range(P.shape[0]):
+        c += P[i]
+    c /= P.shape[0]
+    r = np.empty_like(P)
+    for i in range(P.shape[0]):
+        r[i] = P[i] - c
+    return r
+
+
+@njit(cache=True)
+def _rigid_retract(P, d):
+    r = _centred(P)
+    w = _rigid_rate(r, d)
+    Wm = _exp_so3(w) - np.eye(3) - np.array([[0.0, -w[2], w[1]], [w[2], 0.0, -w[0]],
+                                             [-w[1], w[0], 0.0]])
+    return P + d + r @ Wm.T
+
+
+@njit(cache=True)
+def _rigid_chart_rate(P, d, U):
+    r = _centred(P)
     w, om = _rigid_rate(r, d), _rigid_rate(r, U)
-    rp = r @ rotate_frames(np.eye(3)[None], w[None])[0]       # rows exp([w]_x) r
-    Ic = (r * r).sum() * np.eye(3) - r.T @ r
+    rp = r @ _exp_so3(w).T                                   # rows exp([w]_x) r
     B = (r * rp).sum() * np.eye(3) - rp.T @ r                 # Σ r × (a × r') = B a
-    a = np.linalg.solve(B, Ic @ om)
-    wdot = dexp_inv(w, a)
-    return U - np.cross(a, rp) + np.cross(wdot, r)
+    a = np.linalg.solve(B, _inertia(r) @ om)
+    wdot = _dexp_inv1(w, a)
+    out = np.empty_like(U)
+    for i in range(U.shape[0]):
+        out[i] = U[i] - _cross(a, rp[i]) + _cross(wdot, r[i])
+    return out
 
 
 def _rot3(v: Array, Rm: Array) -> Array:
