@@ -47,7 +47,9 @@ W = I + h A K (h = γ dt), all of it local, none of it a fluid solve:
   numerically of low rank, so it is formed from a randomized Nyström approximation of
   adaptive rank (:func:`nystrom_psd`; 64 on the default swimmer, 13× less work than the
   product), rebuilt every ``coupling_interval`` of simulated time (it changes slowly; the
-  flagella block itself must be current: docs/stability.md).
+  flagella block itself must be current: docs/stability.md). The same projection gives the
+  solves' body–flagella blocks, G R Φ ≈ (G R Q) Qᵀ with the flagella side at the current G: a
+  solve then needs one product with the dense body block instead of two, and none with G.
 
 Charts (⊕): each triad turns by exp([K_θ]_x); each structure's point displacement is split
 into its least-squares rigid part, applied as a finite rigid motion, and the rest applied
