@@ -201,20 +201,29 @@ class AttachmentParams(_FromDict):
         _length(self, "base_spacing")
 
 
+#: The repulsion range D in blob widths of the flagellum when a case does not give it: a line of
+#: blobs of width ε acts as a filament of radius ≈ 0.61 ε (docs/model.md §1), so two touch at
+#: ≈ 1.22 ε; 1.2 keeps the range the default swimmer has always had (0.12 µm at ε = 0.1 µm) and
+#: makes a thicker model flagellum (the coarse swimmer's ε = 0.2 µm) repel at its own thickness.
+REPULSION_RANGE_PER_EPS = 1.2
+
+
 @dataclass(frozen=True)
 class RepulsionConfig(_FromDict):
     """Steric repulsion (docs/model.md §5): strength [g um s^-2] = pair force at contact,
-    range [um] = D; same-flagellum pairs closer than ``range`` along the arc are skipped;
-    body_skip first points (s <= body_skip ds, the paper's L' = 5 ds) do not feel the body."""
+    range [um] = D (None: REPULSION_RANGE_PER_EPS × the flagellum's ε, set by SwimmerParams);
+    same-flagellum pairs closer than ``range`` along the arc are skipped; body_skip first
+    points (s <= body_skip ds, the paper's L' = 5 ds) do not feel the body."""
 
     strength: float = 5.0e-3
-    range: float = 0.12
+    range: float | None = None
     body_skip: int = 5
 
     def __post_init__(self) -> None:
         if not (_number(self.strength) and self.strength >= 0):
             raise ParamError("RepulsionConfig", "strength", f"must be >= 0 and finite, got {self.strength!r}")
-        _length(self, "range")
+        if self.range is not None:
+            _length(self, "range")
         _integer(self, "body_skip", "an integer >= 0", lambda v: v >= 0)
 
 
@@ -324,6 +333,9 @@ class SwimmerParams:
     def __post_init__(self) -> None:
         # >= 0 here (a bare body serves the integrator's tests); a case file needs >= 1
         _integer(self, "n_flagella", "an integer >= 0", lambda v: v >= 0)
+        if self.repulsion.range is None:          # tied to the filament's thickness
+            object.__setattr__(self, "repulsion", dataclasses.replace(
+                self.repulsion, range=REPULSION_RANGE_PER_EPS * self.flagellum.eps))
         for name in ("position", "orientation"):
             v = getattr(self, name)
             if (not isinstance(v, (list, tuple)) or len(v) != 3 or not all(map(_number, v))

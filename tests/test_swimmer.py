@@ -218,3 +218,18 @@ def test_reference_rest_strains_make_the_start_stress_free():
 def test_intrinsic_option_is_validated():
     with pytest.raises(ValueError, match="intrinsic"):
         FlagellumParams(intrinsic="ramped")
+
+
+def test_repulsion_range_follows_the_filament_thickness():
+    """Without a range the repulsion acts at 1.2 ε_F (two filaments of effective radius ≈ 0.61 ε
+    touch): 0.12 µm on the default flagellum, 0.24 µm on the coarse one; a given range is kept;
+    the resolved range is what the model and the same-flagellum exclusion use."""
+    from ibsolver.params import FlagellumParams, RepulsionConfig, SwimmerParams
+    from ibsolver.structures.swimmer import build_model
+    assert SwimmerParams().repulsion.range == 0.12
+    coarse = SwimmerParams(flagellum=FlagellumParams(ds=0.1, eps=0.2))
+    assert abs(coarse.repulsion.range - 0.24) < 1e-15
+    assert build_model(coarse).repulsion.n_exclude == int(np.ceil(0.24 / 0.1)) + 1
+    kept = SwimmerParams(flagellum=FlagellumParams(ds=0.1, eps=0.2),
+                         repulsion=RepulsionConfig(range=0.12))
+    assert kept.repulsion.range == 0.12 and build_model(kept).repulsion.range == 0.12
