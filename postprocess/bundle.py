@@ -19,6 +19,10 @@ Per frame (arrays over the chosen frames):
                     side-by-side helices, ~ -(axial length)/pitch for two left-handed helices
                     twisted about a common axis
   winding_per_um    winding / axial extent of that part [turns/um] (1/pitch for a twisted pair)
+  coil (n_F,)       turns a flagellum's points beside the body (those counted in wrap) make
+                    about the body axis, |Δφ| along s: a filament coiled around the body
+                    (wrapping) turns about it, one folded back along its side (folding) does
+                    not (its helix about its own axis moves φ by at most ±asin(R/ρ))
   radius, pitch, handedness (n_F,)  helix fitted to each filament (past the ramp) about its own
                     axis (normal to the second differences): circle fit of the projection,
                     pitch = 2 pi |dz/dphi|
@@ -115,6 +119,14 @@ def _nearest_mean(A: np.ndarray, B: np.ndarray) -> float:
     return 0.5 * (d.min(axis=1).mean() + d.min(axis=0).mean())
 
 
+def _coil_turns(P: np.ndarray) -> float:
+    """|Δφ| / 2π of points P (k, 3) (body frame, in order along s) about the body axis e_z."""
+    if len(P) < 2:
+        return 0.0
+    phi = np.unwrap(np.arctan2(P[:, 1], P[:, 0]))
+    return float(abs(phi[-1] - phi[0]) / (2 * np.pi))
+
+
 def _tilt(v: np.ndarray) -> float:
     n = np.linalg.norm(v)
     return float(np.degrees(np.arccos(np.clip(-v[2] / n, -1, 1)))) if n > 0 else 0.0
@@ -133,8 +145,9 @@ def frame_geometry(Y: np.ndarray, j0: int, j1: int, helix_radius: float,
              (rho < body["radius"] + WRAP_SHELL_RADII * helix_radius)
     sep = [_nearest_mean(F[a], F[b]) / helix_radius
            for a, b in itertools.combinations(range(nf), 2)]
+    coil = [_coil_turns(F[n, beside[n]]) for n in range(nf)]
     fits = [fit_helix(Y[n, j1:]) for n in range(nf)]
-    out = {"tilt": tilt, "bundle_tilt": btilt, "wrap": beside.mean(axis=1).tolist(),
+    out = {"tilt": tilt, "bundle_tilt": btilt, "wrap": beside.mean(axis=1).tolist(), "coil": coil,
            "separation": sep, "radius": [f["radius"] for f in fits],
            "pitch": [f["pitch"] for f in fits], "handedness": [f["handedness"] for f in fits],
            "winding": np.nan, "winding_per_um": np.nan}
@@ -153,7 +166,7 @@ def frame_geometry(Y: np.ndarray, j0: int, j1: int, helix_radius: float,
 def bundle_series(run: RunData, i0: int = 0, i1: int | None = None,
                   max_frames: int = MAX_FRAMES) -> dict[str, np.ndarray]:
     """:func:`frame_geometry` over frames i0..i1 (at most ``max_frames`` evenly spaced), as
-    arrays: t (K,), tilt (K, n_F), bundle_tilt (K,), wrap (K, n_F), separation (K, P),
+    arrays: t (K,), tilt (K, n_F), bundle_tilt (K,), wrap, coil (K, n_F), separation (K, P),
     winding (K,), radius, pitch, handedness (K, n_F)."""
     i1 = run.n_frames - 1 if i1 is None else i1 % run.n_frames
     idx = np.unique(np.linspace(i0, i1, min(max_frames, i1 - i0 + 1)).round().astype(int))
@@ -162,7 +175,7 @@ def bundle_series(run: RunData, i0: int = 0, i1: int | None = None,
     Y = run.Xf[idx] - run.C[idx, None, None, :]
     Xb = np.einsum("kji,knpj->knpi", run.R[idx], Y)  # R^T (X - C)
     rows = [frame_geometry(Xb[k], j0, j1, fp["helix_radius"], body) for k in range(len(idx))]
-    keys = ("tilt", "bundle_tilt", "wrap", "separation", "radius", "pitch", "handedness",
+    keys = ("tilt", "bundle_tilt", "wrap", "coil", "separation", "radius", "pitch", "handedness",
             "winding", "winding_per_um")
     out = {k: np.array([r[k] for r in rows], dtype=float) for k in keys}
     out["t"], out["index"] = run.t[idx], idx

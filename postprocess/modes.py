@@ -17,7 +17,7 @@ Features of the steady window (see :mod:`postprocess.bundle` for the geometry):
   erratic      some flagellum's tilt fluctuates by more than irregular_tilt_std_deg (std)
 
 Decision (first match): jamming (all motors stalled) -> bundled: wrapping (some flagellum
-wrapped) | pull (aligned, all CW, travelling flagella-first) | push (aligned, all CCW, travelling
+beside the body and coiled around it) | folding (beside it, not coiled) | pull (aligned, all CW, travelling flagella-first) | push (aligned, all CCW, travelling
 body-first) | irregular (aligned, one direction, travelling the other way) | wrapping (buckled, CW) |
 overwhirling (buckled, CCW) | irregular (mixed directions) -> unbundled: semi-wrapping (some
 but not all wrapped) | wrapping (all wrapped) | irregular (some buckled or erratic) | repelling
@@ -40,8 +40,8 @@ from postprocess.data import RunData
 
 __all__ = ["MODES", "Thresholds", "bundle_groups", "features", "decide", "classify"]
 
-MODES = ("jamming", "cylindrical-enveloping", "pull", "wrapping", "overwhirling", "push",
-         "irregular", "semi-wrapping", "repelling", "transient")
+MODES = ("jamming", "cylindrical-enveloping", "pull", "wrapping", "folding", "overwhirling",
+         "push", "irregular", "semi-wrapping", "repelling", "transient")
 
 MIN_FRAMES = 10              # frames in the run
 MIN_WINDOW_FRAMES = 8        # frames in the steady window
@@ -53,6 +53,8 @@ BUNDLED_FRACTION = 0.6       # of the window's frames
 ALIGN_TILT_DEG = 40.0        # bundle within 40 deg of -e_z: standing behind the body
 BUCKLE_TILT_DEG = 60.0       # flagellum/bundle more than 60 deg off -e_z: buckled
 WRAPPED_FRACTION = 0.3       # of a flagellum's filament beside/ahead of the pole
+COIL_TURNS = 0.2             # turns about the body axis of the part beside it: coiled (wrapping),
+                             # below: folded back along the side (folding; 0.02 synthetic, coil 0.42)
 WEAK_TORQUE_RATIO = 0.25     # |tau|_min / |tau|_max below this: "one torque very small"
 IRREGULAR_TILT_STD_DEG = 20.0  # deg: tilt fluctuation of an erratic flagellum
 ALIAS_TURNS_PER_FRAME = 0.25  # measured turns per frame above which rates may be aliased
@@ -73,6 +75,7 @@ class Thresholds:
     align_tilt_deg: float = ALIGN_TILT_DEG
     buckle_tilt_deg: float = BUCKLE_TILT_DEG
     wrapped_fraction: float = WRAPPED_FRACTION
+    coil_turns: float = COIL_TURNS
     weak_torque_ratio: float = WEAK_TORQUE_RATIO
     irregular_tilt_std_deg: float = IRREGULAR_TILT_STD_DEG
     torque_off: float = TORQUE_OFF
@@ -122,6 +125,7 @@ def features(run: RunData, i0: int, i1: int | None = None,
         "tilt_std_deg": g["tilt"].std(axis=0).tolist(),
         "bundle_tilt_deg": float(g["bundle_tilt"].mean()),
         "wrap_fraction": g["wrap"].mean(axis=0).tolist(),
+        "coil_turns": g["coil"].mean(axis=0).tolist(),
         "winding_turns": float(np.nanmean(g["winding"])) if np.isfinite(g["winding"]).any()
         else None,
     }
@@ -137,6 +141,7 @@ def features(run: RunData, i0: int, i1: int | None = None,
     f["stalled"] = [bool(abs(r) < th.stall_rate_hz) for r in rate]
     f["bundled"] = bool(len(groups) == 1)
     f["wrapped"] = [bool(x > th.wrapped_fraction) for x in f["wrap_fraction"]]
+    f["coiled"] = [bool(w and c > th.coil_turns) for w, c in zip(f["wrapped"], f["coil_turns"])]
     f["aligned"] = bool(f["bundle_tilt_deg"] < th.align_tilt_deg)
     f["buckled"] = [bool(x > th.buckle_tilt_deg) for x in f["tilt_mean_deg"]]
     f["erratic"] = bool(max(f["tilt_std_deg"]) > th.irregular_tilt_std_deg)
@@ -150,8 +155,10 @@ def decide(f: dict[str, object], th: Thresholds = Thresholds()) -> tuple[str, st
     if all(f["stalled"]):
         return "jamming", "all motors stalled (|rate| < %g Hz)" % th.stall_rate_hz
     if f["bundled"]:
+        if any(f["coiled"]):
+            return "wrapping", "bundled, a flagellum coils around the body"
         if any(f["wrapped"]):
-            return "wrapping", "bundled, a flagellum lies beside the body"
+            return "folding", "bundled, folded back along the body without coiling around it"
         if f["aligned"]:
             v = f["speed_um_per_s"]          # pull travels flagella-first, push body-first
             if cw:
@@ -172,7 +179,9 @@ def decide(f: dict[str, object], th: Thresholds = Thresholds()) -> tuple[str, st
     if 0 < nw < len(f["wrapped"]):
         return "semi-wrapping", "unbundled, some flagella beside the body, others not"
     if nw and nw == len(f["wrapped"]):
-        return "wrapping", "unbundled, every flagellum beside the body"
+        if any(f["coiled"]):
+            return "wrapping", "unbundled, every flagellum beside the body, coiled around it"
+        return "folding", "unbundled, every flagellum folded back along the body"
     if any(f["buckled"]) or f["erratic"]:
         return "irregular", "unbundled, a flagellum buckled or its tilt erratic"
     if any(x > 0 for x in d) and any(x < 0 for x in d) and f["torque_ratio"] >= th.weak_torque_ratio:

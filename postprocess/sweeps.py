@@ -24,6 +24,7 @@ __all__ = ["torque_table", "linear_fits", "mode_map_figure", "draw_mode_map", "M
 
 MODE_COLOURS = {
     "push": "#1f77b4", "pull": "#d62728", "overwhirling": "#17becf", "wrapping": "#ff7f0e",
+    "folding": "#e377c2",
     "jamming": "#7f7f7f", "cylindrical-enveloping": "#bcbd22", "irregular": "#9467bd",
     "semi-wrapping": "#8c564b", "repelling": "#2ca02c", "transient": "#ffffff", "error": "#000000",
 }

@@ -178,6 +178,13 @@ def _wrapping(t):
     return np.stack([_flagellum(0, _coil(t, 0.68)), _flagellum(1, _coil(t, 0.82))])
 
 
+def _folding(t):  # a twisted pair folded forward along the body's side: beside it, not coiled
+    o = _rot_z([0.75, 0.0, _HZ], 2 * np.pi * 30.0 * t)
+    return np.stack([_flagellum(n, helix(o, (0, 0, 1.0), HELIX_RADIUS, PITCH,
+                                         2 * np.pi * 200.0 * t + n * np.pi, NF_PTS, 0.07))
+                     for n in range(2)])
+
+
 def _whirl_axis(t, f=80.0, tilt_deg=76.0, phase=0.0):
     a = 2 * np.pi * f * t + phase
     th = np.radians(tilt_deg)
@@ -232,6 +239,7 @@ SHAPES = {
     "cylindrical-enveloping": (_cylindrical, (5e-4, 4e-3), (60.0, 300.0), -30.0, -5.0),
     "pull": (_pull, (2.5e-3, 2.5e-3), (150.0, 150.0), -25.0, -20.0),
     "wrapping": (_wrapping, (5e-3, 5e-3), (250.0, 250.0), -40.0, 15.0),
+    "folding": (_folding, (-5e-3, -5e-3), (-250.0, -250.0), 30.0, 2.0),
     "overwhirling": (_overwhirling, (-5e-3, -5e-3), (-250.0, -250.0), 40.0, 3.0),
     "push": (_push, (-2.5e-3, -2.5e-3), (-200.0, -200.0), 30.0, 25.0),
     "irregular": (_irregular, (-1e-3, -6e-3), (-80.0, -400.0), 45.0, 5.0),

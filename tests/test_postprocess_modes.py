@@ -13,8 +13,8 @@ def runs(tmp_path_factory):
     return {m: load_run(sy.write_mode_run(d / m, m)) for m in sy.SHAPES}
 
 
-def test_the_ten_labels():
-    assert set(sy.SHAPES) == set(MODES) and len(MODES) == 10
+def test_the_eleven_labels():
+    assert set(sy.SHAPES) == set(MODES) and len(MODES) == 11
 
 
 @pytest.mark.parametrize("mode", sorted(sy.SHAPES))
@@ -35,6 +35,11 @@ def test_features_of_the_modes(runs):
     assert f["push"]["speed_um_per_s"] == pytest.approx(25.0)     # body-first
     assert f["overwhirling"]["bundle_tilt_deg"] == pytest.approx(76.0, abs=2.0)
     assert f["wrapping"]["wrap_fraction"] == pytest.approx([31 / 41] * 2, abs=1e-9)
+    assert f["folding"]["wrap_fraction"] == pytest.approx([31 / 41] * 2, abs=1e-9)
+    # beside the body both; coiled around it (0.42 turns of the synthetic coil) or not (the
+    # folded helix's own turns about its axis move the azimuth by < asin(R/ρ) = 0.054 turns)
+    assert f["wrapping"]["coil_turns"] == pytest.approx([0.42] * 2, abs=0.01)
+    assert max(f["folding"]["coil_turns"]) < 0.06
     assert f["cylindrical-enveloping"]["torque_ratio"] == pytest.approx(0.125)
     assert f["repelling"]["direction"] == [1, -1]
     assert f["irregular"]["buckled"] == [False, True]
@@ -47,6 +52,9 @@ def test_features_of_the_modes(runs):
     ("pull", {"bundle_separation": 1.0}, "cylindrical-enveloping"),
     ("overwhirling", {"align_tilt_deg": 80.0}, "push"),               # counted as aligned
     ("wrapping", {"wrapped_fraction": 0.8}, "wrapping"),              # buckled CW: still
+    ("wrapping", {"coil_turns": 0.5}, "folding"),                     # not coiled enough
+    ("folding", {"coil_turns": 0.01}, "wrapping"),
+    ("folding", {"wrapped_fraction": 0.8}, "overwhirling"),           # buckled CCW bundle
     ("semi-wrapping", {"wrapped_fraction": 0.8}, "irregular"),        # nobody wrapped
     ("irregular", {"buckle_tilt_deg": 120.0}, "cylindrical-enveloping"),
     ("repelling", {"weak_torque_ratio": 1.01}, "cylindrical-enveloping"),
@@ -79,6 +87,7 @@ def _f(**kw):
             "wrapped": [False, False], "aligned": True, "buckled": [False, False],
             "erratic": False, "torque_ratio": 1.0}
     base.update(kw)
+    base.setdefault("coiled", list(base["wrapped"]))      # wrapped flagella coil, unless given
     d = base["direction"]                       # travel as pull / push would, unless given
     base.setdefault("speed_um_per_s", -10.0 if all(x > 0 for x in d) else
                     10.0 if all(x < 0 for x in d) else 0.0)
@@ -97,8 +106,12 @@ def _f(**kw):
     ({"bundled": True, "aligned": False}, "wrapping"),
     ({"bundled": True, "aligned": False, "direction": [-1, -1]}, "overwhirling"),
     ({"bundled": True, "wrapped": [True, False], "direction": [-1, -1]}, "wrapping"),
+    ({"bundled": True, "wrapped": [True, True], "coiled": [False, False],
+      "direction": [-1, -1]}, "folding"),
+    ({"bundled": True, "wrapped": [True, True], "coiled": [True, False]}, "wrapping"),
     ({"wrapped": [True, False]}, "semi-wrapping"),
     ({"wrapped": [True, True]}, "wrapping"),
+    ({"wrapped": [True, True], "coiled": [False, False]}, "folding"),
     ({"buckled": [False, True]}, "irregular"),
     ({"erratic": True}, "irregular"),
     ({"direction": [1, -1]}, "repelling"),
