@@ -77,7 +77,8 @@ def test_tiny_run_writes_trajectory_checkpoint_and_summary(tmp_path):
         rate = -(ang[-1] - ang[0]) / (2 * np.pi * (r.times[-1] - r.times[0]))
         assert np.all(rate < 0)                                   # CCW motors (τ < 0) turn CCW
         assert r.case_text is not None and "tiny" in r.case_text
-    assert (out / "run.xdmf").is_file() and (out / "checkpoint.h5").is_file()
+    assert (out / "run_flagella.xdmf").is_file() and (out / "checkpoint.h5").is_file()
+    assert not (out / "run.xdmf").exists()           # one collection per file (meshio)
     assert len(list((out / "vtk").glob("*.vtu"))) >= 11
 
 

@@ -89,7 +89,7 @@ def test_field_frames_carry_the_real_step(run_out):
 def test_output_files_honour_the_umask(run_out):
     files = [p for p in run_out.rglob("*") if p.is_file()]
     names = {p.name for p in files}
-    assert {"run.h5", "run.xdmf", "run_flagella.xdmf", "run_field_velocity.xdmf",
+    assert {"run.h5", "run_flagella.xdmf", "run_field_velocity.xdmf",
             "run_xdmf.h5", "summary.json", "flagella.pvd"} <= names
     for p in files:
         if p.name == "checkpoint.h5":                 # ibsolver/io/checkpoint.py: not this test's
@@ -128,6 +128,14 @@ def test_vtk_directory_has_pvd_indices_with_physical_times(run_out):
     assert np.array_equal(fl.point_data["torsion"], half_to_points(last["torsion"]).ravel())
     tube = fl.extract_surface(algorithm=None).strip().tube(radius=0.05)
     assert tube.n_points > 0 and tube.n_cells > 0
+    # every .vtu read by meshio as by VTK: the same points, array names and values
+    vtus = sorted((run_out / "vtk").glob("*.vtu"))
+    assert len(vtus) == 3 * len(times)
+    for path in vtus:
+        m, g = meshio.read(path), pv.read(path)
+        assert np.array_equal(m.points, g.points) and set(m.point_data) == set(g.point_data)
+        for name, a in m.point_data.items():
+            assert np.array_equal(a, g.point_data[name]), (path.name, name)
 
 
 def test_vtk_pvd_entries_replayed_after_a_resume_are_replaced(tmp_path):
@@ -195,37 +203,53 @@ def test_xdmf_sidecars_read_by_meshio_and_vtk(run_out):
     assert lines.n_lines == nf
     tube = lines.tube(radius=0.05, scalars=None)
     assert tube.n_points >= 3 * nf * m and "torsion" in tube.point_data
-    # the combined file: one multiblock for ParaView
-    reader = pv.get_reader(str(run_out / "run.xdmf"))
-    reader.set_active_time_value(times[3])
-    mb = reader.read()
-    assert list(mb.keys()) == ["body", "flagella", "tracers"]
-    assert np.array_equal(mb["flagella"].points, run.frame(3)["X_flagella"].reshape(-1, 3))
     run.close()
+
+
+# units of every array in the XDMF files, written out here (the physics), not read from the
+# schema: positions um, strains um^-1, force on the fluid g um s^-2, torque g um^2 s^-2, u um/s,
+# (1/2) curl u 1/s; triads and ids are pure numbers
+XDMF_UNITS = {"time": "s", "X": "um", "torsion": "um^-1", "curvature": "um^-1",
+              "twist": "um^-1", "force": "g um s^-2", "torque": "g um^2 s^-2", "D1": "1",
+              "D2": "1", "D3": "1", "flagellum": "1", "velocity": "um s^-1",
+              "angular_velocity": "s^-1"}
+
+
+def xdmf_units(path) -> dict:
+    """The {array: units} of the Domain's ``units`` Information element."""
+    import json
+    import xml.etree.ElementTree as ET
+    info = [e for e in ET.parse(path).getroot().find("Domain") if e.tag == "Information"
+            and e.get("Name") == "units"]
+    assert len(info) == 1, path
+    return json.loads(info[0].get("Value"))
 
 
 def test_every_xdmf_file_opens_with_meshio_and_vtk_at_every_time(run_out):
     """All the sidecars the run wrote, the lab-fixed field planes included: both readers give
-    the run's times and the same points; the fields' values are RunReader.field's, exactly.
-    run.xdmf (three collections) is ParaView's: meshio reads its last collection only."""
+    the run's times, the same array names and points; the fields' values are RunReader.field's,
+    exactly; every array's units are in the file. One temporal collection per file, so
+    meshio's TimeSeriesReader reads each in full (no combined run.xdmf)."""
     paths = sorted(run_out.glob("*.xdmf"))
-    assert {p.name for p in paths} == {"run.xdmf", "run_body.xdmf", "run_flagella.xdmf",
+    assert {p.name for p in paths} == {"run_body.xdmf", "run_flagella.xdmf",
                                        "run_tracers.xdmf", "run_field_velocity.xdmf",
                                        "run_field_angular_velocity.xdmf"}
     run = io.RunReader(run_out / "run.h5")
     for path in paths:
-        if path.name == "run.xdmf":
-            continue
         pts, cells, steps = meshio_series(path)
         field = path.stem[len("run_field_"):] if path.stem.startswith("run_field_") else None
         times = list(run.field_times(field)) if field else list(run.times)
         assert [t for t, _ in steps] == times, path.name
         reader = pv.get_reader(str(path))
         assert reader.time_values == pytest.approx(times, rel=1e-15, abs=0), path.name
+        units = xdmf_units(path)
         for k, t in enumerate(times):
             _, g = vtk_at(path, t)
             X = steps[k][1].get("X", pts)                 # moving parts carry their points
             assert np.array_equal(g.points, X), (path.name, k)
+            assert set(g.point_data) == set(steps[k][1]), (path.name, k)
+            assert set(units) == {"time", "X", *steps[k][1]}, (path.name, k)
+        assert units == {n: XDMF_UNITS[n] for n in units}, path.name
             if field:
                 fr = run.field(field, k)
                 want = fr.values.transpose(2, 1, 0, 3).reshape(-1, 3)   # x fastest

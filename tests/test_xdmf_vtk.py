@@ -61,17 +61,19 @@ def read_at(reader, t):
 def test_vtk_reads_trajectory_xdmf_exactly(run_dir):
     d, w, nb = run_dir
     paths = write_xdmf(d / "run.h5")            # while the writer still holds the file open
-    assert [p.name for p in paths] == ["run.xdmf", "run_body.xdmf", "run_flagella.xdmf",
-                                       "run_tracers.xdmf", "run_field_velocity.xdmf"]
-    reader = pv.get_reader(str(d / "run.xdmf"))
-    assert type(reader).__name__ == "XdmfReader"          # vtkXdmfReader (XDMF 2)
-    assert reader.time_values == [0.25, 0.5, 0.75, 1.0]
+    assert [p.name for p in paths] == ["run_body.xdmf", "run_flagella.xdmf", "run_tracers.xdmf",
+                                       "run_field_velocity.xdmf"]
+    assert not (d / "run.xdmf").exists()        # no combined file: meshio reads one collection
+    readers = {part: pv.get_reader(str(d / f"run_{part}.xdmf"))
+               for part in ("body", "flagella", "tracers")}
+    for reader in readers.values():
+        assert type(reader).__name__ == "XdmfReader"      # vtkXdmfReader (XDMF 2)
+        assert reader.time_values == [0.25, 0.5, 0.75, 1.0]
     faces = RunReader(d / "run.h5").static("faces")
     for k in (2, 0, 3, 1):                                # out of order: no stale VTK cache
-        m = read_at(reader, 0.25 * (k + 1))
-        assert list(m.keys()) == ["body", "flagella", "tracers"]
+        body, fl, tr = (read_at(readers[part], 0.25 * (k + 1))
+                        for part in ("body", "flagella", "tracers"))
         fr = frame(k, nb)
-        body, fl, tr = m["body"], m["flagella"], m["tracers"]
         assert np.array_equal(body.points, fr["X_body"]), f"body points, frame {k}"
         assert body.n_cells == len(faces) and np.all(body.celltypes == pv.CellType.TRIANGLE)
         assert np.array_equal(body.cells.reshape(-1, 4)[:, 1:], faces)
@@ -84,6 +86,22 @@ def test_vtk_reads_trajectory_xdmf_exactly(run_dir):
         assert np.array_equal(fl.point_data["flagellum"], np.repeat([0, 1], 7))
         assert np.array_equal(tr.points, fr["tracers"]) and tr.n_cells == 5   # one per tracer
         assert np.all(tr.celltypes == pv.CellType.POLY_VERTEX)
+
+
+def test_a_combined_file_of_an_earlier_version_is_removed_and_a_users_file_kept(run_dir):
+    """run.xdmf (three collections: meshio read the last only) is no longer written; the one
+    an earlier version left beside a run (it points into run_xdmf.h5) goes at the next
+    update, so no stale frame list stays; a file of that name that is not ours stays."""
+    d, w, nb = run_dir
+    old = ('<?xml version="1.0" ?>\n<Xdmf Version="3.0">\n <Domain>\n  <Grid Name="body" '
+           'GridType="Collection" CollectionType="Temporal"><Grid><Geometry><DataItem Format="HDF">'
+           'run_xdmf.h5:/000000/body</DataItem></Geometry></Grid></Grid>\n </Domain>\n</Xdmf>\n')
+    (d / "run.xdmf").write_text(old)
+    write_xdmf(d / "run.h5")
+    assert not (d / "run.xdmf").exists()
+    (d / "run.xdmf").write_text("<my notes/>\n")
+    write_xdmf(d / "run.h5")
+    assert (d / "run.xdmf").read_text() == "<my notes/>\n"
 
 
 def test_meshio_reads_the_part_files_exactly_while_the_writer_is_open(run_dir):
@@ -232,13 +250,16 @@ def test_xdmf_rewritten_during_the_run_and_after_moving_the_directory(run_dir, t
     write_xdmf(d / "run.h5")
     w.append(2.0, 10, frame(9, nb))
     write_xdmf(d / "run.h5")
-    assert pv.get_reader(str(d / "run.xdmf")).time_values[-1] == 2.0
+    assert pv.get_reader(str(d / "run_flagella.xdmf")).time_values[-1] == 2.0
     w.close()
     moved = tmp_path_factory.mktemp("moved")
-    for name in ("run.h5", "run.xdmf", "run_xdmf.h5"):
+    for name in ("run.h5", "run_flagella.xdmf", "run_xdmf.h5"):
         shutil.copy(d / name, moved / name)
-    m = read_at(pv.get_reader(str(moved / "run.xdmf")), 2.0)
-    assert np.array_equal(m["flagella"].points, frame(9, nb)["X_flagella"].reshape(-1, 3))
+    m = read_at(pv.get_reader(str(moved / "run_flagella.xdmf")), 2.0)
+    assert np.array_equal(m.points, frame(9, nb)["X_flagella"].reshape(-1, 3))
+    with meshio.xdmf.TimeSeriesReader(moved / "run_flagella.xdmf") as r:
+        t, pd, _ = r.read_data(r.num_steps - 1)
+    assert t == 2.0 and np.array_equal(pd["X"], frame(9, nb)["X_flagella"].reshape(-1, 3))
 
 
 def test_xdmf_of_a_killed_run_lists_only_complete_frames(run_dir):
@@ -248,7 +269,10 @@ def test_xdmf_of_a_killed_run_lists_only_complete_frames(run_dir):
     with h5py.File(d / "run.h5", "a") as f:        # a frame cut by a kill: X_body resized only
         f["frames/X_body"].resize((5, nb, 3))
     write_xdmf(d / "run.h5")
-    assert pv.get_reader(str(d / "run.xdmf")).time_values == [0.25, 0.5, 0.75, 1.0]
+    for part in ("body", "flagella", "tracers"):
+        assert pv.get_reader(str(d / f"run_{part}.xdmf")).time_values == [0.25, 0.5, 0.75, 1.0]
+        with meshio.xdmf.TimeSeriesReader(d / f"run_{part}.xdmf") as r:
+            assert [r.read_data(k)[0] for k in range(r.num_steps)] == [0.25, 0.5, 0.75, 1.0]
 
 
 def test_vtk_frames_and_pvd(run_dir):
@@ -282,11 +306,11 @@ def test_no_sidecar_without_frames(tmp_path):
     one when a resume cuts the run back to 0 frames)."""
     p = tmp_path / "run.h5"
     with TrajectoryWriter(p, {"n_body": 0, "n_flagella": 1, "n_points": 3}) as w:
-        assert write_xdmf(p) == [] and not (tmp_path / "run.xdmf").exists()
+        assert write_xdmf(p) == [] and not list(tmp_path.glob("*.xdmf"))
         w.append(0.0, 0, {"X_flagella": np.zeros((1, 3, 3))})
-        assert write_xdmf(p) == [tmp_path / "run.xdmf", tmp_path / "run_flagella.xdmf"]
+        assert write_xdmf(p) == [tmp_path / "run_flagella.xdmf"]
     TrajectoryWriter.open_for_resume(p, 0).close()
-    assert write_xdmf(p) == [] and not (tmp_path / "run.xdmf").exists()
+    assert write_xdmf(p) == [] and not list(tmp_path.glob("*.xdmf"))
     assert not (tmp_path / "run_flagella.xdmf").exists() and not (tmp_path / "run_xdmf.h5").exists()
 
 
@@ -325,11 +349,10 @@ def test_vtk_reads_a_run_another_process_is_writing(tmp_path):
         exact, n_reads = set(), 16
         n_ok = 0
         for _ in range(n_reads):
-            r = pv.get_reader(str(tmp_path / "run.xdmf"))
+            r = pv.get_reader(str(tmp_path / "run_flagella.xdmf"))
             t = r.time_values[-1]
-            m = read_at(r, t)
+            fl = read_at(r, t)
             k = round(t / 0.01) - 1
-            fl = m["flagella"] if isinstance(m, pv.MultiBlock) else m
             if "D2" in fl.point_data and np.all(fl.points == k) and np.all(fl.point_data["D2"] == k):
                 exact.add(k)
                 n_ok += 1

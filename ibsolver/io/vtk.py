@@ -23,9 +23,11 @@ from xml.sax.saxutils import quoteattr
 import meshio
 import numpy as np
 
+from ibsolver.io.schema import FRAME_SERIES, KNOWN_SERIES
 from ibsolver.io.space import atomic_write_text, ensure_space
 
-__all__ = ["write_vtk_frame", "write_pvd", "flagella_point_data", "half_to_points"]
+__all__ = ["write_vtk_frame", "write_pvd", "flagella_point_data", "flagella_point_units",
+           "half_to_points"]
 
 # frame key -> point-data name on the flagella; half-point keys are averaged onto the points
 _HALF_POINT = {"torsion": "torsion", "curvature": "curvature", "twist": "twist"}
@@ -70,6 +72,15 @@ def flagella_point_data(frame: Mapping[str, Any]) -> dict[str, np.ndarray]:
                 raise ValueError(f"frame {key!r}: expected {(nf, m, 3)}, got {v.shape}")
             out[name] = v.reshape(-1, 3)
     return out
+
+
+def flagella_point_units(names) -> dict[str, str]:
+    """{point-data name: units} for the names of :func:`flagella_point_data`, from the schema
+    entries of the series they come from (ibsolver/io/schema.py)."""
+    source = {**{v: k for k, v in _HALF_POINT.items()}, **{v: k for k, v in _POINT.items()},
+              "D1": "D_flagella", "D2": "D_flagella", "D3": "D_flagella"}
+    table = {**FRAME_SERIES, **KNOWN_SERIES}
+    return {name: "1" if name == "flagellum" else table[source[name]].units for name in names}
 
 
 def _check(name: str, a: Any, ndim_tail: tuple) -> np.ndarray:

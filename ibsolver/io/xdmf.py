@@ -11,8 +11,6 @@
     - tracers: points (polyvertex) on frames/tracers;
   every step also carries its points as the point vector ``X``: meshio's TimeSeriesReader
   reads the geometry of the first step only, so that is how a meshio user sees them move;
-* ``run.xdmf``: the three collections in one file (ParaView/VTK: a multiblock with the parts;
-  meshio's TimeSeriesReader reads its last collection only: use the three above);
 * ``run_xdmf.h5``: the per-frame arrays those files point at, one plain dataset per frame and
   quantity. meshio reads whole HDF5 datasets only (no hyperslabs), and the per-point torsion
   etc. are derived (half points averaged onto the points), so they are written out here. It is
@@ -29,16 +27,25 @@
   field because vtkXdmfReader reports the union of several collections' times unsorted (seen
   with VTK 9.7: (0.5, 0.25, 0.75)), which a viewer's animation does not expect.
 
+Every file holds exactly one temporal collection, because that is what meshio's
+TimeSeriesReader reads (the last ``Collection`` grid of the Domain): the combined ``run.xdmf``
+of earlier versions (three collections, a multiblock in VTK) gave meshio its last part only, so
+it is no longer written, and :func:`write_xdmf` removes one that it wrote before. Each file's
+Domain carries ``<Information Name="units">``: JSON {array name: units} with ``time`` (s) and
+every point array (at Domain level: meshio takes each child of a collection for a time step).
+
 The XML is written atomically (a viewer never reads half a file) and refers to
 ``run_xdmf.h5`` by relative path, so the run directory can be moved. It can be rewritten at
 any time, e.g. after every frame, while the writer keeps the .h5 open. Files get the mode a
-plain ``open`` gives (0666 less the umask). Why XDMF 3 and not VTKHDF: docs/output-format.md.
+plain ``open`` gives (0666 less the umask). Why XDMF 3 and not VTKHDF, and why no combined
+file: docs/output-format.md.
 
 run.h5 stores field values in XDMF's (z, y, x) order, so a snapshot flattened as it is
 numbers the grid's points x fastest, the order of the unstructured grids' points.
 """
 from __future__ import annotations
 
+import json
 import os
 from pathlib import Path
 from xml.sax.saxutils import escape, quoteattr
@@ -47,9 +54,9 @@ import h5py
 import numpy as np
 
 from ibsolver.io.fields import field_valid, grid_points, is_moving
-from ibsolver.io.schema import valid_length
+from ibsolver.io.schema import FRAME_SERIES, SCALES, valid_length
 from ibsolver.io.space import atomic_write_text, ensure_space
-from ibsolver.io.vtk import flagella_point_data
+from ibsolver.io.vtk import flagella_point_data, flagella_point_units
 
 __all__ = ["write_xdmf", "atomic_write_text"]
 
@@ -57,19 +64,22 @@ _HEAD = '<?xml version="1.0" ?>\n<!DOCTYPE Xdmf SYSTEM "Xdmf.dtd" []>\n<Xdmf Ver
 _TAIL = " </Domain>\n</Xdmf>\n"
 _VIS_FORMAT = "ibsolver-xdmf-data"
 _PARTS = ("body", "flagella", "tracers")
+_PART_POINTS = {"body": "X_body", "flagella": "X_flagella", "tracers": "tracers"}
+
+
+def _units_info(units: dict[str, str]) -> str:
+    """The Domain-level Information element naming the units of the file's arrays."""
+    return (f'  <Information Name="units" '
+            f'Value={quoteattr(json.dumps({"time": SCALES["time"][2], **units}, sort_keys=True))}/>\n')
+
+
 def _dims(shape) -> str:
     return " ".join(str(int(s)) for s in shape)
 
 
-def _h5item(h5name: str, dset: str, shape, precision: int = 8, number: str = "Float") -> str:
+def _item(h5name: str, dset: str, shape, number: str = "Float", precision: int = 8) -> str:
     return (f'<DataItem Dimensions="{_dims(shape)}" NumberType="{number}" '
             f'Precision="{precision}" Format="HDF">{escape(h5name)}:{dset}</DataItem>')
-
-
-
-
-def _item(h5name: str, dset: str, shape, number: str = "Float", precision: int = 8) -> str:
-    return _h5item(h5name, dset, shape, precision, number)
 
 
 def _parts_present(f: h5py.File) -> dict[str, bool]:
@@ -214,7 +224,11 @@ def _trajectory(f: h5py.File, vis: Path, visname: str) -> dict[str, str]:
             head("tracers", k) + f'<Topology TopologyType="Polyvertex" NumberOfElements="{nk}" '
             f'NodesPerElement="1">{_item(visname, "/static/vertices", (nk, 1), "Int", 4)}'
             f'</Topology>' + points("tracers", k, nk) + "</Grid>\n" for k in range(n)]
-    return {part: (f'  <Grid Name="{part}" GridType="Collection" CollectionType="Temporal">\n'
+    units = {part: {"X": FRAME_SERIES[_PART_POINTS[part]].units} for part in out}
+    if "flagella" in units:
+        units["flagella"].update(flagella_point_units({"flagellum"}.union(*names)))
+    return {part: (_units_info(units[part])
+                   + f'  <Grid Name="{part}" GridType="Collection" CollectionType="Temporal">\n'
                    + "".join(rows) + "  </Grid>\n") for part, rows in out.items()}
 
 
@@ -309,7 +323,9 @@ def _grid_field(f: h5py.File, name: str, n: int, vis: Path, visname: str) -> str
     topo = (f'<Topology TopologyType="{ttype}" NumberOfElements="{len(cells)}"'
             + (f' NodesPerElement="{cells.shape[1]}"' if ttype in ("Polyline", "Polyvertex") else "")
             + f'>{_item(visname, f"{base}/cells", cells.shape, "Int", 4)}</Topology>')
-    out = [f'  <Grid Name={quoteattr(name)} GridType="Collection" CollectionType="Temporal">\n']
+    units = {name: str(g.attrs["units"])} | ({"X": FRAME_SERIES["X_body"].units} if moving else {})
+    out = [_units_info(units),
+           f'  <Grid Name={quoteattr(name)} GridType="Collection" CollectionType="Temporal">\n']
     for k in range(n):
         o, B = (g["origin"][k], g["basis"][k]) if moving else (g.attrs["origin"], np.eye(3))
         pts = f"{base}/{k:06d}/points" if moving else f"{base}/points"
@@ -329,10 +345,11 @@ def _grid_field(f: h5py.File, name: str, n: int, vis: Path, visname: str) -> str
 
 def write_xdmf(h5_path: str | os.PathLike, xdmf_path: str | os.PathLike | None = None
                ) -> list[Path]:
-    """Write the XDMF sidecars of a run file; returns the XML paths written: ``run.xdmf``,
-    ``run_<part>.xdmf`` per part the run has (body, flagella, tracers), then
-    ``run_field_<name>.xdmf`` per grid field (none while the run has no complete frame: VTK's
-    reader crashes on an XDMF file without grids). ``run_xdmf.h5`` is written beside them.
+    """Write the XDMF sidecars of a run file; returns the XML paths written: ``run_<part>.xdmf``
+    per part the run has (body, flagella, tracers), then ``run_field_<name>.xdmf`` per grid
+    field (none while the run has no complete frame: VTK's reader crashes on an XDMF file
+    without grids). ``run_xdmf.h5`` is written beside them; a combined ``run.xdmf`` written by
+    an earlier version (it pointed into ``run_xdmf.h5``) is removed.
 
     Parameters
     ----------
@@ -340,9 +357,9 @@ def write_xdmf(h5_path: str | os.PathLike, xdmf_path: str | os.PathLike | None =
         The run file (may be open in a :class:`TrajectoryWriter`; only complete, flushed frames
         are referenced).
     xdmf_path : str or Path, optional
-        The combined trajectory sidecar; default ``h5_path`` with suffix ``.xdmf``. The others
-        go beside it as ``<stem>_<part>.xdmf``, ``<stem>_field_<name>.xdmf`` and
-        ``<stem>_xdmf.h5``.
+        Names the sidecars: they go beside it as ``<stem>_<part>.xdmf``,
+        ``<stem>_field_<name>.xdmf`` and ``<stem>_xdmf.h5``; default ``h5_path`` with suffix
+        ``.xdmf`` (``run_body.xdmf``, ...). No file of this name is written.
     """
     h5_path = Path(h5_path)
     xdmf_path = h5_path.with_suffix(".xdmf") if xdmf_path is None else Path(xdmf_path)
@@ -350,12 +367,12 @@ def write_xdmf(h5_path: str | os.PathLike, xdmf_path: str | os.PathLike | None =
     with h5py.File(h5_path, "r", locking=False) as f:
         traj = _trajectory(f, vis, vis.name)
         fields = _fields(f, vis, vis.name)
+    _remove_old_combined(xdmf_path, vis.name)
     # A Domain without grids crashes vtkXdmfReader (segfault seen with VTK 9.7), so a sidecar
     # with nothing to show is not written, and a stale one (run cut back to 0 frames) removed.
     written = []
-    targets = [(xdmf_path, "".join(traj.values()))]
-    targets += [(xdmf_path.with_name(f"{xdmf_path.stem}_{part}.xdmf"), traj.get(part, ""))
-                for part in _PARTS]
+    targets = [(xdmf_path.with_name(f"{xdmf_path.stem}_{part}.xdmf"), traj.get(part, ""))
+               for part in _PARTS]
     targets += [(xdmf_path.with_name(f"{xdmf_path.stem}_field_{name}.xdmf"), xml)
                 for name, xml in fields.items()]
     for path, xml in targets:
@@ -367,3 +384,14 @@ def write_xdmf(h5_path: str | os.PathLike, xdmf_path: str | os.PathLike | None =
     if not traj and not any(fields.values()) and vis.exists():
         vis.unlink()
     return written
+
+
+def _remove_old_combined(path: Path, visname: str) -> None:
+    """Remove the combined sidecar of earlier versions at ``path`` if it is one (an XDMF file
+    referring to ``visname``): it would list the frames of its last update only."""
+    try:
+        head = path.read_text(errors="replace")[:4096]
+    except OSError:
+        return
+    if head.lstrip().startswith("<?xml") and "<Xdmf" in head and f"{visname}:" in head:
+        path.unlink()
