@@ -124,6 +124,11 @@ def main(argv: list[str] | None = None) -> int:
     v.add_argument("--out", default=None, help="output directory (default RUN_DIR/view)")
     v.add_argument("--frame", type=int, default=None,
                    help="frame of the PNG (default: the last with a velocity snapshot)")
+    from postprocess.view import FLOW, FLOWS
+    v.add_argument("--flow", default=FLOW, choices=FLOWS,
+                   help="the velocity drawn on the plane: lab-frame u (lab, the default), u - V (the "
+                        "frame translating with the cell: swimmer) or u - (V + Omega x (x - C)) "
+                        "(seen by the rigid body: body)")
     v.add_argument("--movie", action="store_true", help="also write view.mp4")
     v.add_argument("--frames", type=int, default=60, help="movie frames (spread over the run)")
     v.add_argument("--fps", type=float, default=15.0)
@@ -164,9 +169,9 @@ def main(argv: list[str] | None = None) -> int:
             from postprocess.data import run_file
             from postprocess.view import render_view_movie, render_view_png
             out = args.out or run_file(args.run).parent / "view"
-            print(render_view_png(args.run, out, args.frame))
+            print(render_view_png(args.run, out, args.frame, flow=args.flow))
             if args.movie:
-                print(render_view_movie(args.run, out, args.frames, args.fps))
+                print(render_view_movie(args.run, out, args.frames, args.fps, flow=args.flow))
         elif args.cmd == "modes":
             return _modes(args.runs, args.csv)
         elif args.cmd == "wall":

@@ -2,7 +2,8 @@
 coloured by torsion, |u| on a plane through the body axis that moves with the cell,
 streamlines of the in-plane velocity, tracers.
 
-    python -m postprocess view RUN [--out DIR] [--frame K] [--movie] [--frames N] [--fps F]
+    python -m postprocess view RUN [--out DIR] [--frame K] [--flow lab|swimmer|body]
+                                   [--movie] [--frames N] [--fps F]
 
 writes ``DIR/view_<step>.png`` (default DIR = RUN/view; frame K, default the last frame that
 has a velocity snapshot, else the last) and, with ``--movie``, ``DIR/view.mp4`` (H.264 through
@@ -19,14 +20,19 @@ the ffmpeg that the imageio-ffmpeg package ships) of N frames spread over the ru
   a field written on a plane is shown as it is (it moves with the cell when written with
   ``[output.field] follow_body = true``); a box is sampled on the plane through the centroid
   spanned by the body's R e_x and R e_z (through the axis and, for the two-flagella swimmer,
-  both motors), so it co-moves with the cell whether the box followed the body or not. |u|
-  is the lab-frame speed on a logarithmic colour scale, the same for all frames, from the 2nd
-  to the 98th percentile of |u| over all snapshots (the regularised flow peaks on the markers
-  themselves and decays as 1/r² away from the cell: a linear scale leaves most of the plane
-  one colour);
-* streamlines (:func:`streamlines_on`) of the velocity's in-plane part (u − (u·n) n), lab
-  frame, seeded on a grid over the plane outside the body (with a margin), integrated both
-  ways, drawn white;
+  both motors), so it co-moves with the cell whether the box followed the body or not. The
+  velocity drawn is chosen by ``flow`` (:func:`relative_velocity`): ``"lab"`` (default) the
+  lab-frame u, the flow the cell drives, as measured flow fields of swimming bacteria are
+  drawn (centred on the cell, lab frame: a pusher's force dipole shows); ``"swimmer"`` u − V,
+  in the frame translating with the centroid; ``"body"`` u − (V + Ω × (x − C)), the flow seen
+  by the rigid body (zero on its surface), V and Ω from the trajectory
+  (:func:`rigid_velocity`). Its speed is on a logarithmic colour scale, the same for all
+  frames, from the 2nd to the 98th percentile over all snapshots (the regularised flow peaks
+  on the markers themselves and decays as 1/r² away from the cell: a linear scale leaves most
+  of the plane one colour);
+* streamlines (:func:`streamlines_on`) of that velocity's in-plane part (w − (w·n) n),
+  seeded on a grid over the plane outside the body (with a margin), integrated both ways,
+  drawn white;
 * tracers: black points.
 
 When the plane moves with the cell the camera does too: it looks along the plane's normal with
@@ -47,10 +53,12 @@ import numpy as np
 
 from ibsolver.io import RunReader
 from ibsolver.io.vtk import half_to_points
+from ibsolver.rotations import rotation_vector
 from postprocess.data import RunError, run_file
 
 __all__ = ["ViewData", "Plane", "load_view", "plane_of", "seeds_on", "streamlines_on",
-           "movie_frames", "render_view_png", "render_view_movie"]
+           "rigid_velocity", "relative_velocity", "FLOWS", "movie_frames", "render_view_png",
+           "render_view_movie"]
 
 EFFECTIVE_RADIUS_PER_EPS = 0.61   # docs/parameters.md, "Regularization ε"
 TORSION_CMAP = "RdBu_r"       # diverging: the sign of Ω3 matters (left-handed helix: < 0)
@@ -62,6 +70,14 @@ SEEDS = (9, 13)               # streamline seed grid over the plane (along e1, e
 SEED_MARGIN = 0.3             # µm: no seed within this of the body surface
 LINE_LIFT = 0.02              # µm: streamlines drawn this far in front of the plane (no z-fight)
 SCALE_BAR = 2.0               # µm
+FLOWS = ("lab", "swimmer", "body")   # the velocity drawn: relative_velocity
+FLOW = "lab"                  # the default: the flow the cell drives, lab frame
+# what the caption and the colour bar say of each (VTK's font: no Greek, no "|")
+FLOW_CAPTION = {"lab": "lab-frame velocity u",
+                "swimmer": "u - V: the frame translating with the cell",
+                "body": "u - (V + W x (x - C)): the flow seen by the rigid body"}
+FLOW_BAR = {"lab": "flow speed [µm/s], log", "swimmer": "relative speed [µm/s], log",
+            "body": "relative speed [µm/s], log"}
 
 
 @dataclass
@@ -88,6 +104,19 @@ class ViewData:
             return None
         j = int(np.searchsorted(self.field_t, self.t[k] * (1 + 1e-12), side="right")) - 1
         return self.fields[max(j, 0)]
+
+    def rigid_at(self, k: int) -> tuple[np.ndarray, np.ndarray]:
+        """(V, Ω) of the body at frame k (:func:`rigid_velocity`); no rotation for a run
+        without R."""
+        R = np.broadcast_to(np.eye(3), (len(self.t), 3, 3)) if self.R is None else self.R
+        return rigid_velocity(self.t, self.C, R, k)
+
+    def frame_at(self, t: float) -> int:
+        """The frame nearest in time to t."""
+        if len(self.t) == 1:
+            return 0
+        j = int(np.clip(np.searchsorted(self.t, t), 1, len(self.t) - 1))
+        return j - 1 if abs(self.t[j - 1] - t) <= abs(self.t[j] - t) else j
 
     def field_frames(self) -> np.ndarray:
         """The frames nearest in time to each velocity snapshot (unique, ascending); all
@@ -237,10 +266,13 @@ def seeds_on(pl: Plane, C: np.ndarray | None = None, axis: np.ndarray | None = N
     return np.stack([A[keep], B[keep]], axis=1)
 
 
-def streamlines_on(pl: Plane, seeds: np.ndarray):
+def streamlines_on(pl: Plane, seeds: np.ndarray, scale: float | None = None):
     """Streamlines (pyvista PolyData, lab coordinates) of the in-plane velocity from the plane
     coordinates ``seeds`` (K, 2), integrated forwards and backwards (VTK's stream tracer,
-    Runge–Kutta 4-5) on the plane's own 2-D grid; none leave the plane. Empty for no seeds."""
+    Runge–Kutta 4-5) on the plane's own 2-D grid; none leave the plane. A line stops where the
+    speed falls below 1e-3 ``scale`` (default: the largest in-plane speed; give the lab flow's
+    for a relative velocity, so that a flow at rest up to round-off draws none). Empty for no
+    seeds."""
     import pyvista as pv
     if len(seeds) == 0:
         return pv.PolyData()
@@ -257,12 +289,41 @@ def streamlines_on(pl: Plane, seeds: np.ndarray):
     sl = g.streamlines_from_source(src, vectors="w", integration_direction="both",
                                    initial_step_length=0.2, max_step_length=0.5,
                                    max_steps=4000, max_length=1.5 * extent,
-                                   terminal_speed=1e-3 * float(speed.max() or 1.0),
+                                   terminal_speed=1e-3 * float(scale or speed.max() or 1.0),
                                    compute_vorticity=False)
     if sl.n_points:
         P = sl.points
         sl.points = pl.lab(P[:, 0], P[:, 1])
     return sl
+
+
+def rigid_velocity(t: np.ndarray, C: np.ndarray, R: np.ndarray, k: int
+                   ) -> tuple[np.ndarray, np.ndarray]:
+    """The body's velocity V [µm/s] and angular velocity Ω [rad/s] (lab frame) at frame k, by
+    central differences of the frames k − 1, k + 1 (one-sided at the ends): V = ΔC/Δt and
+    Ω = log(R_{k+1} R_{k−1}ᵀ)/Δt, exact for a uniform translation and a rotation at constant
+    Ω (|Ω| Δt < π), second order in Δt otherwise. Zero for a run of one frame."""
+    n = len(t)
+    if n < 2:
+        return np.zeros(3), np.zeros(3)
+    k = k % n
+    i, j = max(k - 1, 0), min(k + 1, n - 1)
+    dt = float(t[j] - t[i])
+    return (C[j] - C[i]) / dt, rotation_vector(R[j] @ R[i].T) / dt
+
+
+def relative_velocity(U: np.ndarray, X: np.ndarray, C: np.ndarray, V: np.ndarray,
+                      Omega: np.ndarray, flow: str = FLOW) -> np.ndarray:
+    """The lab velocity U (..., 3) at lab points X (..., 3) as ``flow`` shows it: ``"lab"``
+    U; ``"swimmer"`` U − V (the frame translating with the centroid C); ``"body"``
+    U − (V + Ω × (X − C)) (the frame of the rigid body, whose surface is then at rest)."""
+    if flow == "lab":
+        return U
+    if flow == "swimmer":
+        return U - V
+    if flow == "body":
+        return U - V - np.cross(Omega, X - C)
+    raise ValueError(f"flow: {flow!r} is not one of {', '.join(FLOWS)}")
 
 
 def speed_range(speeds: np.ndarray) -> tuple[float, float]:
@@ -278,10 +339,13 @@ def speed_range(speeds: np.ndarray) -> tuple[float, float]:
 class _Scene:
     """A plotter with the view's fixed colour scales; :meth:`show` draws frame k."""
 
-    def __init__(self, v: ViewData, size: tuple[int, int], frames: np.ndarray) -> None:
+    def __init__(self, v: ViewData, size: tuple[int, int], frames: np.ndarray,
+                 flow: str = FLOW) -> None:
         import pyvista as pv
+        if flow not in FLOWS:
+            raise ValueError(f"flow: {flow!r} is not one of {', '.join(FLOWS)}")
         pv.OFF_SCREEN = True
-        self.v = v
+        self.v, self.flow = v, flow
         self.p = pv.Plotter(off_screen=True, window_size=list(size))
         self.p.set_background("white")
         tmax = float(np.abs(v.torsion[frames]).max()) if v.torsion is not None else 0.0
@@ -291,12 +355,22 @@ class _Scene:
             # the regularised flow peaks on the markers themselves (grid points inside the
             # body or on a flagellum): a scale to the max would leave the plane one colour
             # and decays as 1/r² away from the cell: a log scale shows the far field too
-            speeds = np.concatenate([np.linalg.norm(f.values, axis=-1).ravel() for f in v.fields])
+            speeds = np.concatenate([np.linalg.norm(self._seen(f, f.values, f.points()),
+                                                    axis=-1).ravel() for f in v.fields])
             self.uclim = speed_range(speeds)
         self.actors: list = []
         self.camera = None             # (distance, or the offset for a view without a plane)
         self.plane: Plane | None = None
         self.streamlines = None
+
+    def _seen(self, fr, U: np.ndarray, X: np.ndarray) -> np.ndarray:
+        """U at X of the snapshot ``fr`` in the view's ``flow``, with the body's velocity at
+        the frame nearest the snapshot's time."""
+        if self.flow == "lab":
+            return U
+        k = self.v.frame_at(fr.t)
+        V, W = self.v.rigid_at(k)
+        return relative_velocity(U, X, self.v.C[k], V, W, self.flow)
 
     def _body_axis(self, k: int) -> np.ndarray | None:
         return None if self.v.R is None else self.v.R[k][:, 2]
@@ -328,6 +402,10 @@ class _Scene:
         fr = v.field_at(k)
         R = None if v.R is None else v.R[k]
         pl = plane_of(fr, v.C[k], R) if fr is not None else None
+        scale = None
+        if pl is not None:      # lines stop at 1e-3 of the lab flow's speed, whatever is drawn
+            scale = float(np.nanmax(np.linalg.norm(pl.U, axis=-1), initial=0.0)) or None
+            pl.U = self._seen(fr, pl.U, pl.points())
         self.plane, self.streamlines = pl, None
         if pl is not None:
             grid = pv.StructuredGrid(*np.moveaxis(pl.points()[:, :, None, :], -1, 0))
@@ -335,12 +413,12 @@ class _Scene:
             self.actors.append(p.add_mesh(grid, scalars="|u|", cmap=SPEED_CMAP, clim=self.uclim,
                                           opacity=PLANE_OPACITY, nan_opacity=0.0,
                                           log_scale=True,
-                                          scalar_bar_args=dict(bar, title="flow speed [µm/s], log",
+                                          scalar_bar_args=dict(bar, title=FLOW_BAR[self.flow],
                                                                position_y=0.08)))
             seeds = seeds_on(pl, v.C[k], self._body_axis(k), v.capsule)
-            sl = streamlines_on(pl, seeds)
+            sl = streamlines_on(pl, seeds, scale)
             self.streamlines = sl
-            if sl.n_points:
+            if sl.n_lines:
                 sl.points = sl.points + LINE_LIFT * pl.n      # in front, toward the camera
                 self.actors.append(p.add_mesh(sl, color="white", line_width=1.2))
             a0, b0 = pl.a[0] + 0.04 * np.ptp(pl.a), pl.b[0] + 0.04 * np.ptp(pl.b)
@@ -357,8 +435,8 @@ class _Scene:
             # (no "|" in VTK text: its renderer takes it for a markup delimiter)
             lines.append(("flow speed on the plane through the body axis, moving with the cell"
                           if pl.comoving else "flow speed on the field plane, fixed in the lab")
-                         + " (lab-frame velocity)")
-            lines.append("white: streamlines of the in-plane velocity"
+                         + f" ({FLOW_CAPTION[self.flow]})")
+            lines.append("white: streamlines of its in-plane part"
                          + ("; black: tracers" if v.tracers is not None else "")
                          + (f"   field at t = {pl.t * 1e3:.3f} ms"
                             if abs(pl.t - v.t[k]) > 1e-9 * max(1.0, abs(v.t[k])) else ""))
@@ -403,14 +481,15 @@ class _Scene:
 
 
 def render_view_png(path: str | os.PathLike, out_dir: str | os.PathLike, frame: int | None = None,
-                    size: tuple[int, int] = (1024, 768)) -> Path:
+                    size: tuple[int, int] = (1024, 768), flow: str = FLOW) -> Path:
     """``out_dir/view_<step>.png`` of frame ``frame`` (default: the last frame that has a
-    velocity snapshot, the last frame of a run without one); returns its path."""
+    velocity snapshot, the last frame of a run without one), the velocity in ``flow``
+    (:func:`relative_velocity`); returns its path."""
     v = load_view(path)
     k = int(v.field_frames()[-1]) if frame is None else frame % len(v.t)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    sc = _Scene(v, size, np.array([k]))
+    sc = _Scene(v, size, np.array([k]), flow)
     try:
         sc.show(k)
         png = out / f"view_{int(v.steps[k]):06d}.png"
@@ -430,10 +509,11 @@ def movie_frames(v: ViewData, n_frames: int) -> np.ndarray:
 
 
 def render_view_movie(path: str | os.PathLike, out_dir: str | os.PathLike, n_frames: int = 60,
-                      fps: float = 15.0, size: tuple[int, int] = (960, 720)) -> Path:
+                      fps: float = 15.0, size: tuple[int, int] = (960, 720),
+                      flow: str = FLOW) -> Path:
     """``out_dir/view.mp4``: ``n_frames`` frames spread over the run (:func:`movie_frames`;
-    H.264, yuv420p; the size is rounded down to multiples of 16 for the encoder); returns its
-    path."""
+    H.264, yuv420p; the size is rounded down to multiples of 16 for the encoder), the
+    velocity in ``flow``; returns its path."""
     import imageio_ffmpeg
     v = load_view(path)
     idx = movie_frames(v, n_frames)
@@ -441,7 +521,7 @@ def render_view_movie(path: str | os.PathLike, out_dir: str | os.PathLike, n_fra
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     mp4 = out / "view.mp4"
-    sc = _Scene(v, size, idx)
+    sc = _Scene(v, size, idx, flow)
     writer = imageio_ffmpeg.write_frames(str(mp4), size, fps=fps, codec="libx264",
                                          pix_fmt_out="yuv420p", macro_block_size=16,
                                          ffmpeg_log_level="error")

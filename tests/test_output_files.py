@@ -248,14 +248,14 @@ def test_every_xdmf_file_opens_with_meshio_and_vtk_at_every_time(run_out):
             X = steps[k][1].get("X", pts)                 # moving parts carry their points
             assert np.array_equal(g.points, X), (path.name, k)
             assert set(g.point_data) == set(steps[k][1]), (path.name, k)
-            assert set(units) == {"time", "X", *steps[k][1]}, (path.name, k)
-        assert units == {n: XDMF_UNITS[n] for n in units}, path.name
+            assert set(units) == {"time", *steps[k][1]}, (path.name, k)
             if field:
                 fr = run.field(field, k)
                 want = fr.values.transpose(2, 1, 0, 3).reshape(-1, 3)   # x fastest
                 assert np.array_equal(pts, fr.points().transpose(2, 1, 0, 3).reshape(-1, 3))
                 assert np.array_equal(steps[k][1][field], want), (field, k)
                 assert np.array_equal(g.point_data[field], want), (field, k)
+        assert units == {n: XDMF_UNITS[n] for n in units}, path.name
         if field:                                         # the fixture's plane, 3 x 1 x 4
             assert [(c.type, c.data.shape) for c in cells] == [("quad", (2 * 3, 4))]
     run.close()

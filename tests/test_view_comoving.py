@@ -426,3 +426,94 @@ def test_a_run_with_a_box_that_follows_the_body(tmp_path, offscreen):
         assert sc.streamlines.n_lines > 5
     finally:
         sc.close()
+
+
+# ----------------------------------------------------------------- the flow seen by the cell
+def _spin(omega):
+    """R(t) = exp(t ω×) R0: a rotation at the constant lab angular velocity ω."""
+    R0 = _rotation([0.3, -1.0, 0.5], 0.9)
+    w = np.linalg.norm(omega)
+    return lambda t: _rotation(omega, w * t) @ R0
+
+
+def test_rigid_velocity_is_exact_for_a_uniform_screw_motion():
+    """C = C0 + V t, R = exp(t Ω×) R0 sampled at uneven times: V and Ω exactly, at the ends
+    (one-sided) too."""
+    V, W = np.array([3.0, -30.0, 12.0]), np.array([40.0, -250.0, 90.0])
+    t = np.cumsum(np.r_[0.0, np.random.default_rng(3).uniform(0.5e-4, 1.5e-4, 12)])
+    C = np.array([1.0, 2.0, -1.0]) + t[:, None] * V
+    R = np.stack([_spin(W)(s) for s in t])
+    for k in (0, 5, len(t) - 1, -1):
+        Vk, Wk = view.rigid_velocity(t, C, R, k)
+        assert np.allclose(Vk, V, rtol=1e-9, atol=0) and np.allclose(Wk, W, rtol=1e-9, atol=0)
+    assert [np.all(x == 0) for x in view.rigid_velocity(t[:1], C[:1], R[:1], 0)] == [True, True]
+
+
+def test_rigid_velocity_converges_at_second_order():
+    """A non-uniform motion: C = (sin 2t, cos t, t³), R = R_x(sin t) R_z(t), whose lab angular
+    velocity is cos t e_x + R_x(sin t) e_z; halving the frame interval divides the error by 4."""
+    def motion(t):
+        C = np.stack([np.sin(2 * t), np.cos(t), t ** 3], axis=-1)
+        R = np.stack([_rotation([1, 0, 0], np.sin(s)) @ _rotation([0, 0, 1], s) for s in t])
+        return C, R
+    t0 = 0.7
+    V = np.array([2 * np.cos(2 * t0), -np.sin(t0), 3 * t0 ** 2])
+    W = np.cos(t0) * np.array([1.0, 0, 0]) + _rotation([1, 0, 0], np.sin(t0)) @ [0, 0, 1.0]
+    err = []
+    for h in (0.02, 0.01, 0.005):
+        t = t0 + h * np.arange(-3, 4)
+        Vk, Wk = view.rigid_velocity(t, *motion(t), 3)
+        err.append((np.linalg.norm(Vk - V), np.linalg.norm(Wk - W)))
+    err = np.array(err)
+    order = np.log2(err[:-1] / err[1:])
+    assert np.all((order > 1.9) & (order < 2.1)), order
+
+
+def test_a_rigid_motion_seen_by_the_body_is_at_rest_and_has_no_streamlines():
+    """u = V + Ω × (x − C) on a plane through the body: "body" leaves nothing (no relative
+    speed, no streamline), "swimmer" leaves the rotation Ω × (x − C), "lab" all of it."""
+    C = np.array([0.1, 0.0, -0.2])
+    V, W = np.array([2.0, 5.0, -30.0]), np.array([15.0, -40.0, 25.0])
+    fr = _lab_plane(lambda X: V + np.cross(W, X - C))
+    pl = view.plane_of(fr, C, None)
+    X = pl.points()
+    lab = pl.U.copy()
+    assert np.array_equal(view.relative_velocity(lab, X, C, V, W, "lab"), lab)
+    assert np.allclose(view.relative_velocity(lab, X, C, V, W, "swimmer"), np.cross(W, X - C),
+                       rtol=0, atol=1e-12)
+    rel = view.relative_velocity(lab, X, C, V, W, "body")
+    assert np.abs(rel).max() < 1e-12 * np.abs(lab).max()
+    pl.U = rel                               # lines stop below 1e-3 of the lab flow's speed
+    scale = np.linalg.norm(lab, axis=-1).max()
+    assert view.streamlines_on(pl, view.seeds_on(pl), scale).n_lines == 0
+    pl.U = lab                               # (control: the lab flow has them)
+    assert view.streamlines_on(pl, view.seeds_on(pl), scale).n_lines > 10
+    with pytest.raises(ValueError, match="flow: 'cell' is not one of lab, swimmer, body"):
+        view.relative_velocity(lab, X, C, V, W, "cell")
+
+
+def test_the_view_draws_the_flow_relative_to_the_body_when_asked(run_out, offscreen):
+    """flow = "body": the plane's velocity is the lab one less the body's rigid velocity at the
+    frame (V, Ω from the trajectory), the caption and colour bar say so; an unknown flow is
+    refused before anything is drawn."""
+    v = view.load_view(run_out)
+    k = int(v.field_frames()[-1])
+    with pytest.raises(ValueError, match="flow: 'cell'"):
+        view._Scene(v, (320, 240), np.array([k]), "cell")
+    lab = view.plane_of(v.field_at(k), v.C[k], v.R[k])
+    V, W = view.rigid_velocity(v.t, v.C, v.R, k)
+    assert np.linalg.norm(W) > 0 and np.linalg.norm(V) > 0
+    sc = view._Scene(v, (320, 240), np.array([k]), "body")
+    try:
+        sc.show(k)
+        img = sc.image()
+        want = lab.U - V - np.cross(W, lab.points() - v.C[k])
+        assert np.allclose(sc.plane.U, want, rtol=0, atol=1e-12 * np.abs(lab.U).max())
+        text = " ".join(a.GetText(i) or "" for a in sc.actors if hasattr(a, "GetText")
+                        for i in range(8))                  # the caption: a corner annotation
+        assert "(u - (V + W x (x - C)): the flow seen by the rigid body)" in text, text
+        bar = sc.p.scalar_bars
+        assert "relative speed [µm/s], log" in bar.keys()
+        assert len(np.unique(img.reshape(-1, img.shape[-1]), axis=0)) > 200
+    finally:
+        sc.close()

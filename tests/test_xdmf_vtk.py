@@ -258,6 +258,7 @@ def test_xdmf_rewritten_during_the_run_and_after_moving_the_directory(run_dir, t
     m = read_at(pv.get_reader(str(moved / "run_flagella.xdmf")), 2.0)
     assert np.array_equal(m.points, frame(9, nb)["X_flagella"].reshape(-1, 3))
     with meshio.xdmf.TimeSeriesReader(moved / "run_flagella.xdmf") as r:
+        r.read_points_cells()
         t, pd, _ = r.read_data(r.num_steps - 1)
     assert t == 2.0 and np.array_equal(pd["X"], frame(9, nb)["X_flagella"].reshape(-1, 3))
 
@@ -272,6 +273,7 @@ def test_xdmf_of_a_killed_run_lists_only_complete_frames(run_dir):
     for part in ("body", "flagella", "tracers"):
         assert pv.get_reader(str(d / f"run_{part}.xdmf")).time_values == [0.25, 0.5, 0.75, 1.0]
         with meshio.xdmf.TimeSeriesReader(d / f"run_{part}.xdmf") as r:
+            r.read_points_cells()
             assert [r.read_data(k)[0] for k in range(r.num_steps)] == [0.25, 0.5, 0.75, 1.0]
 
 
