@@ -84,7 +84,7 @@ def _wall(args: argparse.Namespace) -> int:
     s = wall.near_wall_summary(run.t[k], run.C[k], run.R[k][:, :, 2], z0)
     out = Path(args.out) if args.out else run_file(args.run).parent
     out.mkdir(parents=True, exist_ok=True)
-    wall.topview_figure(run.t[k], run.C[k], z0, out / "wall_topview.png")
+    wall.topview_figure(run.t[k], run.C[k], z0).savefig(out / "wall_topview.png", dpi=120)
     print(json.dumps({"z0_um": z0, "since_s": args.since, **s,
                       "figure": str(out / "wall_topview.png")}, indent=2))
     return 0

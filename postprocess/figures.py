@@ -31,6 +31,19 @@ def _figure(fig: Any, size: tuple[float, float]) -> Any:
     return Figure(figsize=size, layout="constrained")
 
 
+def _panels(fig: Any, ax: Any, n: int, size: tuple[float, float], what: str,
+            **subplots: Any) -> tuple[Any, np.ndarray]:
+    """(figure, the n Axes to draw into): the caller's ``ax`` (one Axes, or a sequence of n,
+    any layout; the figure is theirs), else new subplots of ``fig`` (:func:`_figure`)."""
+    if ax is not None:
+        axs = np.array(ax, dtype=object).ravel() if np.iterable(ax) else np.array([ax], object)
+        if len(axs) != n:
+            raise ValueError(f"ax: {what} draws {n} panel(s), got {len(axs)} Axes")
+        return axs[0].get_figure(), axs
+    fig = _figure(fig, size)
+    return fig, np.array(fig.subplots(**subplots), dtype=object).ravel()
+
+
 def _shade_window(ax: Any, run: RunData) -> None:
     """Shade the averaging window of the summary (the last motor turns, docs/postprocess.md)."""
     i0 = kin.window(run)
@@ -39,11 +52,11 @@ def _shade_window(ax: Any, run: RunData) -> None:
                    label="averaging window")
 
 
-def plot_kinematics(run: RunData, fig: Any = None) -> Any:
+def plot_kinematics(run: RunData, fig: Any = None, ax: Any = None) -> Any:
     """Speed along the body axis, motor rates, body rate vs time; the summary's averaging
-    window shaded. Returns the Figure (drawn into ``fig`` if given)."""
-    fig = _figure(fig, (7, 7))
-    ax = fig.subplots(3, 1, sharex=True)
+    window shaded. Returns the Figure (drawn into ``fig``, a Figure or SubFigure, or into the
+    3 Axes ``ax`` if given)."""
+    fig, ax = _panels(fig, ax, 3, (7, 7), "plot_kinematics", nrows=3, ncols=1, sharex=True)
     tm, _, sp = kin.axial_velocity(run)
     ax[0].plot(tm * 1e3, sp, lw=0.8)
     ax[0].set_ylabel("$U$ along axis [µm s$^{-1}$]\n(+ body-first)")
@@ -62,12 +75,13 @@ def plot_kinematics(run: RunData, fig: Any = None) -> Any:
     return fig
 
 
-def plot_energies(run: RunData, fig: Any = None) -> Any:
-    """Bending, twist, shear, stretch energy of each flagellum and the total vs time."""
+def plot_energies(run: RunData, fig: Any = None, ax: Any = None) -> Any:
+    """Bending, twist, shear, stretch energy of each flagellum and the total vs time (n_F + 1
+    panels; ``fig``, ``ax`` as for :func:`plot_kinematics`)."""
     e = energy_series(run)
     nf = run.n_flagella
-    fig = _figure(fig, (7, 2.2 * (nf + 1)))
-    ax = fig.subplots(nf + 1, 1, sharex=True, squeeze=False)[:, 0]
+    fig, ax = _panels(fig, ax, nf + 1, (7, 2.2 * (nf + 1)), "plot_energies", nrows=nf + 1,
+                      ncols=1, sharex=True)
     t = e["t"] * 1e3
     for n in range(nf):
         for i, name in enumerate(PARTS):
@@ -80,12 +94,13 @@ def plot_energies(run: RunData, fig: Any = None) -> Any:
     return fig
 
 
-def plot_torsion(run: RunData, fig: Any = None) -> Any:
+def plot_torsion(run: RunData, fig: Any = None, ax: Any = None) -> Any:
     """Kymograph of the torsion Ω3(s, t) of each flagellum: one diverging colour scale shared
-    by all panels, white at zero (the sign is the handedness of the local twist)."""
+    by all panels, white at zero (the sign is the handedness of the local twist); n_F panels,
+    ``fig``, ``ax`` as for :func:`plot_kinematics`."""
     nf = run.n_flagella
-    fig = _figure(fig, (4 * nf + 1, 4))
-    ax = fig.subplots(1, nf, squeeze=False, sharey=True)[0]
+    fig, ax = _panels(fig, ax, nf, (4 * nf + 1, 4), "plot_torsion", nrows=1, ncols=nf,
+                      sharey=True)
     # colour range from the filament (past the hook: the hook's Ω3 is near 0 and would wash out
     # the filament's variation), 99th percentile of |Ω3|
     j0 = int(np.ceil(run.flagellum_params()["hook_length"] / run.flagellum_params()["ds"]))
@@ -108,11 +123,11 @@ def plot_torsion(run: RunData, fig: Any = None) -> Any:
     return fig
 
 
-def plot_trajectory(run: RunData, fig: Any = None) -> Any:
-    """Centroid trajectory: the three coordinate projections, coloured by time."""
+def plot_trajectory(run: RunData, fig: Any = None, ax: Any = None) -> Any:
+    """Centroid trajectory: the three coordinate projections, coloured by time (3 panels;
+    ``fig``, ``ax`` as for :func:`plot_kinematics`)."""
     C, t = run.C, run.t * 1e3
-    fig = _figure(fig, (12, 4))
-    ax = fig.subplots(1, 3)
+    fig, ax = _panels(fig, ax, 3, (12, 4), "plot_trajectory", nrows=1, ncols=3)
     sc = None
     for a, (i, j, lab) in zip(ax, [(0, 1, "xy"), (0, 2, "xz"), (1, 2, "yz")]):
         sc = a.scatter(C[:, i], C[:, j], c=t, s=4, cmap="viridis")
@@ -124,12 +139,12 @@ def plot_trajectory(run: RunData, fig: Any = None) -> Any:
     return fig
 
 
-def plot_bundle(run: RunData, fig: Any = None) -> Any:
-    """Separation, winding, tilt and wrapped fraction vs time."""
+def plot_bundle(run: RunData, fig: Any = None, ax: Any = None) -> Any:
+    """Separation, winding, tilt and wrapped fraction vs time (4 panels; ``fig``, ``ax`` as
+    for :func:`plot_kinematics`)."""
     g = bundle_series(run)
     t = g["t"] * 1e3
-    fig = _figure(fig, (7, 8))
-    ax = fig.subplots(4, 1, sharex=True)
+    fig, ax = _panels(fig, ax, 4, (7, 8), "plot_bundle", nrows=4, ncols=1, sharex=True)
     ax[0].plot(t, g["separation"], lw=0.8)
     ax[0].set_ylabel("separation\n[helix radii]")
     ax[1].plot(t, g["winding"], lw=0.8, color="k")
@@ -148,13 +163,13 @@ def plot_bundle(run: RunData, fig: Any = None) -> Any:
     return fig
 
 
-def plot_tracers(run: RunData, fig: Any = None) -> Any:
+def plot_tracers(run: RunData, fig: Any = None, ax: Any = None) -> Any:
     """Tracer paths coloured by time (the paper's fluid-marker picture): (left) projected on
     the lab x-z plane with the last frame's flagella and body; (right) projected on the plane
-    normal to the mean body axis, relative to the centroid's path."""
+    normal to the mean body axis, relative to the centroid's path (2 panels; ``fig``, ``ax``
+    as for :func:`plot_kinematics`)."""
     P, t = run.tracers, run.t * 1e3
-    fig = _figure(fig, (11, 5.5))
-    ax = fig.subplots(1, 2)
+    fig, ax = _panels(fig, ax, 2, (11, 5.5), "plot_tracers", nrows=1, ncols=2)
     for k in range(P.shape[1]):
         ax[0].scatter(P[:, k, 0], P[:, k, 2], c=t, s=2, cmap="viridis")
     ax[0].scatter(P[-1, :, 0], P[-1, :, 2], color="k", s=6)

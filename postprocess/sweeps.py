@@ -75,16 +75,21 @@ def linear_fits(rows: list[dict[str, Any]]) -> dict[str, dict[str, dict[str, flo
     return out
 
 
-def mode_map_figure(rows: list[dict[str, Any]], fig: Any = None, title: str | None = None) -> Any:
+def mode_map_figure(rows: list[dict[str, Any]], fig: Any = None, title: str | None = None,
+                    ax: Any = None) -> Any:
     """The (τ1, τ2) plane with one marker per run, mirrored across τ1 = τ2 as the paper draws
     it: coloured by mode, circles for bundled and squares for unbundled states (the paper's
     convention), hatched grey for runs without a steady state (``transient``) so they stay
-    visible. Returns the Figure (drawn into ``fig`` if given); no pyplot."""
+    visible. Returns the Figure (drawn into ``fig``, or into the Axes ``ax``, if given); no
+    pyplot."""
     from matplotlib.figure import Figure
     from matplotlib.lines import Line2D
-    if fig is None:
-        fig = Figure(figsize=(8.4, 6.0), layout="constrained")
-    ax = fig.subplots()
+    if ax is not None:
+        fig = ax.get_figure()
+    else:
+        if fig is None:
+            fig = Figure(figsize=(8.4, 6.0), layout="constrained")
+        ax = fig.subplots()
     modes_seen: list[str] = []
     lim = 0.0
     for r in rows:

@@ -16,6 +16,8 @@ a (T, 3) = R e_z); the wall is below the fluid, so "seen from the fluid side" is
 """
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 
 __all__ = ["height", "tilt", "fit_circle", "swept_angle", "sense", "curvature",
@@ -122,23 +124,29 @@ def run_wall_height(config: dict, z0: float | None = None) -> float:
     return float(wall)
 
 
-def topview_figure(t: np.ndarray, C: np.ndarray, z0: float, path) -> None:
+def topview_figure(t: np.ndarray, C: np.ndarray, z0: float, fig: Any = None,
+                   ax: Any = None) -> Any:
     """Top view (from the fluid side, +z) of the centroid's path coloured by time, with the
-    height above the wall against time."""
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    fig, (a, b) = plt.subplots(1, 2, figsize=(9, 4), gridspec_kw={"width_ratios": [1.2, 1]})
+    height above the wall against time. Returns the Figure (drawn into ``fig``, a Figure or
+    SubFigure, or into the two Axes ``ax`` if given); no pyplot, the backend untouched."""
+    if ax is not None:
+        if not np.iterable(ax) or len(ax) != 2:
+            raise ValueError("ax: topview_figure draws 2 panels, give 2 Axes")
+        a, b = ax
+        fig = a.get_figure()
+    else:
+        if fig is None:
+            from matplotlib.figure import Figure
+            fig = Figure(figsize=(9, 4), layout="constrained")
+        a, b = fig.subplots(1, 2, width_ratios=[1.2, 1])
     sc = a.scatter(C[:, 0], C[:, 1], c=1e3 * t, s=4, cmap="viridis")
     a.plot(C[0, 0], C[0, 1], "k+", ms=10)
     a.set_aspect("equal", adjustable="datalim")
-    a.set_xlabel("x [µm]")
-    a.set_ylabel("y [µm]")
+    a.set_xlabel("$x$ [µm]")
+    a.set_ylabel("$y$ [µm]")
     a.set_title("centroid seen from the fluid side (+z)")
-    fig.colorbar(sc, ax=a, label="t [ms]")
+    fig.colorbar(sc, ax=a, label="$t$ [ms]")
     b.plot(1e3 * t, height(C, z0))
-    b.set_xlabel("t [ms]")
+    b.set_xlabel("$t$ [ms]")
     b.set_ylabel("height above the wall [µm]")
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    return fig

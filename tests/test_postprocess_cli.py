@@ -182,6 +182,29 @@ def test_plot_functions_return_figures_and_leave_matplotlib_alone(pull, tmp_path
     left, right = outer.subfigures(1, 2)
     assert F.plot_kinematics(run, left) is left and F.plot_bundle(run, right) is right
     assert len(outer.axes) == 3 + 4
+    # into the caller's Axes: one grid holding three figures' panels, nothing else added
+    mine = Figure(figsize=(12, 8), layout="constrained")
+    ax = mine.subplots(3, 3)
+    assert F.plot_kinematics(run, ax=ax[:, 0]) is mine
+    assert F.plot_trajectory(run, ax=ax[0]) is mine
+    assert run.tracers is not None and F.plot_tracers(run, ax=ax[1, 1:]) is mine
+    assert all(a.has_data() for a in ax[:, 0]) and all(a.has_data() for a in ax[0])
+    n_axes = len(mine.axes)
+    with pytest.raises(ValueError, match="ax: plot_bundle draws 4 panel"):
+        F.plot_bundle(run, ax=ax[2])
+    assert len(mine.axes) == n_axes
+    from postprocess.sweeps import mode_map_figure
+    from postprocess.wall import topview_figure
+    one = Figure()
+    a1 = one.subplots()
+    rows = [{"tau": [-0.002, -0.002], "mode": "push", "bundled": True}]
+    assert mode_map_figure(rows, ax=a1) is one and len(one.axes) == 1 and a1.collections
+    two = Figure(layout="constrained")
+    b = two.subplots(1, 2)
+    t = np.linspace(0, 1e-3, 11)
+    C = np.c_[np.cos(t * 1e3), np.sin(t * 1e3), 2 + t]
+    assert topview_figure(t, C, 0.0, ax=b) is two and b[1].lines
+    assert isinstance(topview_figure(t, C, 0.0), Figure)
     assert matplotlib.get_backend() == backend
     for fmt in ("pdf", "svg"):
         written, _ = F.write_figures(pull, tmp_path / fmt, snapshot=False, fmt=fmt)
