@@ -4,7 +4,7 @@ Observers run at their own cadences and are the only code that writes files:
 
 * trajectory: one HDF5 frame (:class:`ibsolver.io.TrajectoryWriter`) every ``trajectory_every``
   seconds of simulated time, at the step whose start is closest to each target time, plus the
-  final state; XDMF sidecar for ParaView rewritten at every checkpoint and at the end;
+  final state; XDMF sidecars for ParaView and meshio rewritten at every checkpoint and at the end;
 * tracers: passive points advected with the fluid velocity of each step's first evaluation
   (forward Euler, for flow pictures);
 * flow field: (U, W) of the current forces on a box or plane of points (following the body or

@@ -107,7 +107,7 @@ def preflight(cfg: dict[str, Any]) -> dict[str, Any]:
 
 def run(cfg: dict[str, Any], out: Path, log, *, resume: bool = False,
         provenance: dict[str, Any] | None = None) -> dict[str, Any]:
-    """Run (or resume) to t_end; ``run.h5``/``run.xdmf``, ``checkpoint.h5``, ``summary.json``."""
+    """Run (or resume) to t_end; ``run.h5``, XDMF sidecars, ``checkpoint.h5``, ``summary.json``."""
     params, r = cfg["params"], cfg["run"]
     t_end = r["t_end"]
     n_steps = int(math.ceil(t_end / params.integrator.dt - 1e-9))

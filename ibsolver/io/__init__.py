@@ -1,4 +1,4 @@
-"""Output layer: trajectory/field HDF5, XDMF sidecar for ParaView, VTK frames, checkpoints, reader.
+"""Output layer: trajectory/field HDF5, XDMF sidecars (ParaView, meshio), VTK frames, checkpoints, reader.
 
 Writing (called by the simulation's observers; physics never writes files)::
 
@@ -7,7 +7,7 @@ Writing (called by the simulation's observers; physics never writes files)::
                             static={"Z": model.Z, "ZF": model.ZF, "E_ref": model.E_ref})
     w.append(t, step, io.frame_from_state(X, D, C, R, model.layout, motor_angle=ang))
     w.append_field(t, "velocity", origin, spacing, (nx, ny, nz), U_grid)
-    io.write_xdmf(out / "run.h5")   # -> run.xdmf, run_body/flagella/tracers.xdmf, run_field_velocity.xdmf
+    io.write_xdmf(out / "run.h5")   # -> run_body/flagella/tracers.xdmf, run_field_velocity.xdmf
     io.save_checkpoint(out / "checkpoint.h5", state, {"writer": w.counts(), "step": step})
 
 Reading: ``io.RunReader(path)``. Format: docs/output-format.md.
