@@ -75,7 +75,8 @@ def test_checkpoint_mode_honours_the_umask(tmp_path, mask, mode):
 
 @pytest.mark.parametrize("mask,mode", [(0o022, 0o644), (0o077, 0o600)])
 def test_xdmf_and_other_atomic_text_files_honour_the_umask(tmp_path, mask, mode):
-    """run.xdmf and the other files written through a temporary file (mkstemp makes 0600)."""
+    """The XDMF sidecars and the other files written through a temporary file (mkstemp makes
+    0600)."""
     from ibsolver.io.xdmf import atomic_write_text
     old = os.umask(mask)
     try:
