@@ -18,7 +18,9 @@ anything runs (a bad one stops the sweep with exit code 2 and no output). Ranks 
 fetch-and-add), so long and short cases balance. Each case runs in ``out/case_NNNN`` exactly as
 ``ibsolver run`` would; a case whose ``summary.json`` exists is skipped on a rerun, an
 unfinished one resumes from its checkpoint (case types with checkpoints) or runs again. At the end rank 0 writes ``out/summary.csv`` (one row per case:
-its parameters, status and the scalar results of its summary).
+its parameters, status and the scalar results of its summary). One line per case goes to the
+``ibsolver.sweep`` logger (INFO; a failed case WARNING): the command line sends it to stderr
+(``--quiet``: failures only) and prints the sweep's result line on stdout.
 """
 from __future__ import annotations
 
@@ -27,6 +29,7 @@ import csv
 import io
 import itertools
 import json
+import logging
 import math
 import os
 import re
@@ -43,6 +46,8 @@ from ibsolver.runner import (OutputError, check_resumable, check_work, execute, 
                              lock_for_resume, preflight, prepare_output, to_json)
 
 __all__ = ["SweepCase", "plan_sweep", "run_sweep", "set_path"]
+
+log = logging.getLogger("ibsolver.sweep")   # progress lines (the CLI sends them to stderr)
 
 SWEEP_FIELDS = {
     "base": Field(None, (str,), lambda v: None if v else "must name the base case directory"),
@@ -336,9 +341,10 @@ def run_sweep(sweep_file: Path, comm: Any = None, *, echo: bool = True,
                 if lock is not None:
                     lock.release()
         mine.append((i, status, time.perf_counter() - t0))
-        if echo:
-            print(f"[rank {rank}/{size}] case {i:4d} {status} ({mine[-1][2]:.1f} s) "
-                  f"{', '.join(f'{k}={v}' for k, v in case.values.items())}", flush=True)
+        if echo:    # progress is a log line (stderr from the CLI); a failure a warning
+            log.log(logging.WARNING if status.startswith("failed") else logging.INFO,
+                    "[rank %d/%d] case %4d %s (%.1f s) %s", rank, size, i, status, mine[-1][2],
+                    ", ".join(f"{k}={v}" for k, v in case.values.items()))
     counter.free()
     results = mine if comm is None else [r for part in comm.allgather(mine) for r in part]
     status = {i: s for i, s, _ in results}

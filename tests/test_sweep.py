@@ -61,8 +61,9 @@ def test_sweep_on_two_ranks_then_rerun_skips(tmp_path):
     p = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=300)
     assert p.returncode == 0, p.stdout + p.stderr[-3000:]
     assert "{'done': 4}" in p.stdout
-    ranks = {line.split("]")[0] for line in p.stdout.splitlines() if line.startswith("[rank")}
-    assert ranks == {"[rank 0/2", "[rank 1/2"}, p.stdout   # both ranks took cases
+    ranks = {line.split("]")[0] for line in p.stderr.splitlines() if line.startswith("[rank")}
+    assert ranks == {"[rank 0/2", "[rank 1/2"}, p.stderr   # both ranks took cases
+    assert p.stdout.splitlines() == [p.stdout.strip()]      # stdout: the result line only
     rows = list(csv.DictReader(open(tmp_path / "runs" / "summary.csv")))
     assert len(rows) == 4 and all(r["status"] == "done" for r in rows)
     for r in rows:
@@ -105,3 +106,21 @@ def test_unfinished_swimmer_case_resumes_from_checkpoint(tmp_path):
     assert res["counts"] == {"skipped": 1, "resumed": 1}, res
     s2 = json.loads((tmp_path / "runs" / "case_0001" / "summary.json").read_text())
     assert s1["speed_um_per_s"] == s2["speed_um_per_s"] and s1["t"] == s2["t"]
+
+
+def test_sweep_out_and_its_output_streams(tmp_path, capsys):
+    """``--out`` puts the runs there instead of [sweep] out; stdout carries the result line
+    only, the per-case lines go to stderr, and --quiet leaves only failures there."""
+    from ibsolver.cli import main
+    f = write_sweep(tmp_path / "s", '"helix.rotation_hz" = [50.0, 100.0]\n"helix.turns" = [2.0]')
+    out = tmp_path / "elsewhere"
+    assert main(["sweep", str(f), "--out", str(out)]) == 0
+    cap = capsys.readouterr()
+    assert cap.out.splitlines() == [f"sweep: 2 cases, {{'done': 2}}; table {out.resolve()}/summary.csv"]
+    assert [ln.split(" done ")[0] for ln in cap.err.splitlines() if "[rank" in ln] == \
+        ["[rank 0/1] case    0", "[rank 0/1] case    1"]
+    assert len(list(csv.DictReader(open(out / "summary.csv")))) == 2
+    assert not (tmp_path / "s" / "runs").exists()
+    assert main(["sweep", str(f), "--out", str(out), "--quiet"]) == 0    # rerun: skips both
+    cap = capsys.readouterr()
+    assert "{'skipped': 2}" in cap.out and cap.err == ""
