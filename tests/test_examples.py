@@ -25,6 +25,8 @@ def test_run_case_and_read(tmp_path):
     assert "elastic energy components: ('bending', 'twist', 'shear', 'stretch')" in p.stdout
     assert "done in" in p.stderr                       # the run's log, through logging
     assert (tmp_path / "out" / "summary.json").exists()
+    pdf = tmp_path / "out" / "overview.pdf"
+    assert f"figure: {pdf}" in p.stdout and pdf.read_bytes().startswith(b"%PDF")
 
 
 def test_observe_in_memory():
