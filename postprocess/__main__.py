@@ -15,10 +15,19 @@ from postprocess.data import RunError
 __all__ = ["main"]
 
 
+def _g(x) -> str:
+    """A number, or a list of them, to 3 significant digits ("n/a" for None)."""
+    if x is None:
+        return "n/a"
+    if isinstance(x, (list, tuple)):
+        return "[" + ", ".join(_g(v) for v in x) + "]"
+    return f"{x:.3g}" if isinstance(x, (int, float)) else str(x)
+
+
 def _print_text(s: dict) -> None:
     print(f"run        {s['run']}  ({s['n_frames']} frames, t_end {s['t_end']:.4g} s)")
     w = s["window"]
-    print(f"window     {w['t0']:.4g} .. {w['t1']:.4g} s  (motor turns {w['motor_turns']})")
+    print(f"window     {w['t0']:.4g} .. {w['t1']:.4g} s  (motor turns {_g(w['motor_turns'])})")
     if s["steady_state"]:
         print(f"speed      {s['speed_um_per_s']:+.3f} um/s (+ body-first)")
         print(f"motors     {', '.join(f'{r:+.1f}' for r in s['motor_rate_hz'])} Hz; "
@@ -30,8 +39,9 @@ def _print_text(s: dict) -> None:
         t = s["energy"]["total"]
         print("energy     " + ", ".join(f"{k} {t[k]:.3g}" for k in t) + " g um^2 s^-2 (summed)")
     b = s["bundle"]
-    print(f"bundle     separation {b['separation_helix_radii']} R, winding {b['winding_turns']}"
-          f" turns, radius x{b['radius_ratio']}, pitch x{b['pitch_ratio']}")
+    print(f"bundle     separation {_g(b['separation_helix_radii'])} R, winding "
+          f"{_g(b['winding_turns'])} turns, radius x{_g(b['radius_ratio'])}, "
+          f"pitch x{_g(b['pitch_ratio'])}")
     print(f"mode       {s['mode']}  ({s['mode_reason']})")
     if "turning_angle_deg" in s:
         ta = s["turning_angle_deg"]

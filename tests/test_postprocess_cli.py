@@ -47,6 +47,7 @@ def test_summary_json_numbers(pull, capsys):
     assert main(["summary", str(pull)]) == 0
     out = capsys.readouterr().out
     assert "mode       pull" in out and "speed      -20.000 um/s" in out
+    assert "radius x[1.2, 1.2], pitch x[1.15, 1.15]" in out       # 3 digits, not 17
 
 
 def test_bad_input_exits_2(tmp_path, capsys):
