@@ -15,10 +15,19 @@ from postprocess.data import RunError
 __all__ = ["main"]
 
 
+def _g(x) -> str:
+    """A number, or a list of them, to 3 significant digits ("n/a" for None)."""
+    if x is None:
+        return "n/a"
+    if isinstance(x, (list, tuple)):
+        return "[" + ", ".join(_g(v) for v in x) + "]"
+    return f"{x:.3g}" if isinstance(x, (int, float)) else str(x)
+
+
 def _print_text(s: dict) -> None:
     print(f"run        {s['run']}  ({s['n_frames']} frames, t_end {s['t_end']:.4g} s)")
     w = s["window"]
-    print(f"window     {w['t0']:.4g} .. {w['t1']:.4g} s  (motor turns {w['motor_turns']})")
+    print(f"window     {w['t0']:.4g} .. {w['t1']:.4g} s  (motor turns {_g(w['motor_turns'])})")
     if s["steady_state"]:
         print(f"speed      {s['speed_um_per_s']:+.3f} um/s (+ body-first)")
         print(f"motors     {', '.join(f'{r:+.1f}' for r in s['motor_rate_hz'])} Hz; "
@@ -30,8 +39,9 @@ def _print_text(s: dict) -> None:
         t = s["energy"]["total"]
         print("energy     " + ", ".join(f"{k} {t[k]:.3g}" for k in t) + " g um^2 s^-2 (summed)")
     b = s["bundle"]
-    print(f"bundle     separation {b['separation_helix_radii']} R, winding {b['winding_turns']}"
-          f" turns, radius x{b['radius_ratio']}, pitch x{b['pitch_ratio']}")
+    print(f"bundle     separation {_g(b['separation_helix_radii'])} R, winding "
+          f"{_g(b['winding_turns'])} turns, radius x{_g(b['radius_ratio'])}, "
+          f"pitch x{_g(b['pitch_ratio'])}")
     print(f"mode       {s['mode']}  ({s['mode_reason']})")
     if "turning_angle_deg" in s:
         ta = s["turning_angle_deg"]
@@ -84,7 +94,7 @@ def _wall(args: argparse.Namespace) -> int:
     s = wall.near_wall_summary(run.t[k], run.C[k], run.R[k][:, :, 2], z0)
     out = Path(args.out) if args.out else run_file(args.run).parent
     out.mkdir(parents=True, exist_ok=True)
-    wall.topview_figure(run.t[k], run.C[k], z0, out / "wall_topview.png")
+    wall.topview_figure(run.t[k], run.C[k], z0).savefig(out / "wall_topview.png", dpi=120)
     print(json.dumps({"z0_um": z0, "since_s": args.since, **s,
                       "figure": str(out / "wall_topview.png")}, indent=2))
     return 0
@@ -124,6 +134,11 @@ def main(argv: list[str] | None = None) -> int:
     v.add_argument("--out", default=None, help="output directory (default RUN_DIR/view)")
     v.add_argument("--frame", type=int, default=None,
                    help="frame of the PNG (default: the last with a velocity snapshot)")
+    from postprocess.view import FLOW, FLOWS
+    v.add_argument("--flow", default=FLOW, choices=FLOWS,
+                   help="the velocity drawn on the plane: lab-frame u (lab, the default), u - V (the "
+                        "frame translating with the cell: swimmer) or u - (V + Omega x (x - C)) "
+                        "(seen by the rigid body: body)")
     v.add_argument("--movie", action="store_true", help="also write view.mp4")
     v.add_argument("--frames", type=int, default=60, help="movie frames (spread over the run)")
     v.add_argument("--fps", type=float, default=15.0)
@@ -164,9 +179,9 @@ def main(argv: list[str] | None = None) -> int:
             from postprocess.data import run_file
             from postprocess.view import render_view_movie, render_view_png
             out = args.out or run_file(args.run).parent / "view"
-            print(render_view_png(args.run, out, args.frame))
+            print(render_view_png(args.run, out, args.frame, flow=args.flow))
             if args.movie:
-                print(render_view_movie(args.run, out, args.frames, args.fps))
+                print(render_view_movie(args.run, out, args.frames, args.fps, flow=args.flow))
         elif args.cmd == "modes":
             return _modes(args.runs, args.csv)
         elif args.cmd == "wall":
