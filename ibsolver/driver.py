@@ -73,31 +73,9 @@ def _health(sim: Simulation, max_stretch: float, step: int) -> None:
             raise RunAborted(f"runaway stretch: flagellum {n} segment {j} (s = {j * ds:.3f} µm) "
                              f"strained {strain[j]:+.1%} at step {step}, t = {sim.t:.6e} s "
                              f"(limit ±{max_stretch:.0%}; dt too large or moduli too soft?)")
-    info = sim.solver.info()
-    if info.domain == "free":
-        return
-    if info.domain == "wall":   # the Stokeslet backend's no-slip plane z = z0 (docs/wall.md)
-        z0 = float(info.options["wall"])
-        bad = X[:, 2] <= z0
-        if np.any(bad):
-            raise RunAborted(f"{int(np.count_nonzero(bad))} marker(s) crossed the no-slip wall "
-                             f"z = {z0:g} µm (lowest z = {X[:, 2].min():.4f} µm) at step {step}, "
-                             f"t = {sim.t:.6e} s")
-        return
-    box = np.asarray(info.options.get("box"), dtype=float)
-    walls = info.options.get("walls")
-    if walls == "z":   # no-slip walls at z = 0 and z = L_z: markers must stay between them
-        z = X[:, 2]
-        bad = (z <= 0.0) | (z >= box[2])
-        if np.any(bad):
-            i = int(np.argmax(bad))
-            raise RunAborted(f"marker {i} at z = {z[i]:.4f} µm crossed a wall (0 < z < {box[2]}) "
-                             f"at step {step}, t = {sim.t:.6e} s")
-    extent = np.ptp(X, axis=0)
-    if np.any(extent >= box):  # periodic images would overlap the swimmer itself
-        d = int(np.argmax(extent / box))
-        raise RunAborted(f"the swimmer spans {extent[d]:.3f} µm along axis {'xyz'[d]}, more than "
-                         f"the periodic box ({box[d]} µm), at step {step}, t = {sim.t:.6e} s")
+    why = sim.solver.domain.misfit(X)   # a wall crossed, or wider than the periodic box
+    if why is not None:
+        raise RunAborted(f"{why} at step {step}, t = {sim.t:.6e} s")
 
 
 def _layout_dict(sim: Simulation, n_tracers: int) -> dict[str, int]:

@@ -92,16 +92,17 @@ class Simulation:
             self._step = lambda rhs, X, D, t, dt: integrators.rkc_step(
                 rhs, X, D, t, dt, frame_rows=rows, stages=ip.stages, damping=ip.damping)
 
-    def velocities(self, X: Array, D: Array, t: float, guess: BodyGuess
+    def velocities(self, X: Array, D: Array, t: float, guess: BodyGuess, *, keep: bool = False
                    ) -> tuple[Array, Array, tuple]:
         """Right-hand side at (X, D, t) with the rigid solve started from ``guess``: (U, W)
         (N, 3) at all markers and aux = (G, T, ForceReport); the report's (C, R) is the next
         guess. Changes no state of the simulation (only its counters n_evals and timers), so
-        it may be evaluated at trial states (ibsolver.stability)."""
+        it may be evaluated at trial states (ibsolver.stability). ``keep``: the fluid solver
+        keeps this solve for targets at the same sources (flow fields, tracers)."""
         t0 = time.perf_counter()
         G, T, rep = forces_on_fluid(self.model, X, D, t, guess.C, guess.R)
         t1 = time.perf_counter()
-        U, W = self.solver.velocities(X, G, T)
+        U, W = self.solver.velocities(X, G, T, keep=keep)
         self.timers["forces"] += t1 - t0
         self.timers["fluid"] += time.perf_counter() - t1
         self.n_evals += 1
@@ -113,14 +114,15 @@ class Simulation:
         dt = self.params.integrator.dt if dt is None else dt
         t0 = time.perf_counter()
         ev = dict(self.timers)
-        guess = self.guess
+        guess, first = self.guess, True
 
         def rhs(X: Array, D: Array, t: float) -> tuple[Array, Array, tuple]:
             # the integrators evaluate in sequence: each rigid solve starts from the pose the
-            # evaluation before solved (the step's trial states included, as they come)
-            nonlocal guess
-            U, W, aux = self.velocities(X, D, t, guess)
-            guess = BodyGuess(aux[2].C, aux[2].R)
+            # evaluation before solved (the step's trial states included, as they come); the
+            # first is at the step's start, whose forces the observers see: its solve is kept
+            nonlocal guess, first
+            U, W, aux = self.velocities(X, D, t, guess, keep=first)
+            guess, first = BodyGuess(aux[2].C, aux[2].R), False
             return U, W, aux
 
         X, D, first = self._step(rhs, self.X, self.D, self.t, dt)
@@ -215,7 +217,7 @@ def advance(sim: "Simulation", n_total: int, observers: list[Observer], *,
             ob.notify(ev)
     for ob in observers:
         ob.end_of_steps(sim)
-    U, W, (G, T, rep) = sim.velocities(sim.X, sim.D, sim.t, sim.guess)
+    U, W, (G, T, rep) = sim.velocities(sim.X, sim.D, sim.t, sim.guess, keep=True)
     ev = StepEvent(sim, sim.t, sim.n_steps, sim.X, sim.D, G, T, rep, dt, final=True)
     for ob in observers:
         ob.finish(ev)

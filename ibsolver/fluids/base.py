@@ -14,6 +14,11 @@ Lifecycle (identical for every backend)
     (U, W) at passive targets from the sources (X, G, M) (flow fields, tracers)
 ``solver.close()``
     release backend resources (PETSc objects, FFT plans); idempotent
+``solver.domain``
+    a :class:`Domain`: where the fluid is (free space, above a plane wall, a periodic box,
+    between two walls), so callers ask "is this point inside" instead of reading settings
+``solver.n_solves``
+    the solves made so far (a grid backend's spread-and-solve; the Stokeslet sums' evaluations)
 
 Conventions: arrays (N, 3) float64, lab frame, units g–µm–s; M may be None (no torques), W is
 still returned. ``eps`` is a scalar or one value per marker [µm].
@@ -36,7 +41,7 @@ __all__ = [
     "Array", "FluidSolver", "SolverInfo", "register", "available", "registered",
     "make_solver", "as_points", "set_default_comm", "accepts_comm", "as_triple", "scalar_eps",
     "recorded_eps", "as_real", "settings_class", "case_setting_names", "build_settings", "CASE_LEVEL",
-    "DEFAULT_KERNEL",
+    "DEFAULT_KERNEL", "Domain", "GridSolver",
 ]
 
 
@@ -48,6 +53,60 @@ class SolverInfo:
     domain: str
     mu: float
     options: Mapping[str, Any] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class Domain:
+    """Where a backend's fluid is: ``period`` the length [µm] of each periodic axis (None:
+    unbounded), ``walls`` the heights z [µm] of its no-slip planes, ascending — one: the fluid
+    lies above it; two: between them. ``kind`` names it in provenance (SolverInfo.domain)."""
+
+    kind: str
+    period: tuple[float | None, float | None, float | None] = (None, None, None)
+    walls: tuple[float, ...] = ()
+
+    def __post_init__(self) -> None:
+        if len(self.period) != 3 or len(self.walls) > 2 or list(self.walls) != sorted(self.walls):
+            raise ValueError(f"Domain: period needs 3 entries and walls at most 2 ascending "
+                             f"heights, got {self.period!r}, {self.walls!r}")
+
+    def contains(self, P: Array) -> NDArray[np.bool_]:
+        """Whether each point of P (K, 3) lies in the fluid (strictly off the walls); a
+        periodic axis holds every coordinate (its images)."""
+        z = np.asarray(P, dtype=np.float64)[:, 2]
+        ok = np.ones(z.shape, dtype=bool)
+        if self.walls:
+            ok &= z > self.walls[0]
+        if len(self.walls) == 2:
+            ok &= z < self.walls[1]
+        return ok
+
+    def misfit(self, X: Array, what: str = "the swimmer") -> str | None:
+        """Why the markers X (N, 3) do not fit this domain (a marker past a wall, or ``what``
+        wider than a periodic box, so that its images overlap it), or None when they fit."""
+        X = np.asarray(X, dtype=np.float64)
+        inside = self.contains(X)
+        if not np.all(inside):
+            z = X[:, 2]
+            if len(self.walls) == 1:
+                return (f"{int(np.count_nonzero(~inside))} marker(s) crossed the no-slip wall "
+                        f"z = {self.walls[0]:g} µm (lowest z = {z.min():.4f} µm)")
+            i = int(np.argmax(~inside))
+            return (f"marker {i} at z = {z[i]:.4f} µm crossed a wall "
+                    f"({self.walls[0]:g} < z < {self.walls[1]})")
+        axes = [d for d in range(3) if self.period[d] is not None]
+        if axes:
+            extent = np.ptp(X, axis=0)[axes]
+            box = np.array([self.period[d] for d in axes])
+            if np.any(extent >= box):
+                j = int(np.argmax(extent / box))
+                return (f"{what} spans {extent[j]:.3f} µm along axis {'xyz'[axes[j]]}, more "
+                        f"than the periodic box ({self.period[axes[j]]} µm)")
+        return None
+
+
+#: unbounded fluid
+FREE = Domain("free")
 
 
 def as_points(name: str, A: Any, n: int | None = None, *, allow_none: bool = False) -> Array | None:
@@ -74,13 +133,14 @@ def as_points(name: str, A: Any, n: int | None = None, *, allow_none: bool = Fal
 class FluidSolver(abc.ABC):
     """Base class of all fluid solvers.
 
-    Subclasses set ``name`` and ``domain``, parse their own settings in ``__init__`` (an unknown
-    setting is a ``TypeError``/``ValueError`` from the constructor, never swallowed) and
-    implement :meth:`velocities_at`; :meth:`velocities` (targets = sources) follows from it.
+    Subclasses set ``name`` and ``domain`` (a :class:`Domain`; free space unless set), parse
+    their own settings in ``__init__`` (an unknown setting is a ``TypeError``/``ValueError``
+    from the constructor, never swallowed) and implement :meth:`velocities_at`;
+    :meth:`velocities` (targets = sources) follows from it.
     """
 
     name: ClassVar[str]
-    domain: ClassVar[str]  # "free", "periodic", ...
+    domain: Domain = FREE
 
     def __init__(self, mu: float) -> None:
         mu = float(mu)
@@ -88,13 +148,19 @@ class FluidSolver(abc.ABC):
             raise ValueError(f"mu: viscosity must be positive and finite, got {mu!r}")
         self.mu = mu
         self._closed = False
+        #: solves made so far: grid solves (GridSolver), or direct evaluations
+        self.n_solves = 0
 
-    def velocities(self, X: Array, G: Array, M: Array | None = None) -> tuple[Array, Array]:
+    def velocities(self, X: Array, G: Array, M: Array | None = None, *,
+                   keep: bool = False) -> tuple[Array, Array]:
         """Return (U, W), each (N, 3), at the markers X (N, 3) [µm/s, 1/s].
 
         G (N, 3) [g µm s⁻²] and M (N, 3) or None [g µm² s⁻²] are the point forces and torques
         exerted on the fluid at X. The map (G, M) -> (U, W) is linear and symmetric
-        (reciprocity); the conformance tests hold every backend to it.
+        (reciprocity); the conformance tests hold every backend to it. ``keep``: a grid
+        backend keeps this solve, so that :meth:`velocities_at` for the same sources
+        interpolates from it instead of solving again (:class:`GridSolver`); a direct
+        backend has nothing to keep.
         """
         return self.velocities_at(X, X, G, M, _self_targets=True)
 
@@ -107,7 +173,7 @@ class FluidSolver(abc.ABC):
 
     def info(self) -> SolverInfo:
         """Name, domain, viscosity and resolved options, for provenance."""
-        return SolverInfo(self.name, self.domain, self.mu, self._options())
+        return SolverInfo(self.name, self.domain.kind, self.mu, self._options())
 
     def _options(self) -> Mapping[str, Any]:
         return {}
@@ -121,6 +187,80 @@ class FluidSolver(abc.ABC):
 
     def __exit__(self, *exc: Any) -> None:
         self.close()
+
+
+@dataclass(frozen=True)
+class _Kept:
+    """A grid solve kept for targets: the sources it was solved for (copies) and its solution."""
+
+    X: Array
+    G: Array
+    M: Array | None
+    solved: Any
+
+    def solved_for(self, X: Array, G: Array, M: Array | None) -> bool:
+        """Whether (X, G, M) are the very sources of this solve (equal to the bit)."""
+        return (np.array_equal(self.X, X) and np.array_equal(self.G, G)
+                and (M is None) == (self.M is None) and (M is None or np.array_equal(self.M, M)))
+
+
+class GridSolver(FluidSolver):
+    """A backend that spreads the sources onto a grid, solves there and interpolates: one
+    solve serves any set of points. The solve of the markers asked to be kept
+    (``velocities(..., keep=True)``: the step's first evaluation, whose forces the flow-field
+    and tracer outputs use) is reused by :meth:`velocities_at` for those very sources, so
+    those outputs cost an interpolation, not a second spread-and-solve. Subclasses implement
+    :meth:`_solve` and :meth:`_interpolate`."""
+
+    def __init__(self, mu: float) -> None:
+        super().__init__(mu)
+        self._kept: _Kept | None = None
+        #: wall times [s] of the phases of the last call: spread, solve, interpolate (+ near)
+        self.timings: dict[str, float] = {}
+
+    def velocities(self, X: Array, G: Array, M: Array | None = None, *,
+                   keep: bool = False) -> tuple[Array, Array]:
+        X, G, M = self._sources(X, G, M)
+        solved = self._solve(X, G, M)
+        self.n_solves += 1
+        if keep:
+            self._kept = _Kept(X.copy(), G.copy(), None if M is None else M.copy(),
+                               self._retained(solved))
+        return self._interpolate(solved, X, X, G, M)
+
+    def velocities_at(self, targets: Array, X: Array, G: Array, M: Array | None = None,
+                      *, _self_targets: bool = False) -> tuple[Array, Array]:
+        X, G, M = self._sources(X, G, M)
+        T = as_points("targets", targets)
+        if self._kept is not None and self._kept.solved_for(X, G, M):
+            self.timings.update(spread=0.0, solve=0.0)
+            return self._interpolate(self._kept.solved, T, X, G, M)
+        solved = self._solve(X, G, M)
+        self.n_solves += 1
+        return self._interpolate(solved, T, X, G, M)
+
+    @staticmethod
+    def _sources(X: Array, G: Array, M: Array | None) -> tuple[Array, Array, Array | None]:
+        X = as_points("X", X)
+        return X, as_points("G", G, X.shape[0]), as_points("M", M, X.shape[0], allow_none=True)
+
+    @abc.abstractmethod
+    def _solve(self, X: Array, G: Array, M: Array | None) -> Any:
+        """The grid solution of the sources (X, G, M): what :meth:`_interpolate` reads."""
+
+    @abc.abstractmethod
+    def _interpolate(self, solved: Any, T: Array, X: Array, G: Array, M: Array | None
+                     ) -> tuple[Array, Array]:
+        """(U, W) (K, 3) at the points T (K, 3) from a solution of :meth:`_solve` for (X, G, M)
+        (the sources again for what the grid does not carry: an Ewald split's near part)."""
+
+    def _retained(self, solved: Any) -> Any:
+        """The solution as kept past the next solve (a copy where a solve reuses storage)."""
+        return solved
+
+    def close(self) -> None:
+        self._kept = None
+        super().close()
 
 
 # name -> (module that defines it, class once imported). Backends with optional dependencies

@@ -52,7 +52,7 @@ from numba import njit
 from ibsolver.fluids import ewald as _ew
 from ibsolver.fluids import kernels as _k
 from ibsolver.fluids import spreading as _s
-from ibsolver.fluids.base import (DEFAULT_KERNEL, Array, FluidSolver, as_points, as_real, as_triple,
+from ibsolver.fluids.base import (DEFAULT_KERNEL, Array, Domain, GridSolver, as_real, as_triple,
                                   build_settings, recorded_eps, register, scalar_eps)
 
 __all__ = ["FFTStokes", "FFTOptions"]
@@ -138,7 +138,7 @@ class FFTOptions:
 
 
 @register("fft")
-class FFTStokes(FluidSolver):
+class FFTStokes(GridSolver):
     """Periodic spectral Stokes solver (see the module docstring for the method).
 
     Parameters
@@ -152,12 +152,11 @@ class FFTStokes(FluidSolver):
         nufft_opts, ewald_xi, ewald_tol), each with its default defined there.
     """
 
-    domain = "periodic"
-
     def __init__(self, mu: float, eps: Any = None, **settings: Any) -> None:
         super().__init__(mu)
         self.opts = build_settings(FFTOptions, "fft", dict(settings, eps=eps))
         o = self.opts
+        self.domain = Domain("periodic", period=o.box)
         self._near = None if o.ewald_xi is None else \
             _ew.make_split(o.box, o.n, o.eps, self.mu, o.ewald_xi, o.ewald_tol)
         self._method = ("finufft" if _s.have_finufft() else "direct") if o.nufft == "auto" \
@@ -193,8 +192,6 @@ class FFTStokes(FluidSolver):
         self._inv = np.ascontiguousarray(np.broadcast_to(self._inv, k2.shape))
         # Gaussian width in grid units per dimension (default: one grid spacing)
         self._sigma_grid = tuple(o.sigma / hd for hd in o.h) if o.sigma is not None else 1.0
-        #: wall times [s] of the phases of the last call: spread, solve, interpolate
-        self.timings: dict[str, float] = {}
 
     def _options(self) -> Mapping[str, Any]:
         o = self.opts
@@ -215,15 +212,11 @@ class FFTStokes(FluidSolver):
         _stokes_hat(Fg, Fm, *self._k1, *self._o1, self._inv, out)
         return out
 
-    def velocities_at(self, targets: Array, X: Array, G: Array, M: Array | None = None,
-                      *, _self_targets: bool = False) -> tuple[Array, Array]:
-        """Return (U, W), each (K, 3) [µm s⁻¹, s⁻¹], at targets (K, 3) from markers X (N, 3)
-        with forces G (N, 3) [g µm s⁻²] and torques M (N, 3) or None [g µm² s⁻²] on the fluid.
-        The net force is removed (k = 0 dropped), see the module docstring."""
-        X = as_points("X", X)
-        G = as_points("G", G, X.shape[0])
-        M = as_points("M", M, X.shape[0], allow_none=True)
-        T = as_points("targets", targets)
+    def _solve(self, X: Array, G: Array, M: Array | None) -> Array:
+        """The Fourier solve of forces G (N, 3) [g µm s⁻²] and torques M (N, 3) or None
+        [g µm² s⁻²] on the fluid at X (N, 3): (û, ŵ) stacked (6, ...) for the blob, the grid
+        values (6, n1, n2, n3) of (u, ω) for an IB kernel. The net force is removed (k = 0
+        dropped), see the module docstring."""
         o = self.opts
         C = G if M is None else np.concatenate([G, M], axis=1)
         t0 = time.perf_counter()
@@ -231,20 +224,29 @@ class FFTStokes(FluidSolver):
             S = _s.fourier_sums_real(X, C, o.box, o.n, method=self._method, tol=o.nufft_tol,
                                      nufft_opts=o.nufft_opts)
             t1 = time.perf_counter()
-            uw = self._solve_hat(S[:3], None if M is None else S[3:])
-            t2 = time.perf_counter()
-            out = _s.fourier_eval_real(uw, T, o.box, method=self._method,
-                                       tol=o.nufft_tol, nufft_opts=o.nufft_opts)
+            solved = self._solve_hat(S[:3], None if M is None else S[3:])
         else:
             f = _s.spread(X, C, h=o.h, n=o.n, kernel=o.kernel, sigma=self._sigma_grid)
             t1 = time.perf_counter()
             Fh = sfft.rfftn(f, axes=(1, 2, 3))
             uw = self._solve_hat(Fh[:3], None if M is None else Fh[3:])
-            grid = sfft.irfftn(uw, s=o.n, axes=(1, 2, 3))
-            t2 = time.perf_counter()
-            out = _s.interpolate(grid, T, h=o.h, kernel=o.kernel, sigma=self._sigma_grid)
+            solved = sfft.irfftn(uw, s=o.n, axes=(1, 2, 3))
+        self.timings = {"spread": t1 - t0, "solve": time.perf_counter() - t1}
+        return solved
+
+    def _interpolate(self, solved: Array, T: Array, X: Array, G: Array, M: Array | None
+                     ) -> tuple[Array, Array]:
+        """(U, W), each (K, 3) [µm s⁻¹, s⁻¹], at T (K, 3) from a solve of (X, G, M): the
+        modes or grid values, plus the near part of the Ewald split from the sources."""
+        o = self.opts
+        t2 = time.perf_counter()
+        if o.kernel == "blob":
+            out = _s.fourier_eval_real(solved, T, o.box, method=self._method,
+                                       tol=o.nufft_tol, nufft_opts=o.nufft_opts)
+        else:
+            out = _s.interpolate(solved, T, h=o.h, kernel=o.kernel, sigma=self._sigma_grid)
         t3 = time.perf_counter()
-        self.timings = {"spread": t1 - t0, "solve": t2 - t1, "interpolate": t3 - t2}
+        self.timings["interpolate"] = t3 - t2
         U, W = np.ascontiguousarray(out[:, :3]), np.ascontiguousarray(out[:, 3:])
         if self._near is not None:
             _ew.near_field(self._near, o.box, T, X, G, M, U, W)

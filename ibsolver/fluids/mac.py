@@ -67,7 +67,7 @@ import scipy.sparse as sp
 
 from ibsolver.fluids import ewald as _ew
 from ibsolver.fluids import spreading as _s
-from ibsolver.fluids.base import Array, FluidSolver, as_points, build_settings, register
+from ibsolver.fluids.base import Array, Domain, GridSolver, build_settings, register
 from ibsolver.fluids.mac_options import MACOptions
 from ibsolver.fluids.mac_operators import EDGE_SHIFT, FACE_SHIFT, edge_curl, face_curl_T
 from ibsolver.fluids.petsc_options import keep_unread, options_left
@@ -225,7 +225,7 @@ def _to_comm(comm: Any):
 
 
 @register("mac")
-class MACStokes(FluidSolver):
+class MACStokes(GridSolver):
     """Staggered-grid Stokes solver (PETSc), periodic or with no-slip walls in z.
 
     Parameters
@@ -243,13 +243,12 @@ class MACStokes(FluidSolver):
         pc_shift), each with its default defined there.
     """
 
-    domain = "periodic"
-
     def __init__(self, mu: float, eps: Any = None, comm: Any = None, **settings: Any) -> None:
         super().__init__(mu)
         self.opts = build_settings(MACOptions, "mac", dict(settings, eps=eps))
         o = self.opts
-        self.domain = "periodic" if o.walls is None else "walls_z"
+        self.domain = (Domain("periodic", period=o.box) if o.walls is None else  # walls z = 0, L₃
+                       Domain("walls_z", period=(o.box[0], o.box[1], None), walls=(0.0, o.box[2])))
         self.comm = _to_comm(comm)
         self._mpi = self.comm.tompi4py()
         self.rank, self.size = self._mpi.Get_rank(), self._mpi.Get_size()
@@ -271,7 +270,6 @@ class MACStokes(FluidSolver):
         self.m = self.z1 - self.z0
         self.last_iterations = 0
         self.last_residual = 0.0
-        self.timings: dict[str, float] = {}
         self.ksp = None
         self._near = None
         if o.kernel == "blob":
@@ -435,9 +433,8 @@ class MACStokes(FluidSolver):
                                      + ks[2] * sh[2] * o.h[2])) for sh in FACE_SHIFT]
         self._nufft = "finufft" if _s.have_finufft() else "direct"
 
-    def _blob_velocities(self, T: Array, X: Array, G: Array, M: Array | None
-                         ) -> tuple[Array, Array]:
-        """(U, W) at T by the blob route (module docstring)."""
+    def _blob_solve(self, X: Array, G: Array, M: Array | None) -> Array:
+        """The far modes (û, ω̂) stacked (6, n1, n2, n3) by the blob route (module docstring)."""
         o = self.opts
         kx, ky, kz = self._bk
         t0 = time.perf_counter()
@@ -463,14 +460,20 @@ class MACStokes(FluidSolver):
                        for c in range(3)])
         wh = 0.5j * np.stack([ky * uh[2] - kz * uh[1], kz * uh[0] - kx * uh[2],
                               kx * uh[1] - ky * uh[0]])
-        out = _s.fourier_eval_real(np.concatenate([uh, wh]), T, o.box, method=self._nufft,
-                                   tol=1e-13)
+        self.timings.update(spread=t1 - t0, solve=t2 - t1)
+        return np.concatenate([uh, wh])
+
+    def _blob_interpolate(self, uw: Array, T: Array, X: Array, G: Array, M: Array | None
+                          ) -> tuple[Array, Array]:
+        """(U, W) at T from the blob route's far modes plus its near part (module docstring)."""
+        o = self.opts
+        t2 = time.perf_counter()
+        out = _s.fourier_eval_real(uw, T, o.box, method=self._nufft, tol=1e-13)
         U, W = np.ascontiguousarray(out[:, :3]), np.ascontiguousarray(out[:, 3:])
         t3 = time.perf_counter()
         if self._near is not None:
             _ew.near_field(self._near, o.box, T, X, G, M, U, W)
-        self.timings.update(spread=t1 - t0, solve=t2 - t1, interpolate=t3 - t2,
-                            near=time.perf_counter() - t3)
+        self.timings.update(interpolate=t3 - t2, near=time.perf_counter() - t3)
         return U, W
 
     def _options(self) -> Mapping[str, Any]:
@@ -585,20 +588,16 @@ class MACStokes(FluidSolver):
         return out
 
     # ---------------------------------------------------------------- markers
-    def velocities_at(self, targets: Array, X: Array, G: Array, M: Array | None = None,
-                      *, _self_targets: bool = False) -> tuple[Array, Array]:
-        """Return (U, W), each (K, 3) [µm s⁻¹, s⁻¹], at targets (K, 3) from markers X (N, 3)
-        with forces G (N, 3) [g µm s⁻²] and torques M (N, 3) or None [g µm² s⁻²] on the fluid.
-        Markers and targets are the same on every rank; so are the results."""
-        X = as_points("X", X)
-        G = as_points("G", G, X.shape[0])
-        M = as_points("M", M, X.shape[0], allow_none=True)
-        T = as_points("targets", targets)
-        o = self.opts
-        if o.kernel == "blob":
-            return self._blob_velocities(T, X, G, M)
+    def _solve(self, X: Array, G: Array, M: Array | None) -> Any:
+        """The grid solution of forces G (N, 3) [g µm s⁻²] and torques M (N, 3) or None
+        [g µm² s⁻²] on the fluid at X (N, 3): the blob route's far modes, this rank's face
+        velocities (3, n1, n2, m), or the DMStag solution vector. Markers are the same on
+        every rank."""
+        if self.opts.kernel == "blob":
+            return self._blob_solve(X, G, M)
         if self._stag is not None:
-            return self._stag_velocities(T, X, G, M)
+            return self._stag_solve(X, G, M)
+        o = self.opts
         h, n, ker, sig = o.h, o.n, o.kernel, self._sig
         wall_lo = o.walls is not None and self.z0 == 0
         wall_hi = o.walls is not None and self.z1 == n[2]
@@ -624,33 +623,50 @@ class MACStokes(FluidSolver):
             g[2, :, :, 0] = 0.0
         t1 = time.perf_counter()
         u = self.solve_grid(g)
+        self.timings.update(spread=t1 - t0, solve=time.perf_counter() - t1)
+        return u
+
+    def _interpolate(self, solved: Any, T: Array, X: Array, G: Array, M: Array | None
+                     ) -> tuple[Array, Array]:
+        """(U, W), each (K, 3) [µm s⁻¹, s⁻¹], at targets T (K, 3) from a solve of (X, G, M);
+        targets are the same on every rank, and so are the results."""
+        if self.opts.kernel == "blob":
+            return self._blob_interpolate(solved, T, X, G, M)
         t2 = time.perf_counter()
-        out = self._interpolate_uw(u, T)
-        if self.size > 1:
+        if self._stag is not None:
+            out = self._stag_interpolate(solved, T)
+        else:
+            out = self._interpolate_uw(solved, T)
+        if self.size > 1:   # partial sums (slabs) or rows of one rank each (DMStag): summed
             self._mpi.Allreduce(np.ascontiguousarray(out).copy(), out)
-        t3 = time.perf_counter()
-        self.timings.update(spread=t1 - t0, solve=t2 - t1, interpolate=t3 - t2)
+        self.timings.update(interpolate=time.perf_counter() - t2)
         return np.ascontiguousarray(out[:, :3]), np.ascontiguousarray(out[:, 3:])
 
-    def _stag_velocities(self, T: Array, X: Array, G: Array, M: Array | None
-                         ) -> tuple[Array, Array]:
-        """IB-kernel route on the DMStag grid: each rank spreads and interpolates the markers
-        and targets whose cells it owns, on its ghosted local vectors (mac_stag.py)."""
+    def _retained(self, solved: Any) -> Any:
+        # the DMStag route solves into the one vector self.x: keep a copy
+        return solved.copy() if self._stag is not None and self.opts.kernel != "blob" else solved
+
+    def _stag_solve(self, X: Array, G: Array, M: Array | None) -> Any:
+        """IB-kernel route on the DMStag grid: each rank spreads the markers whose cells it
+        owns onto its ghosted local vectors (mac_stag.py) and the system is solved into
+        self.x."""
         st = self._stag
         t0 = time.perf_counter()
-        Xw, Tw = st.wrapped(X), st.wrapped(T)
+        Xw = st.wrapped(X)
         mine = st.owned(Xw)
         b = st.spread(Xw[mine], G[mine], None if M is None else M[mine], self._face_folds,
                       self._edge_folds)
         t1 = time.perf_counter()
         self._krylov(b, self.x)
         b.destroy()
-        t2 = time.perf_counter()
+        self.timings.update(spread=t1 - t0, solve=time.perf_counter() - t1)
+        return self.x
+
+    def _stag_interpolate(self, x: Any, T: Array) -> Array:
+        """(K, 6) values at the targets this rank owns (zeros elsewhere) from the solution x."""
+        st = self._stag
+        Tw = st.wrapped(T)
         tmine = st.owned(Tw)
         out = np.zeros((T.shape[0], 6))
-        out[tmine] = st.interpolate(self.x, Tw[tmine], self._face_folds, self._edge_folds)
-        if self.size > 1:   # each row comes from one rank: the sum replicates the values
-            self._mpi.Allreduce(out.copy(), out)
-        t3 = time.perf_counter()
-        self.timings.update(spread=t1 - t0, solve=t2 - t1, interpolate=t3 - t2)
-        return np.ascontiguousarray(out[:, :3]), np.ascontiguousarray(out[:, 3:])
+        out[tmine] = st.interpolate(x, Tw[tmine], self._face_folds, self._edge_folds)
+        return out

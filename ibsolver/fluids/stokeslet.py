@@ -38,8 +38,8 @@ from typing import Any, ClassVar, Mapping
 import numba
 import numpy as np
 
-from ibsolver.fluids.base import (DEFAULT_KERNEL, Array, FluidSolver, as_points, build_settings,
-                                  register)
+from ibsolver.fluids.base import (DEFAULT_KERNEL, Array, Domain, FluidSolver, as_points,
+                                  build_settings, register)
 
 __all__ = ["velocities", "velocities_at", "mobility_matrix", "StokesletSolver", "StokesletOptions"]
 
@@ -346,14 +346,12 @@ class StokesletSolver(FluidSolver):
     full (U, W).
     """
 
-    domain = "free"
-
     def __init__(self, *, mu: float, eps: Any, comm: Any = None, **settings: Any) -> None:
         super().__init__(mu)
         self.opts = build_settings(StokesletOptions, "stokeslet", settings)
         self.wall = self.opts.wall
-        if self.wall is not None:
-            self.domain = "wall"
+        if self.wall is not None:    # the fluid above the no-slip plane z = wall
+            self.domain = Domain("wall", walls=(self.wall,))
         e = np.asarray(eps, dtype=np.float64)
         if e.ndim > 1:
             raise ValueError(f"eps: expected a scalar or a 1-D array, got shape {e.shape}")
@@ -364,6 +362,7 @@ class StokesletSolver(FluidSolver):
 
     def velocities_at(self, targets: Array, X: Array, G: Array, M: Array | None = None,
                       *, _self_targets: bool = False) -> tuple[Array, Array]:
+        self.n_solves += 1          # each evaluation sums directly: nothing to keep
         if self.comm is None:
             if _self_targets:
                 return velocities(X, G, M, self.eps, self.mu, self.wall)
