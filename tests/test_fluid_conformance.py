@@ -149,3 +149,109 @@ def test_settings_are_one_class_each_and_misspellings_are_named(name):
     with pytest.raises(ValueError, match=f"{wrong}: not a setting of the '{name}' solver "
                                          f"\\(did you mean '{wrong[:-2]}"):
         make_solver(name, **settings, **{wrong: None})
+
+
+# ---- the domain each backend answers for ---------------------------------------------------
+def test_every_backend_answers_for_its_domain(backend):
+    """solver.domain is a Domain, named as in the provenance, holding the markers."""
+    from ibsolver.fluids.base import Domain
+    name, solver, _, _ = backend
+    X, _, _ = markers()
+    assert isinstance(solver.domain, Domain) and solver.info().domain == solver.domain.kind
+    assert solver.domain.contains(X).all() and solver.domain.misfit(X) is None
+
+
+DOMAINS = {   # settings -> (kind, period, walls)
+    "stokeslet": (dict(mu=MU, eps=EPS), ("free", (None, None, None), ())),
+    "stokeslet wall": (dict(mu=MU, eps=EPS, wall=0.5), ("wall", (None, None, None), (0.5,))),
+    "fft": (dict(mu=MU, eps=EPS, box=(4.0, 5.0, 6.0), n=8, kernel="peskin4"),
+            ("periodic", (4.0, 5.0, 6.0), ())),
+    "mac": (dict(mu=MU, box=(4.0, 5.0, 6.0), n=8, kernel="peskin4", linear_solver="fft"),
+            ("periodic", (4.0, 5.0, 6.0), ())),
+    "mac walls": (dict(mu=MU, box=(4.0, 5.0, 6.0), n=8, kernel="peskin4", walls="z"),
+                  ("walls_z", (4.0, 5.0, None), (0.0, 6.0))),
+}
+
+
+@pytest.mark.parametrize("entry", DOMAINS)
+def test_domain_of_each_backend_and_what_lies_outside(entry):
+    """Each backend's domain from its own settings (a wall, a box, walls z = 0 and L_z);
+    points on or past a wall are outside; a periodic axis holds every coordinate; markers
+    wider than a periodic box do not fit (their images would overlap them)."""
+    settings, (kind, period, walls) = DOMAINS[entry]
+    name = entry.split()[0]
+    if name not in available():
+        pytest.skip(f"{name} does not import here")
+    with make_solver(name, **settings) as s:
+        d = s.domain
+        assert (d.kind, d.period, d.walls) == (kind, period, walls)
+        P = np.array([[-50.0, 80.0, 1.0], [0.0, 0.0, 0.5], [0.0, 0.0, 0.0], [1.0, 1.0, 7.0]])
+        expect = {"free": [1, 1, 1, 1], "wall": [1, 0, 0, 1], "periodic": [1, 1, 1, 1],
+                  "walls_z": [1, 1, 0, 0]}[kind]
+        assert d.contains(P).tolist() == [bool(e) for e in expect]
+        wide = np.array([[0.0, 0.0, 1.0], [4.5, 0.0, 1.5]])     # 4.5 µm along x
+        assert (d.misfit(wide) is None) == (period[0] is None)
+        if period[0] is not None:
+            assert d.misfit(wide) == ("the swimmer spans 4.500 µm along axis x, more than "
+                                      "the periodic box (4.0 µm)")
+
+
+def test_domain_refuses_walls_out_of_order():
+    from ibsolver.fluids.base import Domain
+    with pytest.raises(ValueError, match="walls"):
+        Domain("x", walls=(2.0, 1.0))
+
+
+# ---- targets from the step's solve -----------------------------------------------------------
+# every grid route, small: (backend, settings)
+GRID_ROUTES = {
+    "fft blob": ("fft", dict(mu=MU, eps=EPS, box=L, n=16, kernel="blob")),
+    "fft blob split": ("fft", dict(mu=MU, eps=EPS, box=2 * L, n=32, kernel="blob", ewald_xi=0.65,
+                                   ewald_tol=1e-6)),
+    "fft peskin4": ("fft", dict(mu=MU, eps=EPS, box=L, n=16, kernel="peskin4")),
+    "mac slab krylov": ("mac", dict(mu=MU, box=L, n=12, kernel="peskin4")),
+    "mac walls": ("mac", dict(mu=MU, box=L, n=12, kernel="peskin4", walls="z")),
+    "mac dmstag": ("mac", dict(mu=MU, box=L, n=12, kernel="peskin4", backend="dmstag")),
+    "mac blob": ("mac", dict(mu=MU, eps=EPS, box=L, n=12, kernel="blob", linear_solver="fft")),
+}
+
+
+@pytest.mark.parametrize("route", GRID_ROUTES)
+def test_targets_at_the_kept_sources_reuse_the_grid_solve(route):
+    """velocities(..., keep=True) then velocities_at for the same sources: no second solve,
+    and the values of a fresh solver's full solve to round-off; later solves of other sources
+    (an RKC step's further stages) leave the kept one in place; other sources solve anew."""
+    name, settings = GRID_ROUTES[route]
+    if name not in available():
+        pytest.skip(f"{name} does not import here")
+    X, G, M = markers()
+    X2, G2, M2 = markers(seed=5)
+    P = np.random.default_rng(7).uniform(0.0, L, (20, 3))
+    P[:, 2] = np.clip(P[:, 2], 0.3, L - 0.3)       # off the walls of the walled route
+    with make_solver(name, **settings) as s, make_solver(name, **settings) as fresh:
+        U, W = s.velocities(X, G, M, keep=True)
+        assert s.n_solves == 1
+        s.velocities(X2, G2, M2)                    # a later stage: solved, not kept
+        assert s.n_solves == 2
+        Ut, Wt = s.velocities_at(P, X, G, M)
+        Um, Wm = s.velocities_at(X, X, G, M)
+        assert s.n_solves == 2, "targets at the kept sources solved again"
+        Uf, Wf = fresh.velocities_at(P, X, G, M)
+        assert fresh.n_solves == 1
+        for A, B in ((Ut, Uf), (Wt, Wf), (Um, U), (Wm, W)):
+            assert np.abs(A - B).max() <= 1e-12 * np.abs(B).max(), route
+        s.velocities_at(P, X, 2.0 * G, M)           # other sources: a solve of their own
+        assert s.n_solves == 3
+
+
+def test_the_stokeslet_sums_evaluate_targets_directly():
+    """No grid, nothing kept: every evaluation is one direct sum, exact for its targets."""
+    X, G, M = markers()
+    P = np.random.default_rng(7).uniform(0.0, L, (20, 3))
+    with make_solver("stokeslet", mu=MU, eps=EPS) as s:
+        s.velocities(X, G, M, keep=True)
+        Ut, Wt = s.velocities_at(P, X, G, M)
+        assert s.n_solves == 2
+        from ibsolver.fluids.stokeslet import velocities_at
+        U0, W0 = velocities_at(P, X, G, M, EPS, MU, None)
+        assert np.array_equal(Ut, U0) and np.array_equal(Wt, W0)
