@@ -250,3 +250,77 @@ def test_tracer_seeds_inside_the_body_are_left_out(tmp_path):
     pts = np.array([[0.0, 0.0, 0.79], [0.0, 0.0, 0.81], [0.39, 0.0, 0.0], [0.0, 0.41, 0.0]])
     kept, inside = outside_capsule(pts, np.zeros(3), np.array([0.0, 0.0, 1.0]), 1.6, 0.4)
     assert inside == 2 and np.allclose(kept, pts[[1, 3]])
+
+
+def test_fields_and_tracers_on_a_grid_add_no_fluid_solve(tmp_path, monkeypatch):
+    """On a grid backend the flow field and the tracers are interpolated from the step's own
+    solve (its first evaluation, kept through the RKC stages): the solver solves exactly once
+    per evaluation. With the reuse switched off each field frame and each tracer step costs a
+    solve of its own (what it did before), and gives the same values to round-off."""
+    from ibsolver.driver import drive
+    from ibsolver.fluids import base, make_solver
+    from ibsolver.runner import load_case
+    from ibsolver.structures.swimmer import build_model
+    case = tiny_case(tmp_path, t_end=4.0e-6, extra="[output.tracers]\ncounts = [2, 3]\n"
+                     "[output.field]\nevery = 2.0e-6\nshape = [3, 1, 4]")
+    text = (case / "case.toml").read_text().replace(
+        'method = "euler"', 'method = "rkc"\nstages = 3').replace(
+        "[integrator]", '[fluid]\nsolver = "fft"\nkernel = "peskin4"\n[fluid.fft]\nbox = 12.0\n'
+                        "n = 16\n\n[integrator]")
+    (case / "case.toml").write_text(text)
+    _, cfg, _ = load_case(case)
+    params = cfg["params"]
+
+    def run(out):
+        out.mkdir()
+        fp = params.fluid
+        solver = make_solver(fp.solver, mu=fp.mu, eps=build_model(params.swimmer).eps,
+                             **fp.solver_settings())
+        s = drive(params, out, 4.0e-6, cfg["output"], log=lambda m: None, progress=False,
+                  solver=solver)
+        with io.RunReader(out / "run.h5") as r:
+            fields = [r.field("velocity", k).values for k in range(len(r.field_times("velocity")))]
+            return solver.n_solves, s["n_evals"], r.series("tracers"), np.array(fields)
+
+    n, n_evals, P, F = run(tmp_path / "reused")
+    assert n_evals == 4 * 3 + 1 and n == n_evals           # 4 RKC steps of 3 stages, the end
+    monkeypatch.setattr(base._Kept, "solved_for", lambda self, X, G, M: False)
+    n_off, _, P_off, F_off = run(tmp_path / "solved again")
+    assert len(F) == 2 and n_off == n_evals + 4 + len(F)     # a tracer solve per step, a field's
+    assert np.abs(P - P_off).max() <= 1e-12 * np.abs(P).max()
+    assert np.abs(F - F_off).max() <= 1e-12 * np.abs(F).max() and np.abs(F).max() > 0
+
+
+@pytest.mark.parametrize("solver, settings, X, message", [
+    ("stokeslet", dict(eps=0.1, wall=0.5), [[0, 0, 1.0], [0, 0, 0.5], [1, 0, 0.2]],
+     "2 marker(s) crossed the no-slip wall z = 0.5 µm (lowest z = 0.2000 µm) at step 7, "
+     "t = 1.000000e-03 s"),
+    ("mac", dict(box=(4.0, 4.0, 6.0), n=8, kernel="peskin4", walls="z"),
+     [[0, 0, 1.0], [0, 0, -0.1], [0, 0, 6.2]],
+     "marker 1 at z = -0.1000 µm crossed a wall (0 < z < 6.0) at step 7, t = 1.000000e-03 s"),
+    ("mac", dict(box=(4.0, 4.0, 6.0), n=8, kernel="peskin4", walls="z"),
+     [[0, 0, 1.0], [0, 4.2, 2.0]],
+     "the swimmer spans 4.200 µm along axis y, more than the periodic box (4.0 µm) at step 7, "
+     "t = 1.000000e-03 s"),
+    ("fft", dict(box=(4.0, 5.0, 6.0), n=8, kernel="peskin4"), [[0, 0, 1.0], [0, 1.0, 8.5]],
+     "the swimmer spans 7.500 µm along axis z, more than the periodic box (6.0 µm) at step 7, "
+     "t = 1.000000e-03 s"),
+])
+def test_markers_out_of_the_domain_stop_the_run_saying_where(solver, settings, X, message):
+    """driver._health asks the solver's domain: a marker past a wall or a swimmer wider than
+    the periodic box is a RunAborted with the message of before (one stray comma less)."""
+    from types import SimpleNamespace
+
+    from ibsolver.driver import RunAborted, _health
+    from ibsolver.fluids import available, make_solver
+    if solver not in available():
+        pytest.skip(f"{solver} does not import here")
+    with make_solver(solver, mu=1e-6, **settings) as s:
+        sim = SimpleNamespace(X=np.array(X, dtype=float), t=1e-3, solver=s,
+                              model=SimpleNamespace(layout=SimpleNamespace(n_flagella=0),
+                                                    rod=SimpleNamespace(ds=0.05)))
+        with pytest.raises(RunAborted) as err:
+            _health(sim, 0.5, 7)
+        assert str(err.value) == message
+        sim.X = np.array([[1.0, 1.0, 1.0], [2.0, 1.5, 2.5]])     # inside, narrower than a box
+        _health(sim, 0.5, 8)
