@@ -5,6 +5,7 @@ Library code: raises exceptions, never exits. The CLI maps :class:`CaseError` an
 """
 from __future__ import annotations
 
+import copy
 import dataclasses
 import hashlib
 import importlib
@@ -339,29 +340,49 @@ class CaseRun:
 
     ``stage`` is how far it got ("case", "output", "run", "done"), so a caller can tell an
     invalid case from a refused output directory; ``mod``, ``cfg``, ``text`` are the case once
-    read, ``out`` the directory the run writes (a rank's scratch copy on MPI ranks > 0)."""
+    read, ``out`` the directory the run writes (a rank's scratch copy on MPI ranks > 0).
+    :meth:`from_data` runs a case given as parsed tables and text instead (a sweep's case)."""
 
     def __init__(self, case_dir: str | os.PathLike, out: str | os.PathLike | None = None) -> None:
-        self.case_dir = Path(case_dir)
+        self.case_dir: Path | None = Path(case_dir)
         self.out = Path(out) if out is not None else self.case_dir / "output"
+        self.source = str(self.case_dir)
         self.stage = "case"
         self.mod: Any = None
         self.cfg: dict[str, Any] = {}
         self.text = ""
         self.resume = False
+        self._data: dict[str, Any] | None = None
         self._lock: OutputLock | None = None
 
+    @classmethod
+    def from_data(cls, data: dict[str, Any], text: str, out: str | os.PathLike,
+                  source: str) -> "CaseRun":
+        """A case given as its parsed tables ``data`` (not changed) and its text, run into
+        ``out``; ``source`` names it in the log ("sweep case 3")."""
+        job = cls(out, out)
+        job.case_dir, job.source, job._data, job.text = None, source, data, text
+        return job
+
+    def _load(self) -> None:
+        if self._data is None:
+            self.mod, self.cfg, self.text = load_case(self.case_dir)
+        else:
+            self.mod, self.cfg = load_case_data(copy.deepcopy(self._data))
+
     def prepare(self, *, t_end: float | None = None, steps: int | str | None = None,
-                overwrite: bool = False, resume: bool = False, limits: bool = True,
+                overwrite: bool = False, resume: bool | str = False, limits: bool = True,
                 comm: Any = None, scratch: Path | None = None,
                 names: dict[str, str] = OPTION_NAMES) -> "CaseRun":
         """Validate the case and claim its output directory (locked until :meth:`execute`
         ends). ``t_end`` [s] or ``steps`` (t_end = steps × dt) override ``[run] t_end``;
-        ``limits``: refuse runs above MAX_STEPS, MAX_MARKERS or the memory bound. With ``comm``
-        (one case on several ranks) the rank with ``scratch = None`` claims the output and
-        tells the others (ranks with a ``scratch`` directory) whether to go on."""
+        ``limits``: refuse runs above MAX_STEPS, MAX_MARKERS or the memory bound;
+        ``resume = "auto"`` (a sweep): continue the run in ``out`` when it is resumable, else
+        start it again (replacing only an ibsolver run). With ``comm`` (one case on several
+        ranks) the rank with ``scratch = None`` claims the output and tells the others (ranks
+        with a ``scratch`` directory) whether to go on."""
         self.stage = "case"
-        self.mod, self.cfg, self.text = load_case(self.case_dir)
+        self._load()
         if steps is not None:
             n = whole_number(steps)      # "1e20" too: the work limit then says why not
             if n is None or n < 1:
@@ -374,6 +395,9 @@ class CaseRun:
         if limits:
             check_work(self.cfg)         # before the preflight builds anything
         preflight(self.mod, self.cfg)
+        if resume == "auto":
+            resume = self._resumable()
+            overwrite = not resume
         self.stage, self.resume = "output", resume
         refused: Exception | None = None
         if scratch is None:
@@ -393,6 +417,13 @@ class CaseRun:
             self.cfg["mpi"] = {"ranks": comm.Get_size(), "shared": "fluid solver"}  # provenance
         return self
 
+    def _resumable(self) -> bool:
+        try:
+            check_resumable(self.mod, self.text, self.out)
+        except CaseError:
+            return False
+        return True
+
     def _claim(self, overwrite: bool, resume: bool, names: dict[str, str]) -> OutputLock:
         if not resume:
             return prepare_output(self.out, overwrite, case_dir=self.case_dir)
@@ -410,7 +441,7 @@ class CaseRun:
         self.stage = "run"
         try:
             summary = execute(self.mod, self.cfg, self.text, self.out, echo=echo,
-                              source=str(self.case_dir), resume=self.resume)
+                              source=self.source, resume=self.resume)
         finally:
             self.release()
         self.stage = "done"

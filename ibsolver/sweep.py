@@ -39,8 +39,7 @@ from typing import Any
 import numpy as np
 
 from ibsolver.casefile import CaseError, Field, check_table, read_case, read_toml
-from ibsolver.runner import (OutputError, check_resumable, check_work, execute, load_case_data,
-                             lock_for_resume, preflight, prepare_output, to_json)
+from ibsolver.runner import CaseRun, OutputError, check_work, load_case_data, to_json
 
 __all__ = ["SweepCase", "plan_sweep", "run_sweep", "set_path"]
 
@@ -312,29 +311,19 @@ def run_sweep(sweep_file: Path, comm: Any = None, *, echo: bool = True,
         if (case.out / "summary.json").is_file():
             status = "skipped (finished before)"
         else:
-            lock = None
+            job = CaseRun.from_data(case.data, case.text, case.out, f"sweep case {i}")
             try:
                 if case.out.resolve() != out / case.out.name:
                     raise OutputError(f"{case.out} leads out of {out} (a link); not used")
-                mod, cfg = load_case_data(copy.deepcopy(case.data))
-                preflight(mod, cfg)
-                try:  # an unfinished run continues from its checkpoint when it can
-                    check_resumable(mod, case.text, case.out)
-                    resume = True
-                except CaseError:
-                    resume = False
-                if resume:
-                    lock = lock_for_resume(case.out)
-                else:   # else it starts again (only ever replacing an ibsolver run)
-                    lock = prepare_output(case.out, overwrite=True)
-                execute(mod, cfg, case.text, case.out, echo=False, source=f"sweep case {i}",
-                        resume=resume)
-                status = "resumed" if resume else "done"
+                # an unfinished run continues from its checkpoint when it can, else it starts
+                # again (only ever replacing an ibsolver run); limits were checked when planned
+                job.prepare(resume="auto", limits=False)
+                job.execute(echo=False)
+                status = "resumed" if job.resume else "done"
             except Exception as exc:  # one failed case must not stop the others
                 status = f"failed: {type(exc).__name__}: {exc}"
             finally:
-                if lock is not None:
-                    lock.release()
+                job.release()
         mine.append((i, status, time.perf_counter() - t0))
         if echo:
             print(f"[rank {rank}/{size}] case {i:4d} {status} ({mine[-1][2]:.1f} s) "
