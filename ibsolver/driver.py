@@ -35,7 +35,7 @@ from ibsolver import geometry, io
 from ibsolver.io.checkpoint import load_latest_checkpoint
 from ibsolver.io.fields import grid_points
 from ibsolver.params import FieldSpec, OutputParams, SimulationParams, TracerSpec  # noqa: F401 (re-exported)
-from ibsolver.kinematics import base_angles
+from ibsolver.kinematics import SUMMARY_TURNS, base_angles
 from ibsolver.simulation import BodyGuess, History, Observer, Simulation, StepEvent, advance, summary
 from ibsolver.structures import rod
 from ibsolver.structures.swimmer import net_force_torque, total_energy
@@ -247,7 +247,7 @@ class _Progress(Observer):
 def drive(params: SimulationParams, out: Path, t_end: float, output: OutputParams, *,
           resume: bool = False, log: Callable[[str], None] = print, progress: bool | None = None,
           provenance: dict[str, Any] | None = None, solver: Any = None,
-          summary_turns: float = 5.0) -> dict[str, Any]:
+          summary_turns: float = SUMMARY_TURNS) -> dict[str, Any]:
     """Run (or resume) a swimmer to ``t_end`` [s] writing into ``out``; return the summary
     (kinematics averaged over the last ``summary_turns`` motor turns).
 
@@ -354,7 +354,7 @@ def _rod_observables(sim: Simulation, X: np.ndarray, D: np.ndarray) -> dict[str,
             "twist": Om[..., 2] - sim.model.rod.intrinsic[:, 2]}
 
 
-def summary_from_run(h5: Path, params: SimulationParams, turns: float = 5.0) -> dict[str, Any]:
+def summary_from_run(h5: Path, params: SimulationParams, turns: float = SUMMARY_TURNS) -> dict[str, Any]:
     """Steady-state kinematics of a run read back from its trajectory file.
 
     Uses :func:`ibsolver.simulation.summary` on the recorded frames, so a resumed run and an

@@ -632,8 +632,8 @@ class RosenbrockW:
         With the near body coupling (``near_xi``) A couples the flagella to the body markers N
         by G = the near flagella–N mobility; with P_B = I + h α M_B the body block, the Schur
         complement of W on the flagella is I + h A_F' K_F, A_F' = A_F − h α G P_B⁻¹[N, N] Gᵀ.
-        Its LU, in single precision (W only has to be the same for both stages and sgetrf is
-        2.6x faster here). With ``body_coupling = "full"`` N is every body marker and G the
+        Its LU, in single precision (W only has to be the same for both stages, and sgetrf is
+        the faster). With ``body_coupling = "full"`` N is every body marker and G the
         whole cross block; its costly product G P_B⁻¹ Gᵀ is kept for ``coupling_interval``
         (measured harmless at 1e-4 s: docs/results.md). Built every step: a block kept from earlier steps and turned with
         each flagellum's best-fit rotation made the speed 24 % slower at 5e-5 s

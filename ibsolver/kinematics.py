@@ -21,9 +21,13 @@ from ibsolver.rotations import rotation_vector
 Array = NDArray[np.float64]
 
 __all__ = ["base_angles", "reached_steady_state", "second_half_turns", "steady_window",
-           "window_means"]
+           "window_means", "SUMMARY_TURNS"]
 
 TWO_PI = 2.0 * np.pi
+
+#: the motor turns a steady-state summary averages over unless told otherwise ([run]
+#: summary_turns, postprocess --turns)
+SUMMARY_TURNS = 5.0
 
 
 def base_angles(R: Array, frames: Array, E_ref: Array) -> Array:
@@ -49,14 +53,14 @@ def second_half_turns(t: Array, ang: Array) -> float:
     return float(np.mean(np.abs(ang[-1] - ang[i0])) / TWO_PI)
 
 
-def reached_steady_state(t: Array, ang: Array, turns: float = 5.0) -> tuple[bool, float]:
+def reached_steady_state(t: Array, ang: Array, turns: float = SUMMARY_TURNS) -> tuple[bool, float]:
     """(whether the run is long enough for a steady state, :func:`second_half_turns`): its
     second half must hold the ``turns`` motor turns the summary averages."""
     half = second_half_turns(t, ang)
     return half >= turns, half
 
 
-def steady_window(t: Array, ang: Array, turns: float = 5.0) -> int:
+def steady_window(t: Array, ang: Array, turns: float = SUMMARY_TURNS) -> int:
     """Index i0 of the steady window [t[i0], t[-1]]: the last ``turns`` motor turns at the
     motors' mean |rate| over the run's second half, at most that second half."""
     i0 = int(np.searchsorted(t, t[-1] - 0.5 * (t[-1] - t[0]), side="left"))

@@ -26,6 +26,7 @@ import numpy as np
 
 from ibsolver.fluids.base import DEFAULT_KERNEL
 from ibsolver.geometry import PLACEMENTS, attachment_layout, min_base_distance
+from ibsolver.kinematics import SUMMARY_TURNS
 
 __all__ = ["TorqueSchedule", "BodyParams", "FlagellumParams", "AttachmentParams", "RepulsionConfig",
            "SwimmerParams", "FluidParams", "IntegratorParams", "SimulationParams"]
@@ -301,6 +302,12 @@ class TorqueSchedule:
             raise ValueError(f"motor schedule {kind!r}: {exc}") from None
 
 
+#: the default swimmer: two flagella, each motor at the paper's push torque [g µm² s⁻²]
+#: (CCW seen from the distal end; Park et al. 2024)
+N_FLAGELLA = 2
+MOTOR_TORQUE = -0.0025
+
+
 @dataclass(frozen=True)
 class SwimmerParams:
     """The whole swimmer: body, n_flagella identical flagella, attachment, repulsion, motors.
@@ -312,11 +319,10 @@ class SwimmerParams:
 
     body: BodyParams = field(default_factory=BodyParams)
     flagellum: FlagellumParams = field(default_factory=FlagellumParams)
-    n_flagella: int = 2
+    n_flagella: int = N_FLAGELLA
     attachment: AttachmentParams = field(default_factory=AttachmentParams)
     repulsion: RepulsionConfig = field(default_factory=RepulsionConfig)
-    motors: tuple[TorqueSchedule, ...] = (TorqueSchedule.constant(-0.0025),
-                                          TorqueSchedule.constant(-0.0025))
+    motors: tuple[TorqueSchedule, ...] = (TorqueSchedule.constant(MOTOR_TORQUE),) * N_FLAGELLA
     position: tuple[float, float, float] = (0.0, 0.0, 0.0)
     orientation: tuple[float, float, float] = (0.0, 0.0, 1.0)
     roll: float = 0.0
@@ -374,10 +380,10 @@ class SwimmerParams:
         TorqueSchedule.from_dict) or a single entry used for every flagellum."""
         d = {} if d is None else d
         _check_keys(cls, d)
-        n = d.get("n_flagella", 2)
+        n = d.get("n_flagella", N_FLAGELLA)
         if isinstance(n, bool) or not isinstance(n, int) or not 1 <= n <= 1000:   # a swimmer
             raise ParamError("SwimmerParams", "n_flagella", f"must be an integer from 1 to 1000, got {n!r}")
-        motors = d.get("motors", -0.0025)
+        motors = d.get("motors", MOTOR_TORQUE)
         if isinstance(motors, (int, float, Mapping)):
             motors = [motors] * n
         if not isinstance(motors, (list, tuple)):
@@ -618,7 +624,7 @@ class RunParams(_FromDict):
     check_stability: refuse a dt above the integrator's estimated stability limit."""
 
     t_end: float = 0.01
-    summary_turns: float = 5.0
+    summary_turns: float = SUMMARY_TURNS
     check_stability: bool = True
 
     def __post_init__(self) -> None:

@@ -329,7 +329,7 @@ def run(params: SimulationParams, t_end: float, *, record_every: float = 1e-4,
     return hist
 
 
-def summary(hist: History, turns: float = 5.0) -> dict[str, Any]:
+def summary(hist: History, turns: float = kinematics.SUMMARY_TURNS) -> dict[str, Any]:
     """Kinematics averaged over the last ``turns`` motor turns (at most the last half of the run;
     :mod:`ibsolver.kinematics`, the definitions postprocess uses too).
 

@@ -10,6 +10,7 @@ import argparse
 import json
 import sys
 
+from ibsolver.kinematics import SUMMARY_TURNS
 from postprocess.data import RunError
 
 __all__ = ["main"]
@@ -97,7 +98,7 @@ def main(argv: list[str] | None = None) -> int:
     a = sub.add_parser("summary", help="steady-state numbers and the detected swimming mode")
     a.add_argument("run")
     a.add_argument("--json", action="store_true", help="print JSON")
-    a.add_argument("--turns", type=float, default=5.0,
+    a.add_argument("--turns", type=float, default=SUMMARY_TURNS,
                    help="steady window: last TURNS motor turns (at most the last half)")
     a.add_argument("--since", type=float, default=None, metavar="T",
                    help="summarise only the frames from T s on (with --until: one episode)")

@@ -77,7 +77,7 @@ def axial_velocity(run: RunData) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return _mid(run.t), V, np.einsum("ki,ki->k", V, a)
 
 
-def window(run: RunData, turns: float = 5.0) -> int:
+def window(run: RunData, turns: float = _kin.SUMMARY_TURNS) -> int:
     """Index i0 of the steady-state window [t[i0], t[-1]]: the last ``turns`` turns at the
     motors' mean |rate|, at most the last half of the run (:func:`ibsolver.kinematics.steady_window`,
     as summary.json)."""

@@ -11,7 +11,7 @@ from typing import Any
 
 import numpy as np
 
-from ibsolver.kinematics import reached_steady_state
+from ibsolver.kinematics import SUMMARY_TURNS, reached_steady_state
 from postprocess import kinematics as kin
 from postprocess.bundle import bundle_series
 from postprocess.data import RunData, load_run, truncate
@@ -46,7 +46,7 @@ def _nanmean(a: np.ndarray, axis=0):
             return np.nanmean(a, axis=axis)
 
 
-def summarize_run(run: RunData, turns: float = 5.0, th: Thresholds = Thresholds()
+def summarize_run(run: RunData, turns: float = SUMMARY_TURNS, th: Thresholds = Thresholds()
                   ) -> dict[str, Any]:
     """Summary of a loaded run over its steady window (last ``turns`` motor turns, at most the
     last half of the run)."""
@@ -103,7 +103,7 @@ def summarize_run(run: RunData, turns: float = 5.0, th: Thresholds = Thresholds(
     })
 
 
-def summarize(path: str | os.PathLike, turns: float = 5.0, until: float | None = None,
+def summarize(path: str | os.PathLike, turns: float = SUMMARY_TURNS, until: float | None = None,
               since: float | None = None) -> dict[str, Any]:
     """Load the run at ``path`` (directory with run.h5, or the file) and summarise it; with
     ``since`` / ``until``, only its frames in that time range [s] (one episode of a protocol

@@ -63,12 +63,12 @@ def test_bad_input_exits_2(tmp_path, capsys):
     assert p.returncode == 2 and "postprocess: error:" in p.stderr
 
 
-def test_figures_without_snapshot(pull, tmp_path, capsys):
+def test_figures_without_snapshot(pull, tmp_path, capsys, assert_drawn):
     out = tmp_path / "figs"
     assert main(["figures", str(pull), "--out", str(out), "--no-snapshot"]) == 0
     for name in ("kinematics", "trajectory", "bundle", "energies", "torsion_kymograph",
                  "tracers"):
-        assert (out / f"{name}.png").stat().st_size > 10_000, name
+        assert_drawn(out / f"{name}.png")
 
 
 def _gl_works() -> bool:

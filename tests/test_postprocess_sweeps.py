@@ -28,9 +28,9 @@ def test_fits_recover_slopes_and_r2():
     assert 0.5 < noisy["push"]["speed_um_per_s"]["r2"] < 1.0
 
 
-def test_mode_map_png(tmp_path):
+def test_mode_map_png(tmp_path, assert_drawn):
     p = draw_mode_map(rows_linear(), tmp_path / "map.png")
-    assert p.is_file() and p.stat().st_size > 10_000
+    assert_drawn(p)
 
 
 def test_mode_map_markers_mirror_and_visible_transients():

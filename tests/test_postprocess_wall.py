@@ -62,7 +62,7 @@ def test_heading_rate_of_a_cell_circling_at_known_rate(ccw):
     assert abs(s["radius_from_heading_um"] - 4.0) < 0.1 and s["sense"] == (1 if ccw else -1)
 
 
-def test_cli_wall_on_a_synthetic_run(tmp_path, capsys):
+def test_cli_wall_on_a_synthetic_run(tmp_path, capsys, assert_drawn):
     """A run swimming straight up its axis (+z) at 20 µm/s: height rate 20, tilt −90° (away
     from the wall), no in-plane turning; a run without a wall needs --z0."""
     import json
@@ -77,4 +77,4 @@ def test_cli_wall_on_a_synthetic_run(tmp_path, capsys):
     s = json.loads(capsys.readouterr().out)
     assert abs(s["height_um"]["rate_um_per_s"] - 20.0) < 1e-6
     assert abs(s["tilt_deg"]["mean"] + 90.0) < 1e-6 and s["z0_um"] == -1.0
-    assert (tmp_path / "f" / "wall_topview.png").stat().st_size > 1000
+    assert_drawn(tmp_path / "f" / "wall_topview.png")

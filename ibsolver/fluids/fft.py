@@ -75,8 +75,8 @@ class FFTOptions:
     nufft : "auto" | "finufft" | "direct", Fourier-side summation for the blob.
     nufft_tol : float, FINUFFT relative accuracy.
     nufft_opts : dict, further FINUFFT options, e.g. ``{"upsampfac": 1.25, "nthreads": 1}``
-        (about 3× faster at 64³ on the development machine; upsampfac 1.25 limits the accuracy
-        to ~1e−9).
+        (upsampfac 1.25 is faster and limits the accuracy to ~1e−9; timings in
+        docs/performance.md).
     ewald_xi : None (no split: ψ̂_ε resolved on the modes), "auto" or "grid" (the smallest ξ the
         modes resolve to ``ewald_tol``: every resolved ξ gives the same sum, the smallest has the
         fewest near pairs) or a float ξ [µm] (a ValueError if the modes do not resolve
