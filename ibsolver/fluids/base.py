@@ -47,7 +47,8 @@ __all__ = [
 
 @dataclass(frozen=True)
 class SolverInfo:
-    """What a solver reports about itself, stored in output metadata."""
+    """What a solver reports about itself (name, the domain's kind, viscosity, resolved
+    settings such as the Ewald ξ chosen), for benchmarks' and cross-checks' records."""
 
     name: str
     domain: str
