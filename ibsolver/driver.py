@@ -262,35 +262,15 @@ def drive(params: SimulationParams, out: Path, t_end: float, output: OutputParam
     n_total = int(math.ceil(t_end / dt - 1e-9))
     h5, ckpt = out / "run.h5", out / "checkpoint.h5"
     C0, R0 = sim.guess.C.copy(), sim.guess.R   # initial pose: C0 the origin of tracer and field boxes
-    P = None
-    if output.tracers is not None:
-        bp = params.swimmer.body
-        P, inside = geometry.outside_capsule(output.tracers.seeds(C0), C0, R0[:, 2], bp.length,
-                                             bp.radius)
-        if inside:
-            log(f"[output.tracers]: {inside} of {inside + len(P)} seeds lie inside the body "
-                "and are left out")
-        if not len(P):
-            raise ValueError("[output.tracers]: every seed lies inside the body; move the plane")
+    P = _tracer_seeds(params, output, C0, R0, log)
     clock = {"next_traj": 0.0, "next_field": 0.0}
     text = (provenance or {}).get("case_text")
     case_hash = hashlib.sha256(text.encode("utf-8")).hexdigest() if text is not None else None
     old_keys = None
     if resume:
-        state, meta, used, why = load_latest_checkpoint(ckpt)
-        if why is not None:
-            log(f"warning: {why}; resuming from the previous checkpoint {used.name}")
-        if case_hash is not None and meta.get("case_sha256", case_hash) != case_hash:
-            raise ValueError(f"{used}: made with another case file; cannot resume this one")
-        sim.X, sim.D, sim.guess = state["X"], state["D"], BodyGuess(state["C"], state["R"])
-        sim.t, sim.n_steps = float(state["t"]), int(state["n_steps"])
-        sim.n_evals = int(state.get("n_evals", 0))
+        writer, state = _resume(sim, h5, ckpt, case_hash, log)
         P = state.get("tracers") if P is not None else None
         clock = {k: float(state[k]) for k in clock}
-        writer = io.TrajectoryWriter.open_for_resume(h5, int(meta["writer"]["n_frames"]),
-                                                     meta["writer"].get("field_frames"),
-                                                     extra_series=_extra_series(sim))
-        log(f"resumed from {used} at step {sim.n_steps}, t = {sim.t:.6e} s")
         old_keys = set(writer.frame_keys) or None   # a file from before some series: keep its keys
     else:
         static = {"Z": sim.model.Z, "ZF": sim.model.ZF, "E_ref": sim.model.E_ref,
@@ -322,7 +302,49 @@ def drive(params: SimulationParams, out: Path, t_end: float, output: OutputParam
     finally:
         prog.close()
         writer.close()
-    s = summary_from_run(h5, params, turns=summary_turns)
+    return _run_summary(h5, params, sim, summary_turns)
+
+
+def _tracer_seeds(params: SimulationParams, output: OutputParams, C0: np.ndarray,
+                  R0: np.ndarray, log: Callable[[str], None]) -> np.ndarray | None:
+    """The tracer seeds about the initial pose (C0, R0) outside the body (those inside are
+    left out, and said so); None without [output.tracers]."""
+    if output.tracers is None:
+        return None
+    bp = params.swimmer.body
+    P, inside = geometry.outside_capsule(output.tracers.seeds(C0), C0, R0[:, 2], bp.length,
+                                         bp.radius)
+    if inside:
+        log(f"[output.tracers]: {inside} of {inside + len(P)} seeds lie inside the body "
+            "and are left out")
+    if not len(P):
+        raise ValueError("[output.tracers]: every seed lies inside the body; move the plane")
+    return P
+
+
+def _resume(sim: Simulation, h5: Path, ckpt: Path, case_hash: str | None,
+            log: Callable[[str], None]) -> tuple[Any, dict[str, Any]]:
+    """Put the last good checkpoint's state into ``sim``; return the trajectory writer cut
+    back to that checkpoint's frames and the checkpoint state (tracers, cadences)."""
+    state, meta, used, why = load_latest_checkpoint(ckpt)
+    if why is not None:
+        log(f"warning: {why}; resuming from the previous checkpoint {used.name}")
+    if case_hash is not None and meta.get("case_sha256", case_hash) != case_hash:
+        raise ValueError(f"{used}: made with another case file; cannot resume this one")
+    sim.X, sim.D, sim.guess = state["X"], state["D"], BodyGuess(state["C"], state["R"])
+    sim.t, sim.n_steps = float(state["t"]), int(state["n_steps"])
+    sim.n_evals = int(state.get("n_evals", 0))
+    writer = io.TrajectoryWriter.open_for_resume(h5, int(meta["writer"]["n_frames"]),
+                                                 meta["writer"].get("field_frames"),
+                                                 extra_series=_extra_series(sim))
+    log(f"resumed from {used} at step {sim.n_steps}, t = {sim.t:.6e} s")
+    return writer, state
+
+
+def _run_summary(h5: Path, params: SimulationParams, sim: Simulation,
+                 turns: float) -> dict[str, Any]:
+    """The run's summary from its trajectory file, with the solve counts of the run."""
+    s = summary_from_run(h5, params, turns=turns)
     s["n_evals"] = sim.n_evals          # fluid solves of the whole run (kept across resumes)
     s["evals_per_simulated_s"] = sim.n_evals / sim.t if sim.t > 0 else None
     if sim.implicit is not None:
