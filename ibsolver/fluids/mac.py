@@ -306,16 +306,7 @@ class MACStokes(GridSolver):
             vecs.append(v)
         self.nullspace = PETSc.NullSpace().create(constant=False, vectors=vecs, comm=self.comm)
         self.A.setNullSpace(self.nullspace)
-        # Schur preconditioner −I/μ on the pressure block
-        npl = int((loc % 4 == 3).sum())
-        ps = self._mpi.exscan(npl) if self.size > 1 else 0
-        ps = 0 if ps is None else ps
-        self.Sp = PETSc.Mat().createAIJ(
-            size=((npl, None), (npl, None)),
-            csr=(np.arange(npl + 1, dtype=PETSc.IntType),
-                 np.arange(ps, ps + npl, dtype=PETSc.IntType), np.full(npl, -1.0 / self.mu)),
-            comm=self.comm)
-        self.Sp.assemble()
+        self.Sp = self._schur_preconditioner(int((loc % 4 == 3).sum()))
         # preconditioning matrix: A with a small shift σ on the velocity diagonal, so that
         # AMG never sees the singular periodic Laplacian (its coarse solve of a singular
         # system stagnates FGMRES at ~1e−8 for anisotropic cells); FGMRES still solves A.
@@ -330,6 +321,19 @@ class MACStokes(GridSolver):
         self._build_ksp()
         self.x, self.b = self.A.createVecs()
         self.timings["setup"] = time.perf_counter() - t0
+
+    def _schur_preconditioner(self, npl: int) -> Any:
+        """The user Schur preconditioner Sp = −I/μ on the pressure block, ``npl`` rows on
+        this rank (numbered after the rows of the ranks below)."""
+        ps = self._mpi.exscan(npl) if self.size > 1 else 0
+        ps = 0 if ps is None else ps
+        Sp = PETSc.Mat().createAIJ(
+            size=((npl, None), (npl, None)),
+            csr=(np.arange(npl + 1, dtype=PETSc.IntType),
+                 np.arange(ps, ps + npl, dtype=PETSc.IntType), np.full(npl, -1.0 / self.mu)),
+            comm=self.comm)
+        Sp.assemble()
+        return Sp
 
     def _velocity_shift(self) -> float:
         return self.opts.pc_shift * self.mu * min((2 * np.pi / L) ** 2 for L in self.opts.box)
@@ -346,15 +350,7 @@ class MACStokes(GridSolver):
             v.normalize()
         self.nullspace = PETSc.NullSpace().create(constant=False, vectors=vecs, comm=self.comm)
         self.A.setNullSpace(self.nullspace)
-        npl = self.is_p.getLocalSize()
-        ps = self._mpi.exscan(npl) if self.size > 1 else 0
-        ps = 0 if ps is None else ps
-        self.Sp = PETSc.Mat().createAIJ(
-            size=((npl, None), (npl, None)),
-            csr=(np.arange(npl + 1, dtype=PETSc.IntType),
-                 np.arange(ps, ps + npl, dtype=PETSc.IntType), np.full(npl, -1.0 / self.mu)),
-            comm=self.comm)
-        self.Sp.assemble()
+        self.Sp = self._schur_preconditioner(self.is_p.getLocalSize())
         self.P = self.A.duplicate(copy=True)
         if o.walls is None:   # the same shifted preconditioning matrix as the slab backend
             ones = st.constant(st.g.face_slot)
