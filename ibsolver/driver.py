@@ -132,6 +132,8 @@ class _Field(Observer):
     grid placed by :meth:`FieldSpec.placement` (fixed in the lab or following the body at
     the step's pose), values in the lab frame."""
 
+    flow_at_points = True
+
     def __init__(self, spec: FieldSpec, writer: Any, C0: np.ndarray) -> None:
         super().__init__(every=spec.every)
         self.spec, self.writer, self.C0 = spec, writer, C0
@@ -153,6 +155,8 @@ class _Field(Observer):
 
 class _Tracers(Observer):
     """Passive points P advected every step by the fluid velocity of its first evaluation."""
+
+    flow_at_points = True
 
     def __init__(self, P: np.ndarray) -> None:
         super().__init__()

@@ -60,6 +60,9 @@ class Simulation:
     guess : BodyGuess, the body pose of the last evaluation of the last step (where the next
         step's first rigid solve starts); changed only by :meth:`step` (and by assignment, as
         a resume does). The pose *at* a step's start time is in the ForceReport step() returns.
+    keep_first_solve : whether each step's first fluid solve is kept by the solver, so that
+        targets at its sources cost an interpolation on a grid backend (:func:`advance` sets
+        it when an observer evaluates the flow at points; else no grid is held).
     timers : accumulated wall seconds in "forces", "fluid" and "update".
     """
 
@@ -75,6 +78,7 @@ class Simulation:
         self.t = 0.0
         self.n_steps = 0
         self.n_evals = 0
+        self.keep_first_solve = False
         self.timers = {"forces": 0.0, "fluid": 0.0, "update": 0.0}
         ip = params.integrator
         rows = self.model.layout.flagella
@@ -114,12 +118,13 @@ class Simulation:
         dt = self.params.integrator.dt if dt is None else dt
         t0 = time.perf_counter()
         ev = dict(self.timers)
-        guess, first = self.guess, True
+        guess, first = self.guess, self.keep_first_solve
 
         def rhs(X: Array, D: Array, t: float) -> tuple[Array, Array, tuple]:
             # the integrators evaluate in sequence: each rigid solve starts from the pose the
             # evaluation before solved (the step's trial states included, as they come); the
             # first is at the step's start, whose forces the observers see: its solve is kept
+            # when they ask for it
             nonlocal guess, first
             U, W, aux = self.velocities(X, D, t, guess, keep=first)
             guess, first = BodyGuess(aux[2].C, aux[2].R), False
@@ -163,7 +168,11 @@ class Observer:
     multiple), or every step (neither given). Subclasses implement :meth:`observe`; the loop
     also calls :meth:`end_of_steps` after the last step (before the final evaluation) and
     :meth:`finish` with the final state. ``next`` (the next target time) is what a checkpoint
-    keeps of the cadence."""
+    keeps of the cadence. ``flow_at_points``: the observer evaluates the flow of the step's
+    forces at points (``ev.sim.solver.velocities_at(P, ev.X, ev.G, ev.T)``), so the loop has
+    the solver keep that solve (an interpolation, not a second solve, on a grid backend)."""
+
+    flow_at_points = False
 
     def __init__(self, every: float | None = None, every_steps: int | None = None) -> None:
         self.every, self.every_steps, self.next = every, every_steps, 0.0
@@ -202,6 +211,7 @@ def advance(sim: "Simulation", n_total: int, observers: list[Observer], *,
     of a step (FloatingPointError, RuntimeError) is passed through ``on_step_error``, whose
     result is raised instead. Returns the final event."""
     dt = sim.params.integrator.dt
+    sim.keep_first_solve = any(ob.flow_at_points for ob in observers)
     while sim.n_steps < n_total:
         if STOP.is_set():
             raise KeyboardInterrupt(f"stopped before step {sim.n_steps}")
@@ -217,7 +227,8 @@ def advance(sim: "Simulation", n_total: int, observers: list[Observer], *,
             ob.notify(ev)
     for ob in observers:
         ob.end_of_steps(sim)
-    U, W, (G, T, rep) = sim.velocities(sim.X, sim.D, sim.t, sim.guess, keep=True)
+    U, W, (G, T, rep) = sim.velocities(sim.X, sim.D, sim.t, sim.guess,
+                                       keep=sim.keep_first_solve)
     ev = StepEvent(sim, sim.t, sim.n_steps, sim.X, sim.D, G, T, rep, dt, final=True)
     for ob in observers:
         ob.finish(ev)

@@ -1,4 +1,5 @@
 """The run loop: trajectory + checkpoints, kill -9 and --resume (bit-identical), health aborts."""
+import dataclasses
 import json
 import os
 import signal
@@ -271,19 +272,26 @@ def test_fields_and_tracers_on_a_grid_add_no_fluid_solve(tmp_path, monkeypatch):
     _, cfg, _ = load_case(case)
     params = cfg["params"]
 
-    def run(out):
+    def run(out, output=cfg["output"]):
         out.mkdir()
         fp = params.fluid
         solver = make_solver(fp.solver, mu=fp.mu, eps=build_model(params.swimmer).eps,
                              **fp.solver_settings())
-        s = drive(params, out, 4.0e-6, cfg["output"], log=lambda m: None, progress=False,
+        s = drive(params, out, 4.0e-6, output, log=lambda m: None, progress=False,
                   solver=solver)
+        kept.append(solver._kept is not None)
+        if output.tracers is None:
+            return solver.n_solves, s["n_evals"]
         with io.RunReader(out / "run.h5") as r:
             fields = [r.field("velocity", k).values for k in range(len(r.field_times("velocity")))]
             return solver.n_solves, s["n_evals"], r.series("tracers"), np.array(fields)
 
+    kept = []
     n, n_evals, P, F = run(tmp_path / "reused")
     assert n_evals == 4 * 3 + 1 and n == n_evals           # 4 RKC steps of 3 stages, the end
+    # without outputs at points no solve is kept (no grid held for nothing)
+    plain = dataclasses.replace(cfg["output"], tracers=None, field=None)
+    assert run(tmp_path / "plain", plain) == (n_evals, n_evals) and kept == [True, False]
     monkeypatch.setattr(base._Kept, "solved_for", lambda self, X, G, M: False)
     n_off, _, P_off, F_off = run(tmp_path / "solved again")
     assert len(F) == 2 and n_off == n_evals + 4 + len(F)     # a tracer solve per step, a field's
