@@ -13,6 +13,7 @@ evaluations, and the largest tracer difference between the two. Usage:
 from __future__ import annotations
 
 import argparse
+import copy
 import json
 import sys
 import tempfile
@@ -27,53 +28,32 @@ from _machine import machine  # noqa: E402
 from ibsolver import io  # noqa: E402
 from ibsolver.driver import drive  # noqa: E402
 from ibsolver.fluids import base, make_solver  # noqa: E402
-from ibsolver.runner import load_case  # noqa: E402
+from ibsolver.runner import load_case_data  # noqa: E402
 from ibsolver.structures.swimmer import build_model  # noqa: E402
 
-CASE = """
-[case]
-type = "swimmer"
-[swimmer]
-n_flagella = 2
-motors = [-0.0025, -0.002]
-[swimmer.body]
-length = 1.6
-radius = 0.4
-spacing = 0.25
-eps = 0.2
-[swimmer.flagellum]
-hook_length = 0.2
-filament_length = 1.4
-ds = 0.1
-eps = 0.2
-[fluid]
-solver = "{solver}"
-{fluid}
-[integrator]
-method = "euler"
-dt = 1.0e-6
-[run]
-t_end = {t_end}
-check_stability = false
-[output]
-trajectory_every = 1.0e-5
-checkpoint_every = 100000
-[output.tracers]
-counts = [2, 3]
-[output.field]
-every = 1.0e-6
-shape = [3, 1, 4]
-"""
+#: the tests' tiny swimmer, with tracers and a field every step
+SWIMMER = {"n_flagella": 2, "motors": [-0.0025, -0.002],
+           "body": {"length": 1.6, "radius": 0.4, "spacing": 0.25, "eps": 0.2},
+           "flagellum": {"hook_length": 0.2, "filament_length": 1.4, "ds": 0.1, "eps": 0.2}}
+OUTPUT = {"trajectory_every": 1.0e-5, "checkpoint_every": 100_000,
+          "tracers": {"counts": [2, 3]}, "field": {"every": 1.0e-6, "shape": [3, 1, 4]}}
+DT = 1.0e-6
 
 CONFIGS = {
-    "fft blob (Ewald split), n = 32": ("fft", "[fluid.fft]\nbox = 12.0\nn = 32\newald_xi = 1.3\n"
-                                             "ewald_tol = 1.0e-6"),
-    "mac peskin4 (Krylov), n = 24": ("mac", 'kernel = "peskin4"\n[fluid.mac]\nbox = 12.0\nn = 24'),
+    "fft blob (Ewald split), n = 32": {"solver": "fft", "fft": {"box": 12.0, "n": 32,
+                                                                "ewald_xi": 1.3,
+                                                                "ewald_tol": 1.0e-6}},
+    "mac peskin4 (Krylov), n = 24": {"solver": "mac", "kernel": "peskin4",
+                                     "mac": {"box": 12.0, "n": 24}},
 }
 
 
-def drive_once(case_dir: Path, out: Path, t_end: float) -> dict:
-    _, cfg, _ = load_case(case_dir)
+def drive_once(fluid: dict, out: Path, t_end: float) -> dict:
+    """One run of ``t_end`` [s] on the backend of ``fluid`` (a [fluid] table) into ``out``."""
+    _, cfg = load_case_data({"case": {"type": "swimmer"}, "swimmer": copy.deepcopy(SWIMMER),
+                             "fluid": copy.deepcopy(fluid),
+                             "integrator": {"method": "euler", "dt": DT},
+                             "run": {"t_end": t_end}, "output": copy.deepcopy(OUTPUT)})
     params = cfg["params"]
     fp = params.fluid
     solver = make_solver(fp.solver, mu=fp.mu, eps=build_model(params.swimmer).eps,
@@ -94,19 +74,18 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--steps", type=int, default=20)
     args = ap.parse_args()
-    t_end = args.steps * 1.0e-6
+    t_end = args.steps * DT
     rows = {}
     with tempfile.TemporaryDirectory() as tmp:
-        for label, (solver, fluid) in CONFIGS.items():
-            d = Path(tmp) / solver
+        for i, (label, fluid) in enumerate(CONFIGS.items()):
+            d = Path(tmp) / str(i)
             d.mkdir()
-            (d / "case.toml").write_text(CASE.format(solver=solver, fluid=fluid, t_end=t_end))
-            drive_once(d, d / "warm-up", 2.0e-6)            # compile and cache first
-            kept = drive_once(d, d / "kept", t_end)
+            drive_once(fluid, d / "warm-up", 2 * DT)             # compile and cache first
+            kept = drive_once(fluid, d / "kept", t_end)
             match = base._Kept.solved_for
             base._Kept.solved_for = lambda self, X, G, M: False
             try:
-                again = drive_once(d, d / "solved again", t_end)
+                again = drive_once(fluid, d / "solved again", t_end)
             finally:
                 base._Kept.solved_for = match
             diff = float(np.abs(kept.pop("tracers") - again.pop("tracers")).max())
