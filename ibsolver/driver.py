@@ -12,8 +12,9 @@ Observers run at their own cadences and are the only code that writes files:
 * checkpoint: the whole state every ``checkpoint_every`` steps, replaced atomically, the one
   before kept as ``checkpoint.prev.h5``; the metadata holds the case text's SHA-256;
 * health: a non-finite state, a flagellar segment stretched or compressed past ``max_stretch``,
-  a marker crossing a wall, or a swimmer grown larger than its periodic box stops the run with
-  :class:`RunAborted` saying what, where and when; the last good checkpoint is kept.
+  a marker crossing a wall, or a swimmer grown larger than its periodic box (the solver's
+  ``domain`` says which) stops the run with :class:`RunAborted` saying what, where and when;
+  the last good checkpoint is kept. The initial state is checked before any run file.
 
 Resuming (``resume=True``) reloads the checkpoint (the previous one when the newest fails its
 checksums; refused when it was made with another case text), cuts the trajectory back to the
@@ -262,6 +263,8 @@ def drive(params: SimulationParams, out: Path, t_end: float, output: OutputParam
     """
     out = Path(out)
     sim = Simulation(params, solver)
+    if not resume:   # a swimmer placed outside the fluid stops before any file of the run
+        _health(sim, output.max_stretch, 0)
     dt = params.integrator.dt
     n_total = int(math.ceil(t_end / dt - 1e-9))
     h5, ckpt = out / "run.h5", out / "checkpoint.h5"

@@ -332,3 +332,17 @@ def test_markers_out_of_the_domain_stop_the_run_saying_where(solver, settings, X
         assert str(err.value) == message
         sim.X = np.array([[1.0, 1.0, 1.0], [2.0, 1.5, 2.5]])     # inside, narrower than a box
         _health(sim, 0.5, 8)
+
+
+def test_a_swimmer_placed_outside_the_domain_stops_before_the_run_files(tmp_path, capsys):
+    """The initial state is checked as every step's is: the tiny swimmer (about 3.3 µm long
+    along z) in a 2.5 µm periodic box stops at step 0 with the domain's message, no run.h5."""
+    case = tiny_case(tmp_path, t_end=2.0e-6)
+    text = (case / "case.toml").read_text().replace(
+        "[integrator]", '[fluid]\nsolver = "fft"\nkernel = "peskin4"\n[fluid.fft]\nbox = 2.5\n'
+                        "n = 8\n\n[integrator]").replace("[run]\n", "[run]\ncheck_stability = false\n")
+    (case / "case.toml").write_text(text)
+    assert main(["run", str(case)]) == 1
+    err = capsys.readouterr().err
+    assert "along axis z, more than the periodic box (2.5 µm) at step 0, t = 0.000000e+00 s" in err
+    assert not (case / "output" / "run.h5").exists()
