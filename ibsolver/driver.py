@@ -12,8 +12,9 @@ Observers run at their own cadences and are the only code that writes files:
 * checkpoint: the whole state every ``checkpoint_every`` steps, replaced atomically, the one
   before kept as ``checkpoint.prev.h5``; the metadata holds the case text's SHA-256;
 * health: a non-finite state, a flagellar segment stretched or compressed past ``max_stretch``,
-  a marker crossing a wall, or a swimmer grown larger than its periodic box stops the run with
-  :class:`RunAborted` saying what, where and when; the last good checkpoint is kept.
+  a marker crossing a wall, or a swimmer grown larger than its periodic box (the solver's
+  ``domain`` says which) stops the run with :class:`RunAborted` saying what, where and when;
+  the last good checkpoint is kept. The initial state is checked before any run file.
 
 Resuming (``resume=True``) reloads the checkpoint (the previous one when the newest fails its
 checksums; refused when it was made with another case text), cuts the trajectory back to the
@@ -35,7 +36,7 @@ from ibsolver import geometry, io
 from ibsolver.io.checkpoint import load_latest_checkpoint
 from ibsolver.io.fields import grid_points
 from ibsolver.params import FieldSpec, OutputParams, SimulationParams, TracerSpec  # noqa: F401 (re-exported)
-from ibsolver.kinematics import base_angles
+from ibsolver.kinematics import SUMMARY_TURNS, base_angles
 from ibsolver.simulation import BodyGuess, History, Observer, Simulation, StepEvent, advance, summary
 from ibsolver.structures import rod
 from ibsolver.structures.swimmer import net_force_torque, total_energy
@@ -73,31 +74,9 @@ def _health(sim: Simulation, max_stretch: float, step: int) -> None:
             raise RunAborted(f"runaway stretch: flagellum {n} segment {j} (s = {j * ds:.3f} µm) "
                              f"strained {strain[j]:+.1%} at step {step}, t = {sim.t:.6e} s "
                              f"(limit ±{max_stretch:.0%}; dt too large or moduli too soft?)")
-    info = sim.solver.info()
-    if info.domain == "free":
-        return
-    if info.domain == "wall":   # the Stokeslet backend's no-slip plane z = z0 (docs/wall.md)
-        z0 = float(info.options["wall"])
-        bad = X[:, 2] <= z0
-        if np.any(bad):
-            raise RunAborted(f"{int(np.count_nonzero(bad))} marker(s) crossed the no-slip wall "
-                             f"z = {z0:g} µm (lowest z = {X[:, 2].min():.4f} µm) at step {step}, "
-                             f"t = {sim.t:.6e} s")
-        return
-    box = np.asarray(info.options.get("box"), dtype=float)
-    walls = info.options.get("walls")
-    if walls == "z":   # no-slip walls at z = 0 and z = L_z: markers must stay between them
-        z = X[:, 2]
-        bad = (z <= 0.0) | (z >= box[2])
-        if np.any(bad):
-            i = int(np.argmax(bad))
-            raise RunAborted(f"marker {i} at z = {z[i]:.4f} µm crossed a wall (0 < z < {box[2]}) "
-                             f"at step {step}, t = {sim.t:.6e} s")
-    extent = np.ptp(X, axis=0)
-    if np.any(extent >= box):  # periodic images would overlap the swimmer itself
-        d = int(np.argmax(extent / box))
-        raise RunAborted(f"the swimmer spans {extent[d]:.3f} µm along axis {'xyz'[d]}, more than "
-                         f"the periodic box ({box[d]} µm), at step {step}, t = {sim.t:.6e} s")
+    why = sim.solver.domain.misfit(X)   # a wall crossed, or wider than the periodic box
+    if why is not None:
+        raise RunAborted(f"{why} at step {step}, t = {sim.t:.6e} s")
 
 
 def _layout_dict(sim: Simulation, n_tracers: int) -> dict[str, int]:
@@ -154,6 +133,8 @@ class _Field(Observer):
     grid placed by :meth:`FieldSpec.placement` (fixed in the lab or following the body at
     the step's pose), values in the lab frame."""
 
+    flow_at_points = True
+
     def __init__(self, spec: FieldSpec, writer: Any, C0: np.ndarray) -> None:
         super().__init__(every=spec.every)
         self.spec, self.writer, self.C0 = spec, writer, C0
@@ -175,6 +156,8 @@ class _Field(Observer):
 
 class _Tracers(Observer):
     """Passive points P advected every step by the fluid velocity of its first evaluation."""
+
+    flow_at_points = True
 
     def __init__(self, P: np.ndarray) -> None:
         super().__init__()
@@ -269,7 +252,7 @@ class _Progress(Observer):
 def drive(params: SimulationParams, out: Path, t_end: float, output: OutputParams, *,
           resume: bool = False, log: Callable[[str], None] = print, progress: bool | None = None,
           provenance: dict[str, Any] | None = None, solver: Any = None,
-          summary_turns: float = 5.0) -> dict[str, Any]:
+          summary_turns: float = SUMMARY_TURNS) -> dict[str, Any]:
     """Run (or resume) a swimmer to ``t_end`` [s] writing into ``out``; return the summary
     (kinematics averaged over the last ``summary_turns`` motor turns).
 
@@ -280,39 +263,21 @@ def drive(params: SimulationParams, out: Path, t_end: float, output: OutputParam
     """
     out = Path(out)
     sim = Simulation(params, solver)
+    if not resume:   # a swimmer placed outside the fluid stops before any file of the run
+        _health(sim, output.max_stretch, 0)
     dt = params.integrator.dt
     n_total = int(math.ceil(t_end / dt - 1e-9))
     h5, ckpt = out / "run.h5", out / "checkpoint.h5"
     C0, R0 = sim.guess.C.copy(), sim.guess.R   # initial pose: C0 the origin of tracer and field boxes
-    P = None
-    if output.tracers is not None:
-        bp = params.swimmer.body
-        P, inside = geometry.outside_capsule(output.tracers.seeds(C0), C0, R0[:, 2], bp.length,
-                                             bp.radius)
-        if inside:
-            log(f"[output.tracers]: {inside} of {inside + len(P)} seeds lie inside the body "
-                "and are left out")
-        if not len(P):
-            raise ValueError("[output.tracers]: every seed lies inside the body; move the plane")
+    P = _tracer_seeds(params, output, C0, R0, log)
     clock = {"next_traj": 0.0, "next_field": 0.0}
     text = (provenance or {}).get("case_text")
     case_hash = hashlib.sha256(text.encode("utf-8")).hexdigest() if text is not None else None
     old_keys = None
     if resume:
-        state, meta, used, why = load_latest_checkpoint(ckpt)
-        if why is not None:
-            log(f"warning: {why}; resuming from the previous checkpoint {used.name}")
-        if case_hash is not None and meta.get("case_sha256", case_hash) != case_hash:
-            raise ValueError(f"{used}: made with another case file; cannot resume this one")
-        sim.X, sim.D, sim.guess = state["X"], state["D"], BodyGuess(state["C"], state["R"])
-        sim.t, sim.n_steps = float(state["t"]), int(state["n_steps"])
-        sim.n_evals = int(state.get("n_evals", 0))
+        writer, state = _resume(sim, h5, ckpt, case_hash, log)
         P = state.get("tracers") if P is not None else None
         clock = {k: float(state[k]) for k in clock}
-        writer = io.TrajectoryWriter.open_for_resume(h5, int(meta["writer"]["n_frames"]),
-                                                     meta["writer"].get("field_frames"),
-                                                     extra_series=_extra_series(sim))
-        log(f"resumed from {used} at step {sim.n_steps}, t = {sim.t:.6e} s")
         old_keys = set(writer.frame_keys) or None   # a file from before some series: keep its keys
     else:
         static = {"Z": sim.model.Z, "ZF": sim.model.ZF, "E_ref": sim.model.E_ref,
@@ -344,7 +309,49 @@ def drive(params: SimulationParams, out: Path, t_end: float, output: OutputParam
     finally:
         prog.close()
         writer.close()
-    s = summary_from_run(h5, params, turns=summary_turns)
+    return _run_summary(h5, params, sim, summary_turns)
+
+
+def _tracer_seeds(params: SimulationParams, output: OutputParams, C0: np.ndarray,
+                  R0: np.ndarray, log: Callable[[str], None]) -> np.ndarray | None:
+    """The tracer seeds about the initial pose (C0, R0) outside the body (those inside are
+    left out, and said so); None without [output.tracers]."""
+    if output.tracers is None:
+        return None
+    bp = params.swimmer.body
+    P, inside = geometry.outside_capsule(output.tracers.seeds(C0), C0, R0[:, 2], bp.length,
+                                         bp.radius)
+    if inside:
+        log(f"[output.tracers]: {inside} of {inside + len(P)} seeds lie inside the body "
+            "and are left out")
+    if not len(P):
+        raise ValueError("[output.tracers]: every seed lies inside the body; move the plane")
+    return P
+
+
+def _resume(sim: Simulation, h5: Path, ckpt: Path, case_hash: str | None,
+            log: Callable[[str], None]) -> tuple[Any, dict[str, Any]]:
+    """Put the last good checkpoint's state into ``sim``; return the trajectory writer cut
+    back to that checkpoint's frames and the checkpoint state (tracers, cadences)."""
+    state, meta, used, why = load_latest_checkpoint(ckpt)
+    if why is not None:
+        log(f"warning: {why}; resuming from the previous checkpoint {used.name}")
+    if case_hash is not None and meta.get("case_sha256", case_hash) != case_hash:
+        raise ValueError(f"{used}: made with another case file; cannot resume this one")
+    sim.X, sim.D, sim.guess = state["X"], state["D"], BodyGuess(state["C"], state["R"])
+    sim.t, sim.n_steps = float(state["t"]), int(state["n_steps"])
+    sim.n_evals = int(state.get("n_evals", 0))
+    writer = io.TrajectoryWriter.open_for_resume(h5, int(meta["writer"]["n_frames"]),
+                                                 meta["writer"].get("field_frames"),
+                                                 extra_series=_extra_series(sim))
+    log(f"resumed from {used} at step {sim.n_steps}, t = {sim.t:.6e} s")
+    return writer, state
+
+
+def _run_summary(h5: Path, params: SimulationParams, sim: Simulation,
+                 turns: float) -> dict[str, Any]:
+    """The run's summary from its trajectory file, with the solve counts of the run."""
+    s = summary_from_run(h5, params, turns=turns)
     s["n_evals"] = sim.n_evals          # fluid solves of the whole run (kept across resumes)
     s["evals_per_simulated_s"] = sim.n_evals / sim.t if sim.t > 0 else None
     if sim.implicit is not None:
@@ -376,7 +383,7 @@ def _rod_observables(sim: Simulation, X: np.ndarray, D: np.ndarray) -> dict[str,
             "twist": Om[..., 2] - sim.model.rod.intrinsic[:, 2]}
 
 
-def summary_from_run(h5: Path, params: SimulationParams, turns: float = 5.0) -> dict[str, Any]:
+def summary_from_run(h5: Path, params: SimulationParams, turns: float = SUMMARY_TURNS) -> dict[str, Any]:
     """Steady-state kinematics of a run read back from its trajectory file.
 
     Uses :func:`ibsolver.simulation.summary` on the recorded frames, so a resumed run and an

@@ -60,6 +60,9 @@ class Simulation:
     guess : BodyGuess, the body pose of the last evaluation of the last step (where the next
         step's first rigid solve starts); changed only by :meth:`step` (and by assignment, as
         a resume does). The pose *at* a step's start time is in the ForceReport step() returns.
+    keep_first_solve : whether each step's first fluid solve is kept by the solver, so that
+        targets at its sources cost an interpolation on a grid backend (:func:`advance` sets
+        it when an observer evaluates the flow at points; else no grid is held).
     timers : accumulated wall seconds in "forces", "fluid" and "update".
     """
 
@@ -75,6 +78,7 @@ class Simulation:
         self.t = 0.0
         self.n_steps = 0
         self.n_evals = 0
+        self.keep_first_solve = False
         self.timers = {"forces": 0.0, "fluid": 0.0, "update": 0.0}
         ip = params.integrator
         rows = self.model.layout.flagella
@@ -92,16 +96,17 @@ class Simulation:
             self._step = lambda rhs, X, D, t, dt: integrators.rkc_step(
                 rhs, X, D, t, dt, frame_rows=rows, stages=ip.stages, damping=ip.damping)
 
-    def velocities(self, X: Array, D: Array, t: float, guess: BodyGuess
+    def velocities(self, X: Array, D: Array, t: float, guess: BodyGuess, *, keep: bool = False
                    ) -> tuple[Array, Array, tuple]:
         """Right-hand side at (X, D, t) with the rigid solve started from ``guess``: (U, W)
         (N, 3) at all markers and aux = (G, T, ForceReport); the report's (C, R) is the next
         guess. Changes no state of the simulation (only its counters n_evals and timers), so
-        it may be evaluated at trial states (ibsolver.stability)."""
+        it may be evaluated at trial states (ibsolver.stability). ``keep``: the fluid solver
+        keeps this solve for targets at the same sources (flow fields, tracers)."""
         t0 = time.perf_counter()
         G, T, rep = forces_on_fluid(self.model, X, D, t, guess.C, guess.R)
         t1 = time.perf_counter()
-        U, W = self.solver.velocities(X, G, T)
+        U, W = self.solver.velocities(X, G, T, keep=keep)
         self.timers["forces"] += t1 - t0
         self.timers["fluid"] += time.perf_counter() - t1
         self.n_evals += 1
@@ -113,14 +118,16 @@ class Simulation:
         dt = self.params.integrator.dt if dt is None else dt
         t0 = time.perf_counter()
         ev = dict(self.timers)
-        guess = self.guess
+        guess, first = self.guess, self.keep_first_solve
 
         def rhs(X: Array, D: Array, t: float) -> tuple[Array, Array, tuple]:
             # the integrators evaluate in sequence: each rigid solve starts from the pose the
-            # evaluation before solved (the step's trial states included, as they come)
-            nonlocal guess
-            U, W, aux = self.velocities(X, D, t, guess)
-            guess = BodyGuess(aux[2].C, aux[2].R)
+            # evaluation before solved (the step's trial states included, as they come); the
+            # first is at the step's start, whose forces the observers see: its solve is kept
+            # when they ask for it
+            nonlocal guess, first
+            U, W, aux = self.velocities(X, D, t, guess, keep=first)
+            guess, first = BodyGuess(aux[2].C, aux[2].R), False
             return U, W, aux
 
         X, D, first = self._step(rhs, self.X, self.D, self.t, dt)
@@ -161,7 +168,11 @@ class Observer:
     multiple), or every step (neither given). Subclasses implement :meth:`observe`; the loop
     also calls :meth:`end_of_steps` after the last step (before the final evaluation) and
     :meth:`finish` with the final state. ``next`` (the next target time) is what a checkpoint
-    keeps of the cadence."""
+    keeps of the cadence. ``flow_at_points``: the observer evaluates the flow of the step's
+    forces at points (``ev.sim.solver.velocities_at(P, ev.X, ev.G, ev.T)``), so the loop has
+    the solver keep that solve (an interpolation, not a second solve, on a grid backend)."""
+
+    flow_at_points = False
 
     def __init__(self, every: float | None = None, every_steps: int | None = None) -> None:
         self.every, self.every_steps, self.next = every, every_steps, 0.0
@@ -200,6 +211,7 @@ def advance(sim: "Simulation", n_total: int, observers: list[Observer], *,
     of a step (FloatingPointError, RuntimeError) is passed through ``on_step_error``, whose
     result is raised instead. Returns the final event."""
     dt = sim.params.integrator.dt
+    sim.keep_first_solve = any(ob.flow_at_points for ob in observers)
     while sim.n_steps < n_total:
         if STOP.is_set():
             raise KeyboardInterrupt(f"stopped before step {sim.n_steps}")
@@ -215,7 +227,8 @@ def advance(sim: "Simulation", n_total: int, observers: list[Observer], *,
             ob.notify(ev)
     for ob in observers:
         ob.end_of_steps(sim)
-    U, W, (G, T, rep) = sim.velocities(sim.X, sim.D, sim.t, sim.guess)
+    U, W, (G, T, rep) = sim.velocities(sim.X, sim.D, sim.t, sim.guess,
+                                       keep=sim.keep_first_solve)
     ev = StepEvent(sim, sim.t, sim.n_steps, sim.X, sim.D, G, T, rep, dt, final=True)
     for ob in observers:
         ob.finish(ev)
@@ -327,7 +340,7 @@ def run(params: SimulationParams, t_end: float, *, record_every: float = 1e-4,
     return hist
 
 
-def summary(hist: History, turns: float = 5.0) -> dict[str, Any]:
+def summary(hist: History, turns: float = kinematics.SUMMARY_TURNS) -> dict[str, Any]:
     """Kinematics averaged over the last ``turns`` motor turns (at most the last half of the run;
     :mod:`ibsolver.kinematics`, the definitions postprocess uses too).
 
