@@ -42,6 +42,9 @@ CONFIGS = {
     "hook bend 1e-4": {"bend_hook": 1e-4},
     "hook bend 3e-4": {"bend_hook": 3e-4},
     "filament a = 1e-3": {"bend_filament": 1e-3, "twist_filament": 1e-3},
+    "filament a = 1.75e-3": {"bend_filament": 1.75e-3, "twist_filament": 1.75e-3},
+    "hook bend 3e-3": {"bend_hook": 3e-3},
+    "hook bend 7e-3": {"bend_hook": 7e-3},
     "body alone": {"n_flagella": 0},
 }
 BODY_KICK = 1e-3   # um: the body alone starts with its markers displaced at random by this

@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 
 from ibsolver.implicit import pose_coupling, rigid_retract, rod_jacobian, rod_stiffness
-from ibsolver.params import (BodyParams, FlagellumParams, IntegratorParams, SimulationParams,
-                             SwimmerParams)
+from ibsolver.params import (BodyParams, FlagellumParams, IntegratorParams, RepulsionConfig,
+                             SimulationParams, SwimmerParams)
 from ibsolver.rotations import rodrigues
 from ibsolver.simulation import Simulation
 from ibsolver.structures.motor import TorqueSchedule
@@ -17,7 +17,10 @@ def _small(motors=(TorqueSchedule.constant(-0.0025),) * 2, intrinsic="reference"
     sp = SwimmerParams(body=BodyParams(length=1.6, radius=0.35, spacing=0.25, eps=0.2),
                        flagellum=FlagellumParams(ds=0.1, eps=0.2, filament_length=2.0,
                                                  intrinsic=intrinsic),
-                       n_flagella=len(motors), motors=tuple(motors))
+                       n_flagella=len(motors), motors=tuple(motors),
+                       # the range of before it followed ε (1.2 ε = 0.24 would make the three
+                       # bases of the 10° ring collide on this small body)
+                       repulsion=RepulsionConfig(range=0.12))
     return SimulationParams(swimmer=sp, integrator=IntegratorParams(**integ))
 
 
