@@ -65,8 +65,12 @@ body's rigid copy, so 2A − 𝓜 = 𝓜 + 2(A_BB − M_BB), positive as long as
 close to their rigid copy (they do: α holds them there).
 
 A step whose largest flagellar displacement or triad rotation exceeds ``max_displacement`` ds or
-``max_rotation`` rad is replaced by two half steps (recursively): the start from rest is
-resolved, and the linearization never carries a large change. So is a step whose second stage
+``max_rotation`` rad, or which changes a flagellar segment's length by more than
+``max_strain_change`` of ds, is replaced by two half steps (recursively): the start from rest is
+resolved, and the linearization never carries a large change. The strain guard is for contact:
+two flagella pressed to 0.02 µm (a fifth of the repulsion range) slide off each other faster
+than a 3e-5 s step can follow (the pair force's transverse stiffness, C(1 − d/D)/d, is not in
+W), and a segment was compressed by 50 % within a few such steps (docs/stability.md). So is a step whose second stage
 lands on a state where the body's rigid solve fails.
 """
 from __future__ import annotations
@@ -549,7 +553,8 @@ class RosenbrockW:
     mu : viscosity [g µm⁻¹ s⁻¹] of the local blocks (the fluid solver's).
     order : 2 (ROS2, two fluid solves per step), 1 (linearly implicit Euler, one) or 3
         (ROS34PW2, four): :data:`TABLEAUS`.
-    max_displacement [ds], max_rotation [rad], max_halvings : the step-halving guard.
+    max_displacement [ds], max_rotation [rad], max_strain_change, max_halvings : the
+        step-halving guard.
     jacobian : "local" (each rod's exact Jacobian) or "model" (its Gauss–Newton stiffness).
     near_xi [µm] : with ξ > 0 the body markers near the flagella are coupled to them in A by the
         near part of the Ewald split of width ξ (:func:`near_cross_mobility`); 0: no coupling.
@@ -562,7 +567,8 @@ class RosenbrockW:
     """
 
     def __init__(self, model: SwimmerModel, mu: float, *, order: int = 2,
-                 max_displacement: float = 1.0, max_rotation: float = 0.3, max_halvings: int = 10,
+                 max_displacement: float = 1.0, max_rotation: float = 0.3,
+                 max_strain_change: float = 0.05, max_halvings: int = 10,
                  jacobian: str = "local", near_xi: float = 0.0,
                  body_coupling: str = "none", coupling_interval: float = 0.0) -> None:
         if order not in TABLEAUS:
@@ -583,6 +589,7 @@ class RosenbrockW:
         self.gamma = self.tableau.gamma
         self.max_dx = float(max_displacement) * model.rod.ds
         self.max_dtheta, self.max_halvings = float(max_rotation), int(max_halvings)
+        self.max_dstrain = float(max_strain_change)
         lay = model.layout
         self.nB, self.nF, self.M = lay.n_body, lay.n_flagella, lay.n_points
         self.nX = 3 * lay.n_markers
@@ -914,16 +921,28 @@ class RosenbrockW:
             raise FloatingPointError(f"imex: non-finite step at t = {t:.6e} s (dt = {dt:.3e} s)")
         dx = np.abs(y[3 * self.nB:nX]).max() if nF else 0.0     # flagellar points
         dth = np.abs(y[nX:]).max() if nF else 0.0
-        if dx > self.max_dx or dth > self.max_dtheta:
+        X_new = self._retract(X, y[:nX].reshape(-1, 3))
+        dst = self._strain_change(X, X_new)
+        if dx > self.max_dx or dth > self.max_dtheta or dst > self.max_dstrain:
             if depth >= self.max_halvings:
                 raise FloatingPointError(
                     f"imex: at t = {t:.6e} s a step of {dt:.3e} s still moves a flagellar point by "
-                    f"{dx:.3e} um or turns a triad by {dth:.3e} rad (limits {self.max_dx:.3e} um, "
-                    f"{self.max_dtheta:.3e} rad) after {depth} halvings")
+                    f"{dx:.3e} um, turns a triad by {dth:.3e} rad or changes a segment's length by "
+                    f"{dst:.3e} ds (limits {self.max_dx:.3e} um, {self.max_dtheta:.3e} rad, "
+                    f"{self.max_dstrain:.3e} ds) after {depth} halvings")
             return self._halve(rhs, X, D, t, dt, U, W, first, depth)
         self.stats.steps += 1
         self._coupling_age += dt
-        return self._retract(X, y[:nX].reshape(-1, 3)), rotate_frames(D, y[nX:].reshape(nF, M, 3))
+        return X_new, rotate_frames(D, y[nX:].reshape(nF, M, 3))
+
+    def _strain_change(self, X: Array, X_new: Array) -> float:
+        """Largest change of a flagellar segment's length over the step, in units of ds."""
+        if not self.nF:
+            return 0.0
+        fl = self.model.layout.flagella
+        seg = [np.linalg.norm(np.diff(Z[fl].reshape(self.nF, self.M, 3), axis=1), axis=2)
+               for Z in (X, X_new)]
+        return float(np.abs(seg[1] - seg[0]).max()) / self.model.rod.ds
 
     def _halve(self, rhs: Rhs, X: Array, D: Array, t: float, dt: float, U: Array, W: Array,
                first: Any, depth: int) -> tuple[Array, Array]:

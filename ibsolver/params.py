@@ -572,8 +572,9 @@ class IntegratorParams(_FromDict):
     dt [s]; stages s and damping eta of RKC (stability interval ~ (2 - 4 eta / 3) s^2 times
     forward Euler's). imex: order 2 = ROS2 (two fluid solves per step), 1 = linearly implicit
     Euler (one), 3 = ROS34PW2 (four); jacobian: "local" (the flagella's exact Jacobian) or "model" (Gauss-Newton
-    stiffness); max_displacement [ds], max_rotation [rad]: a step moving a flagellar point or
-    turning a triad further is halved; near_xi [um]: width of the near-field split that couples
+    stiffness); max_displacement [ds], max_rotation [rad], max_strain_change: a step moving a
+    flagellar point, turning a triad or changing a segment's length (relative to ds) further
+    is halved; near_xi [um]: width of the near-field split that couples
     the body markers near the flagella to them implicitly (0: no coupling); body_coupling:
     "none" or "full" (every body marker coupled to the flagella in W); coupling_interval [s]:
     how long the body-mediated term of W is kept with "full" (0: rebuilt every step)."""
@@ -585,6 +586,7 @@ class IntegratorParams(_FromDict):
     order: int = 2
     max_displacement: float = 1.0
     max_rotation: float = 0.3
+    max_strain_change: float = 0.05
     jacobian: str = "local"
     near_xi: float = 0.0
     body_coupling: str = "none"
@@ -593,7 +595,7 @@ class IntegratorParams(_FromDict):
     def __post_init__(self) -> None:
         if self.method not in ("euler", "rkc", "imex"):
             raise ParamError("IntegratorParams", "method", f"'imex', 'euler' or 'rkc', got {self.method!r}")
-        _positive(self, "dt", "max_displacement", "max_rotation")
+        _positive(self, "dt", "max_displacement", "max_rotation", "max_strain_change")
         _integer(self, "stages", "an integer from 1 to 1000", lambda v: 1 <= v <= 1000)
         if not (_number(self.damping) and 0 <= self.damping < 1):
             raise ParamError("IntegratorParams", "damping", f"must lie in [0, 1), got {self.damping!r}")

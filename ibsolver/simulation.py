@@ -88,7 +88,8 @@ class Simulation:
         elif ip.method == "imex":
             self.implicit = RosenbrockW(self.model, params.fluid.mu, order=ip.order,
                                         max_displacement=ip.max_displacement,
-                                        max_rotation=ip.max_rotation, jacobian=ip.jacobian,
+                                        max_rotation=ip.max_rotation,
+                                        max_strain_change=ip.max_strain_change, jacobian=ip.jacobian,
                                         near_xi=ip.near_xi, body_coupling=ip.body_coupling,
                                         coupling_interval=ip.coupling_interval)
             self._step = self.implicit.step

@@ -496,3 +496,25 @@ def test_near_coupling_keeps_the_split_positive():
     assert len(N) > 5
     assert min_eig(G) > 1e-6
     assert min_eig(Mm[np.ix_(fl, N3)]) < 0          # the sharp cut of the full cross mobility
+
+
+def test_strain_guard_halves_a_step_that_changes_a_segment_length():
+    """max_strain_change: a step changing a flagellar segment's length by more than that
+    fraction of ds is halved; at the default (0.05) the small swimmer past its start takes no
+    halvings, with a limit no step can meet the guard halves until it gives up and says why;
+    the measured change equals the segment lengths' own."""
+    sim = _start(_small(method="imex", dt=5e-5, body_coupling="full"))
+    for _ in range(5):
+        sim.step()
+    assert sim.implicit.stats.halvings == 0
+    imp, fl = sim.implicit, sim.model.layout.flagella
+    X2 = sim.X.copy()
+    X2[fl.start + 3] += np.array([0.0, 0.0, 0.02])             # one point of flagellum 0 moved
+    seg = lambda Z: np.linalg.norm(np.diff(Z[fl][:sim.model.layout.n_points], axis=0), axis=1)
+    expect = np.abs(seg(X2) - seg(sim.X)).max() / sim.model.rod.ds
+    assert imp._strain_change(sim.X, X2) == pytest.approx(expect, rel=1e-12) and expect > 0.01
+    tight = _start(_small(method="imex", dt=5e-5, body_coupling="full", max_strain_change=1e-12))
+    tight.implicit.max_halvings = 2
+    with pytest.raises(FloatingPointError, match="segment's length"):
+        tight.step()
+    assert tight.implicit.stats.halvings == 2                  # depth 0 and 1 halved, 2 gave up
