@@ -110,3 +110,39 @@ def test_a_solver_that_cannot_be_shared_is_refused_before_writing(tmp_path):
     assert "launched on 2 MPI ranks, but the 'fft' solver runs on one process" in p.stderr
     assert p.stderr.count("ibsolver run:") == 1               # said once, by rank 0
     assert not out.exists()
+
+
+CHANNEL = os.path.join(os.path.dirname(__file__), os.pardir, "cases", "channel_push")
+
+
+@pytest.mark.slow   # ≈ 75 s: two processes start, compile and take 2 steps of 10 grid solves each
+@pytest.mark.skipif(shutil.which("mpirun") is None, reason="mpirun not found")
+def test_channel_swimmer_on_two_ranks_is_the_one_process_swimmer(tmp_path):
+    """cases/channel_push (MAC grid on DMStag, walls z = 0 and z = L_z): 2 steps on 1 and on 2
+    ranks give the same markers, the swimmer is force- and torque-free on the fluid (round-off
+    against its largest marker force), and every marker stays between the walls."""
+    runs = {}
+    for ranks in (None, 2):
+        out = tmp_path / f"ranks{ranks or 1}"
+        p = ibsolver(["run", CHANNEL, "--steps", "2", "--out", str(out)], ranks=ranks)
+        assert p.returncode == 0, p.stdout[-2000:] + p.stderr[-3000:]
+        runs[ranks or 1] = RunReader(out / "run.h5")
+    a, b = runs[1], runs[2]
+    try:
+        assert b.config["mpi"]["ranks"] == 2
+        assert b.config["params"]["fluid"]["mac"]["backend"] == "dmstag"
+        assert len(a) == len(b) == 2
+        Xa, Xb = a.markers(1), b.markers(1)
+        assert np.abs(Xa - a.markers(0)).max() > 1e-4            # the swimmer moved
+        assert np.abs(Xa - Xb).max() < 1e-10 * np.abs(Xa).max()
+        L_z = b.config["params"]["fluid"]["mac"]["box"][2]
+        for r in (a, b):
+            g = np.abs(r.frame(1)["flagellar_force"]).max()
+            assert r.series("net_force").max() < 1e-10 * g
+            assert r.series("net_torque").max() < 1e-10 * g * L_z
+            for k in range(len(r)):
+                z = r.markers(k)[:, 2]
+                assert z.min() > 0.0 and z.max() < L_z
+    finally:
+        a.close()
+        b.close()
