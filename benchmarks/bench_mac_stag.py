@@ -16,6 +16,7 @@ import argparse
 import importlib
 import json
 import os
+import re
 import resource
 import subprocess
 import sys
@@ -26,7 +27,21 @@ def rss_mb() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0   # kB on Linux
 
 
-def child(backend: str, N: int, repeat: int) -> None:
+def weak_grid(m: int, ranks: int) -> tuple[tuple[int, int, int], tuple[int, int, int]]:
+    """Weak scaling: m³ cells per rank on a p₁×p₂×p₃ process grid (doubling z, then y, then x);
+    returns (n, p)."""
+    p = [1, 1, 1]
+    k = ranks
+    while k > 1:
+        if k % 2:
+            raise ValueError(f"ranks: weak scaling needs a power of 2, got {ranks}")
+        d = min(range(3), key=lambda i: (p[i], -i))
+        p[d] *= 2
+        k //= 2
+    return tuple(m * q for q in p), tuple(p)
+
+
+def child(backend: str, N: int, repeat: int, weak: bool = False) -> None:
     import numpy as np
     from mpi4py import MPI
 
@@ -34,12 +49,18 @@ def child(backend: str, N: int, repeat: int) -> None:
     from ibsolver.fluids import make_solver
     comm = MPI.COMM_WORLD
     base = rss_mb()
+    if weak:   # N³ cells and 1000 markers per rank, h = 1/N, the decomposition fixed
+        n, p = weak_grid(N, comm.size)
+        box, K, extra = tuple(q / N for q in n), 1000 * comm.size, {"ranks": p}
+    else:
+        n, box, K, extra = N, (1.0, 1.0, 1.0), 1000, {}
     t0 = time.perf_counter()
-    s = make_solver("mac", mu=1.0, box=1.0, n=N, kernel="bkp6", backend=backend, comm=comm)
+    s = make_solver("mac", mu=1.0, box=box, n=n, kernel="bkp6", backend=backend, comm=comm,
+                    **extra)
     setup = time.perf_counter() - t0
     rng = np.random.default_rng(0)
-    X = rng.uniform(0, 1, (1000, 3))
-    G, M = rng.standard_normal((1000, 3)), rng.standard_normal((1000, 3))
+    X = rng.uniform(0, 1, (K, 3)) * np.asarray(box)
+    G, M = rng.standard_normal((K, 3)), rng.standard_normal((K, 3))
     s.velocities(X, G, M)                                  # numba / kernel warm-up
     best: dict[str, float] = {}
     for _ in range(repeat):
@@ -55,9 +76,32 @@ def child(backend: str, N: int, repeat: int) -> None:
            **{f"{k}_s": v for k, v in best.items()}}
     rows = comm.gather(row)
     if comm.rank == 0:
-        print("RESULT " + json.dumps({"backend": backend, "N": N, "ranks": comm.size,
+        print("RESULT " + json.dumps({"backend": backend, "N": N, "n": n, "markers": K,
+                                      "weak": weak, "ranks": comm.size,
                                       "iterations": its,
                                       "proc_sizes": info.get("proc_sizes"), "per_rank": rows}))
+
+
+def log_view_counts(path: str) -> dict:
+    """From a -log_view file: the largest per-rank totals of PETSc's messages, message bytes and
+    MPI reductions over the run, and the KSPSolve / MatMult / PCApply / VecScatterBegin rows
+    (calls on one rank, messages summed over all ranks, average message length [bytes],
+    reductions). VecScatterBegin holds every ghost exchange (the DM's and MatMult's). PETSc does
+    not see hypre's own MPI traffic (inside PCApply)."""
+    text = open(path).read()
+    out: dict = {}
+    for key, name in (("MPI Msg Count:", "messages"), (r"MPI Msg Len \(bytes\):", "bytes"),
+                      ("MPI Reductions:", "reductions")):
+        m = re.search(rf"^{key}\s+(\S+)", text, re.M)
+        if m:   # the largest per-rank total (messages, bytes) or count (reductions)
+            out[name + "_per_rank_max"] = float(m.group(1))
+    for ev in ("KSPSolve", "MatMult", "PCApply", "VecScatterBegin"):
+        m = re.search(rf"^{ev}\s+(\d+)\s.*$", text, re.M)
+        if m:   # Count ratio Time ratio Flop ratio Mess AvgLen Reduct ...
+            f = m.group(0).split()
+            out[ev] = {"count": int(f[1]), "messages": float(f[7]), "avg_len": float(f[8]),
+                       "reductions": float(f[9])}
+    return out
 
 
 def main() -> None:
@@ -67,10 +111,14 @@ def main() -> None:
     ap.add_argument("--backends", nargs="+", default=["dmstag", "slab"])
     ap.add_argument("--repeat", type=int, default=2)
     ap.add_argument("--out", default=None)
+    ap.add_argument("--weak", action="store_true",
+                    help="weak scaling: --sizes are cells per rank and direction (m³ per rank)")
+    ap.add_argument("--log-view", metavar="DIR", default=None,
+                    help="PETSc -log_view of each run into DIR (messages, lengths, reductions)")
     ap.add_argument("--child", nargs=2, default=None)
     a = ap.parse_args()
     if a.child:
-        child(a.child[0], int(a.child[1]), a.repeat)
+        child(a.child[0], int(a.child[1]), a.repeat, a.weak)
         return
     env = dict(os.environ, OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1",
                NUMBA_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1", OMP_NUM_THREADS="1")
@@ -82,7 +130,13 @@ def main() -> None:
         for N in a.sizes:
             for K in a.ranks:
                 cmd = ["mpirun", "--oversubscribe", "-n", str(K), sys.executable, __file__,
-                       "--child", backend, str(N), "--repeat", str(a.repeat)]
+                       "--child", backend, str(N), "--repeat", str(a.repeat)] + (
+                           ["--weak"] if a.weak else [])
+                log = None
+                if a.log_view:
+                    os.makedirs(a.log_view, exist_ok=True)
+                    log = os.path.join(a.log_view, f"{backend}-{N}{'w' if a.weak else ''}-{K}.txt")
+                    env["PETSC_OPTIONS"] = f"-log_view :{log}"
                 p = subprocess.run(cmd, env=env, capture_output=True, text=True)
                 line = [x for x in p.stdout.splitlines() if x.startswith("RESULT ")]
                 if p.returncode or not line:
@@ -90,6 +144,8 @@ def main() -> None:
                     continue
                 r = json.loads(line[0][7:])
                 r["load_avg"] = os.getloadavg()
+                if log:
+                    r["log_view"] = log_view_counts(log)
                 out["runs"].append(r)
                 pr = r["per_rank"]
                 print(f"{backend:6s} N={N:3d} ranks={K}: peak RSS/rank "
