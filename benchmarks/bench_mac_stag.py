@@ -115,6 +115,8 @@ def main() -> None:
                     help="weak scaling: --sizes are cells per rank and direction (m³ per rank)")
     ap.add_argument("--log-view", metavar="DIR", default=None,
                     help="PETSc -log_view of each run into DIR (messages, lengths, reductions)")
+    ap.add_argument("--petsc", default="", help="more PETSc options for every run, e.g. "
+                    "'-mac_fieldsplit_u_pc_type mg' (the solver's prefix is mac_)")
     ap.add_argument("--child", nargs=2, default=None)
     a = ap.parse_args()
     if a.child:
@@ -133,10 +135,13 @@ def main() -> None:
                        "--child", backend, str(N), "--repeat", str(a.repeat)] + (
                            ["--weak"] if a.weak else [])
                 log = None
+                env["PETSC_OPTIONS"] = a.petsc
                 if a.log_view:
                     os.makedirs(a.log_view, exist_ok=True)
-                    log = os.path.join(a.log_view, f"{backend}-{N}{'w' if a.weak else ''}-{K}.txt")
-                    env["PETSC_OPTIONS"] = f"-log_view :{log}"
+                    tag = "-mg" if "mg" in a.petsc.split() else ""
+                    log = os.path.join(a.log_view,
+                                       f"{backend}{tag}-{N}{'w' if a.weak else ''}-{K}.txt")
+                    env["PETSC_OPTIONS"] = f"{a.petsc} -log_view :{log}"
                 p = subprocess.run(cmd, env=env, capture_output=True, text=True)
                 line = [x for x in p.stdout.splitlines() if x.startswith("RESULT ")]
                 if p.returncode or not line:
