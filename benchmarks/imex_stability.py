@@ -61,7 +61,7 @@ def _energy(sim) -> float:
 
 def one(name: str, fl: dict, dt: float, t_run: float, guard: bool, coupling: str = "none",
         interval: float = 1e-4, order: int = 2) -> dict:
-    big = {} if guard else {"max_displacement": 1e6, "max_rotation": 1e6}
+    big = {} if guard else {"max_displacement": 1e6, "max_rotation": 1e6, "max_strain_change": 1e6}
     big.update(body_coupling=coupling, coupling_interval=interval)
     fl = dict(fl)
     n_flagella = fl.pop("n_flagella", 2)
