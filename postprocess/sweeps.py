@@ -20,7 +20,8 @@ import numpy as np
 from postprocess.data import RunError
 from postprocess.summary import summarize
 
-__all__ = ["torque_table", "linear_fits", "mode_map_figure", "draw_mode_map", "MODE_COLOURS"]
+__all__ = ["torque_table", "linear_fits", "mode_map_figure", "speed_torque_figure",
+           "draw_mode_map", "MODE_COLOURS"]
 
 MODE_COLOURS = {
     "push": "#1f77b4", "pull": "#d62728", "overwhirling": "#17becf", "wrapping": "#ff7f0e",
@@ -59,12 +60,20 @@ def _fit(x: np.ndarray, y: np.ndarray) -> dict[str, float]:
             "r2": 1.0 - ss_res / ss_tot if ss_tot > 0 else float("nan"), "n": int(len(x))}
 
 
-def linear_fits(rows: list[dict[str, Any]]) -> dict[str, dict[str, dict[str, float]]]:
-    """Fits per branch ('push': τ < 0, 'pull': τ > 0) of equal-torque runs, x = |τ|."""
+def _branch(rows: list[dict[str, Any]], sign: int, own_mode: str | None) -> list[dict[str, Any]]:
+    """Equal-torque runs with τ of ``sign``; with ``own_mode`` only those classified so."""
+    return [r for r in rows if "tau" in r and np.allclose(r["tau"], r["tau"][0])
+            and np.sign(r["tau"][0]) == sign and (own_mode is None or r.get("mode") == own_mode)]
+
+
+def linear_fits(rows: list[dict[str, Any]], *, own_mode: bool = False
+                ) -> dict[str, dict[str, dict[str, float]]]:
+    """Fits per branch ('push': τ < 0, 'pull': τ > 0) of equal-torque runs, x = |τ|; with
+    ``own_mode`` only the runs classified as the branch's mode (the paper fits "the stable push
+    and pull modes"), a branch with fewer than three such runs left out."""
     out: dict[str, dict[str, dict[str, float]]] = {}
     for branch, sign in (("push", -1), ("pull", +1)):
-        sel = [r for r in rows if "tau" in r and np.allclose(r["tau"], r["tau"][0])
-               and np.sign(r["tau"][0]) == sign]
+        sel = _branch(rows, sign, branch if own_mode else None)
         if len(sel) < 3:
             continue
         x = np.array([abs(r["tau"][0]) for r in sel])
@@ -132,6 +141,56 @@ def mode_map_figure(rows: list[dict[str, Any]], fig: Any = None, title: str | No
     return fig
 
 
+def speed_torque_figure(rows: list[dict[str, Any]], fig: Any = None, ax: Any = None) -> Any:
+    """The paper's Fig. 4 for equal-torque runs: (a) swimming speed and (b) the mean |motor
+    rate| and |body rate| against |τ|, push (τ < 0) and pull (τ > 0); filled markers for runs
+    in their branch's mode, open for the others (their mode named beside them), least-squares
+    lines of the drawn magnitudes through all runs of a branch (three or more). ``ax``: two
+    Axes to draw into.
+    Returns the Figure; no pyplot."""
+    from matplotlib.figure import Figure
+    if ax is not None:
+        axs = list(ax)
+        fig = axs[0].get_figure()
+    else:
+        fig = fig or Figure(figsize=(10.0, 4.2), layout="constrained")
+        axs = list(fig.subplots(1, 2))
+    colour = {"push": MODE_COLOURS["push"], "pull": MODE_COLOURS["pull"]}
+    series = ((0, "speed", "o", lambda r: abs(r["speed_um_per_s"])),
+              (1, "motors", "o", lambda r: float(np.mean(np.abs(r["motor_rate_hz"])))),
+              (1, "body", "^", lambda r: abs(r["body_rate_hz"])))
+    for branch, sign in (("push", -1), ("pull", +1)):
+        sel = _branch(rows, sign, None)
+        if not sel:
+            continue
+        x = np.array([abs(r["tau"][0]) for r in sel])
+        for k, label, marker, value in series:
+            y = np.array([value(r) for r in sel])
+            own = np.array([r.get("mode") == branch for r in sel])
+            c = colour[branch]
+            axs[k].scatter(x[own], y[own], marker=marker, color=c, edgecolors="k", zorder=3,
+                           label=f"{branch} {label}" if k else branch)
+            axs[k].scatter(x[~own], y[~own], marker=marker, facecolors="w", edgecolors=c,
+                           zorder=3)
+            for xi, yi, r in zip(x[~own], y[~own], [r for r, o in zip(sel, own) if not o]):
+                axs[k].annotate(r.get("mode", "?"), (xi, yi), fontsize=7, color="0.3",
+                                xytext=(4, 3), textcoords="offset points")
+            if len(sel) >= 3:                  # the least-squares line of what is drawn
+                f = _fit(x, y)
+                xs = np.linspace(0.0, x.max() * 1.05, 2)
+                axs[k].plot(xs, f["slope"] * xs + f["intercept"], color=c, lw=1,
+                            ls="-" if marker == "o" else "--")
+    axs[0].set_ylabel(r"$|U|$ [µm s$^{-1}$]")
+    axs[1].set_ylabel(r"$|\omega_m|$, $|\omega_b|$ [Hz]")
+    for a, t in zip(axs, ("(a) swimming speed", "(b) motor (●) and body (▲) rates")):
+        a.set_xlabel(r"$|\tau|$ [g µm$^2$ s$^{-2}$]")
+        a.set_xlim(left=0)
+        a.set_ylim(bottom=0)
+        a.set_title(t, fontsize=10, loc="left")
+        a.legend(fontsize=8, loc="upper left")
+    return fig
+
+
 def draw_mode_map(rows: list[dict[str, Any]], path: str | Path) -> Path:
     """:func:`mode_map_figure` written to ``path`` (format from its suffix); returns the path."""
     path = Path(path)
@@ -149,6 +208,11 @@ def report(sweep_dir: str | Path, out: str | Path | None = None) -> dict[str, An
         Path(out).mkdir(parents=True, exist_ok=True)
     if any("tau" in r and not np.allclose(r["tau"], r["tau"][0]) for r in rows):
         res["mode_map_png"] = str(draw_mode_map(rows, Path(out or sweep_dir) / "mode_map.png"))
+    if sum("tau" in r and np.allclose(r["tau"], r["tau"][0]) for r in rows) >= 3:
+        path = Path(out or sweep_dir) / "speed_torque.png"
+        speed_torque_figure(rows).savefig(path, dpi=150)
+        res["speed_torque_png"] = str(path)
+    res["fits_own_mode"] = linear_fits(rows, own_mode=True)
     if out is not None:
         (Path(out) / "sweep_report.json").write_text(json.dumps(res, indent=2))
     return res

@@ -65,3 +65,22 @@ def test_mode_map_markers_mirror_and_visible_transients():
     box = leg.get_window_extent(renderer)
     W, H = fig.get_size_inches() * fig.dpi
     assert box.x0 >= 0 and box.x1 <= W + 1 and box.y0 >= 0 and box.y1 <= H + 1
+
+
+def test_speed_torque_figure_and_own_mode_fits(tmp_path, assert_drawn):
+    """The Fig. 4 analogue is drawn (two panels, lines through the synthetic linear data); fits
+    over the branch's own mode leave out a run of another mode and a branch with < 3 of its own."""
+    from postprocess.sweeps import speed_torque_figure
+    rows = rows_linear()
+    rows[0]["mode"] = "overwhirling"                      # τ = −0.004: not push any more
+    for r in rows[4:6]:
+        r["mode"] = "cylindrical-enveloping"              # pull left with 2 of its own
+    fig = speed_torque_figure(rows)
+    assert len(fig.axes) == 2 and len(fig.axes[0].lines) == 2 and len(fig.axes[1].lines) == 4
+    x, y = fig.axes[0].lines[0].get_data()               # push |U| = 8000 |τ|: through 0
+    assert y[0] == pytest.approx(0.0, abs=1e-9) and y[1] == pytest.approx(8000 * x[1], rel=1e-9)
+    fig.savefig(tmp_path / "st.png", dpi=80)
+    assert_drawn(tmp_path / "st.png")
+    own = linear_fits(rows, own_mode=True)
+    assert own["push"]["speed_um_per_s"]["n"] == 3 and "pull" not in own
+    assert linear_fits(rows)["push"]["speed_um_per_s"]["n"] == 4
