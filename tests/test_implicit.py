@@ -1,5 +1,7 @@
 """Large-step IMEX integrator (ibsolver.implicit): order in dt against a small-step reference,
 stability far beyond the explicit limits, force- and torque-free steps, the linear algebra."""
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -374,6 +376,11 @@ def test_imex_stable_step_warning_is_per_order():
     assert "order 3" in warn(3, 8e-5)["warning"]
     assert warn(3, 7e-5) == {} and warn(2, 8e-5) == {}
     assert "order 2" in warn(2, 1.5e-4)["warning"]
+    stiff = _small(method="imex", dt=5e-5, order=2)
+    stiff = dataclasses.replace(stiff, swimmer=dataclasses.replace(
+        stiff.swimmer, flagellum=dataclasses.replace(stiff.swimmer.flagellum, bend_hook=3e-3)))
+    w = preflight({"run": {"check_stability": True}, "params": stiff})["warning"]
+    assert "a hook stiffer than the default" in w and "2.5e-05 s" in w
 
 
 @pytest.mark.parametrize("n_flagella", [0, 1, 3])

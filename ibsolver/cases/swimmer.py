@@ -74,12 +74,16 @@ def preflight(cfg: dict[str, Any]) -> dict[str, Any]:
     if ip.method == "imex":
         # no explicit limit from the stiff terms; a step that moves too far is halved by the
         # guard (ibsolver/implicit.py). Warn above the largest step measured stable.
-        from ibsolver.implicit import MEASURED_STABLE_DT
-        limit = MEASURED_STABLE_DT[ip.order]
+        from ibsolver.implicit import MEASURED_STABLE_DT, MEASURED_STABLE_DT_STIFF_HOOK
+        from ibsolver.params import FlagellumParams
+        limit, on = MEASURED_STABLE_DT[ip.order], "the default swimmer"
+        bend_hook = cfg["params"].swimmer.flagellum.bend_hook
+        if bend_hook > FlagellumParams().bend_hook and MEASURED_STABLE_DT_STIFF_HOOK < limit:
+            limit, on = MEASURED_STABLE_DT_STIFF_HOOK, (
+                f"a hook stiffer than the default ({bend_hook:.3g} g µm³ s⁻²)")
         if ip.dt > limit:
             return {"warning": f"[integrator] dt = {ip.dt:.3g} s is above the largest imex step "
-                               f"(order {ip.order}) measured stable on the default swimmer, "
-                               f"{limit:.3g} s "
+                               f"(order {ip.order}) measured stable on {on}, {limit:.3g} s "
                                "(docs/stability.md); the step-halving guard may act often"}
         return {}
     from ibsolver.simulation import Simulation
