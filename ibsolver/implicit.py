@@ -94,10 +94,10 @@ from ibsolver.structures.swimmer import SwimmerModel
 
 Array = NDArray[np.float64]
 # Largest step measured stable on the default swimmer past its start-up, guard off, by order
-# (benchmarks/imex_stability.py, docs/stability.md): ROS2 unstable at 2e-4 s (5e-5 s at ε = ds);
-# ROS34PW2 stable at 7.5e-5 s, unstable at 1e-4 s; linearly implicit Euler not measured
-# separately (ROS2's value).
-MEASURED_STABLE_DT = {1: 1.0e-4, 2: 1.0e-4, 3: 7.5e-5}
+# (benchmarks/imex_stability.py, docs/stability.md): linearly implicit Euler stable at 2.5e-5 s,
+# unstable at 5e-5 s; ROS2 unstable at 2e-4 s (5e-5 s at ε = ds); ROS34PW2 stable at 7.5e-5 s,
+# unstable at 1e-4 s.
+MEASURED_STABLE_DT = {1: 2.5e-5, 2: 1.0e-4, 3: 7.5e-5}
 # ... and with a hook stiffer than the default 1e-3 g µm³ s⁻² (3e-3 and 7e-3: ROS2 unstable at
 # 5e-5 s, stable at 2.5e-5 s; docs/stability.md)
 MEASURED_STABLE_DT_STIFF_HOOK = 2.5e-5

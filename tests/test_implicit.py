@@ -376,6 +376,7 @@ def test_imex_stable_step_warning_is_per_order():
     assert "order 3" in warn(3, 8e-5)["warning"]
     assert warn(3, 7e-5) == {} and warn(2, 8e-5) == {}
     assert "order 2" in warn(2, 1.5e-4)["warning"]
+    assert "order 1" in warn(1, 5e-5)["warning"] and warn(1, 2.5e-5) == {}
     stiff = _small(method="imex", dt=5e-5, order=2)
     stiff = dataclasses.replace(stiff, swimmer=dataclasses.replace(
         stiff.swimmer, flagellum=dataclasses.replace(stiff.swimmer.flagellum, bend_hook=3e-3)))
