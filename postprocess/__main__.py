@@ -128,6 +128,9 @@ def main(argv: list[str] | None = None) -> int:
     d = sub.add_parser("sweep", help="speed/rates vs torque fits and the (τ1, τ2) mode map of a sweep")
     d.add_argument("sweep_dir", help="the sweep's output directory (holding case_NNNN/)")
     d.add_argument("--out", default=None, help="where to write sweep_report.json and mode_map.png")
+    d.add_argument("--runs", nargs="+", default=(), metavar="RUN_DIR",
+                   help="run directories that replace the sweep's runs of the same torques "
+                        "(a case rerun or continued outside the sweep)")
     v = sub.add_parser("view", help="3-D view (PNG, and an MP4 with --movie): body, flagella "
                                     "as tubes coloured by torsion, |u| plane co-moving with "
                                     "the cell, streamlines, tracers")
@@ -189,7 +192,7 @@ def main(argv: list[str] | None = None) -> int:
             return _wall(args)
         elif args.cmd == "sweep":
             from postprocess.sweeps import report
-            res = report(args.sweep_dir, args.out)
+            res = report(args.sweep_dir, args.out, tuple(args.runs))
             print(json.dumps({k: v for k, v in res.items() if k != "runs"}, indent=2))
             for r in res["runs"]:
                 print(f"{r['dir']}\t{r.get('tau')}\t{r['mode']}\t{r.get('speed_um_per_s')}")

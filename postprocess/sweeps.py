@@ -31,24 +31,34 @@ MODE_COLOURS = {
 }
 
 
-def torque_table(sweep_dir: str | Path) -> list[dict[str, Any]]:
-    """Summaries of every finished run of a sweep, sorted by (τ1, τ2)."""
-    rows = []
-    for case in sorted(Path(sweep_dir).glob("case_*")):
-        if not (case / "run.h5").is_file():
-            continue
-        try:
-            s = summarize(case)
-        except RunError as exc:
-            rows.append({"dir": case.name, "mode": "error", "reason": str(exc)})
-            continue
-        tau = [float(x) for x in s["motor_torque"]]
-        feats = s.get("mode_features") or {}
-        rows.append({"dir": case.name, "tau": tau, "speed_um_per_s": s["speed_um_per_s"],
-                     "motor_rate_hz": list(s["motor_rate_hz"]), "body_rate_hz": s["body_rate_hz"],
-                     "mode": s["mode"], "reason": s.get("mode_reason", ""),
-                     "bundled": feats.get("bundled")})
+def torque_table(sweep_dir: str | Path, runs: tuple[str | Path, ...] = ()) -> list[dict[str, Any]]:
+    """Summaries of every finished run of a sweep, sorted by (τ1, τ2). ``runs``: further run
+    directories (holding run.h5), each replacing the sweep's run of the same torques (a case
+    rerun or continued outside the sweep, e.g. with a smaller step or to a later time)."""
+    rows = [_row(case, case.name) for case in sorted(Path(sweep_dir).glob("case_*"))
+            if (case / "run.h5").is_file()]
+    for d in runs:
+        if not (Path(d) / "run.h5").is_file():
+            raise RunError(f"{d}: no run.h5")
+        new = _row(Path(d), str(d))
+        rows = [r for r in rows if "tau" not in new or "tau" not in r
+                or not np.allclose(r["tau"], new["tau"])] + [new]
     return sorted(rows, key=lambda r: tuple(r.get("tau", [np.inf])))
+
+
+def _row(case: Path, name: str) -> dict[str, Any]:
+    """One run's summary as a row of :func:`torque_table`."""
+    try:
+        s = summarize(case)
+    except RunError as exc:
+        return {"dir": name, "mode": "error", "reason": str(exc)}
+    tau = [float(x) for x in s["motor_torque"]]
+    feats = s.get("mode_features") or {}
+    return {"dir": name, "tau": tau, "speed_um_per_s": s["speed_um_per_s"],
+            "motor_rate_hz": list(s["motor_rate_hz"]), "body_rate_hz": s["body_rate_hz"],
+            "mode": s["mode"], "reason": s.get("mode_reason", ""),
+            "bundled": feats.get("bundled"), "steady_state": s.get("steady_state"),
+            "t_end": s.get("t_end")}
 
 
 def _fit(x: np.ndarray, y: np.ndarray) -> dict[str, float]:
@@ -198,9 +208,11 @@ def draw_mode_map(rows: list[dict[str, Any]], path: str | Path) -> Path:
     return path
 
 
-def report(sweep_dir: str | Path, out: str | Path | None = None) -> dict[str, Any]:
-    """Table, fits and (if the sweep varies both torques) the mode-map PNG, as a dict."""
-    rows = torque_table(sweep_dir)
+def report(sweep_dir: str | Path, out: str | Path | None = None,
+           runs: tuple[str | Path, ...] = ()) -> dict[str, Any]:
+    """Table, fits and (if the sweep varies both torques) the mode-map PNG, as a dict; ``runs``
+    replace the sweep's runs of the same torques (:func:`torque_table`)."""
+    rows = torque_table(sweep_dir, runs)
     if not rows:
         raise RunError(f"{sweep_dir}: no finished runs (case_*/run.h5)")
     res: dict[str, Any] = {"runs": rows, "fits": linear_fits(rows)}

@@ -84,3 +84,18 @@ def test_speed_torque_figure_and_own_mode_fits(tmp_path, assert_drawn):
     own = linear_fits(rows, own_mode=True)
     assert own["push"]["speed_um_per_s"]["n"] == 3 and "pull" not in own
     assert linear_fits(rows)["push"]["speed_um_per_s"]["n"] == 4
+
+
+def test_torque_table_runs_replace_the_sweeps_run_of_the_same_torques(tmp_path):
+    """A run continued or rerun outside the sweep replaces the sweep's run of its torques."""
+    from postprocess import synthetic as sy
+    from postprocess.sweeps import torque_table
+    sy.write_mode_run(tmp_path / "sweep" / "case_0000", "push")
+    sy.write_mode_run(tmp_path / "sweep" / "case_0001", "pull")
+    extra = sy.write_mode_run(tmp_path / "again", "push")
+    rows = torque_table(tmp_path / "sweep")
+    assert [r["dir"] for r in rows] == ["case_0000", "case_0001"]
+    rows = torque_table(tmp_path / "sweep", (extra,))
+    assert [r["dir"] for r in rows] == [str(extra), "case_0001"] and rows[0]["mode"] == "push"
+    with pytest.raises(Exception, match="no run.h5"):
+        torque_table(tmp_path / "sweep", (tmp_path / "missing",))
