@@ -70,15 +70,18 @@ def _fit(x: np.ndarray, y: np.ndarray) -> dict[str, float]:
             "r2": 1.0 - ss_res / ss_tot if ss_tot > 0 else float("nan"), "n": int(len(x))}
 
 
-def _branch(rows: list[dict[str, Any]], sign: int, own_mode: str | None) -> list[dict[str, Any]]:
-    """Equal-torque runs with τ of ``sign``; with ``own_mode`` only those classified so."""
+def _branch(rows: list[dict[str, Any]], sign: int, own_mode: str | None,
+            fit: bool = True) -> list[dict[str, Any]]:
+    """Equal-torque runs with τ of ``sign``; with ``own_mode`` only those classified so; for a
+    fit (``fit``) not the jammed ones (stalled motors are off the linear branch)."""
     return [r for r in rows if "tau" in r and np.allclose(r["tau"], r["tau"][0])
-            and np.sign(r["tau"][0]) == sign and (own_mode is None or r.get("mode") == own_mode)]
+            and np.sign(r["tau"][0]) == sign and (own_mode is None or r.get("mode") == own_mode)
+            and not (fit and r.get("mode") == "jamming")]
 
 
 def linear_fits(rows: list[dict[str, Any]], *, own_mode: bool = False
                 ) -> dict[str, dict[str, dict[str, float]]]:
-    """Fits per branch ('push': τ < 0, 'pull': τ > 0) of equal-torque runs, x = |τ|; with
+    """Fits per branch ('push': τ < 0, 'pull': τ > 0) of equal-torque runs (not jammed), x = |τ|; with
     ``own_mode`` only the runs classified as the branch's mode (the paper fits "the stable push
     and pull modes"), a branch with fewer than three such runs left out."""
     out: dict[str, dict[str, dict[str, float]]] = {}
@@ -155,7 +158,8 @@ def speed_torque_figure(rows: list[dict[str, Any]], fig: Any = None, ax: Any = N
     """The paper's Fig. 4 for equal-torque runs: (a) swimming speed and (b) the mean |motor
     rate| and |body rate| against |τ|, push (τ < 0) and pull (τ > 0); filled markers for runs
     in their branch's mode, open for the others (their mode named beside them), least-squares
-    lines of the drawn magnitudes through all runs of a branch (three or more). ``ax``: two
+    lines of the drawn magnitudes through the runs of a branch that are not jammed (three or
+    more). ``ax``: two
     Axes to draw into.
     Returns the Figure; no pyplot."""
     from matplotlib.figure import Figure
@@ -170,9 +174,10 @@ def speed_torque_figure(rows: list[dict[str, Any]], fig: Any = None, ax: Any = N
               (1, "motors", "o", lambda r: float(np.mean(np.abs(r["motor_rate_hz"])))),
               (1, "body", "^", lambda r: abs(r["body_rate_hz"])))
     for branch, sign in (("push", -1), ("pull", +1)):
-        sel = _branch(rows, sign, None)
+        sel = _branch(rows, sign, None, fit=False)
         if not sel:
             continue
+        fit = np.array([r.get("mode") != "jamming" for r in sel])
         x = np.array([abs(r["tau"][0]) for r in sel])
         for k, label, marker, value in series:
             y = np.array([value(r) for r in sel])
@@ -185,8 +190,8 @@ def speed_torque_figure(rows: list[dict[str, Any]], fig: Any = None, ax: Any = N
             for xi, yi, r in zip(x[~own], y[~own], [r for r, o in zip(sel, own) if not o]):
                 axs[k].annotate(r.get("mode", "?"), (xi, yi), fontsize=7, color="0.3",
                                 xytext=(4, 3), textcoords="offset points")
-            if len(sel) >= 3:                  # the least-squares line of what is drawn
-                f = _fit(x, y)
+            if fit.sum() >= 3:                 # the least-squares line of what is drawn
+                f = _fit(x[fit], y[fit])
                 xs = np.linspace(0.0, x.max() * 1.05, 2)
                 axs[k].plot(xs, f["slope"] * xs + f["intercept"], color=c, lw=1,
                             ls="-" if marker == "o" else "--")
