@@ -70,8 +70,8 @@ A step whose largest flagellar displacement or triad rotation exceeds ``max_disp
 resolved, and the linearization never carries a large change. The strain guard is for contact:
 two flagella pressed to 0.02 µm (a fifth of the repulsion range) slide off each other faster
 than a 3e-5 s step can follow (the pair force's transverse stiffness, C(1 − d/D)/d, is not in
-W), and a segment was compressed by 50 % within a few such steps (docs/stability.md). So is a step whose second stage
-lands on a state where the body's rigid solve fails.
+W), and a segment was compressed by 50 % within a few such steps (docs/stability.md). So is a
+step whose second stage lands on a state where the body's rigid solve fails.
 """
 from __future__ import annotations
 
