@@ -187,17 +187,22 @@ def speed_torque_figure(rows: list[dict[str, Any]], fig: Any = None, ax: Any = N
                            label=f"{branch} {label}" if k else branch)
             axs[k].scatter(x[~own], y[~own], marker=marker, facecolors="w", edgecolors=c,
                            zorder=3)
-            for xi, yi, r in zip(x[~own], y[~own], [r for r, o in zip(sel, own) if not o]):
-                axs[k].annotate(r.get("mode", "?"), (xi, yi), fontsize=7, color="0.3",
-                                xytext=(4, 3), textcoords="offset points")
+            if k == 0:                         # the other modes named once, in (a)
+                for xi, yi, r in zip(x[~own], y[~own], [r for r, o in zip(sel, own) if not o]):
+                    axs[k].annotate(r.get("mode", "?"), (xi, yi), fontsize=7, color="0.3",
+                                    xytext=(4, -9), textcoords="offset points")
             if fit.sum() >= 3:                 # the least-squares line of what is drawn
                 f = _fit(x[fit], y[fit])
                 xs = np.linspace(0.0, x.max() * 1.05, 2)
                 axs[k].plot(xs, f["slope"] * xs + f["intercept"], color=c, lw=1,
                             ls="-" if marker == "o" else "--")
+    axs[0].scatter([], [], marker="o", facecolors="w", edgecolors="0.3",
+                   label="open: another mode (named)")
     axs[0].set_ylabel(r"$|U|$ [µm s$^{-1}$]")
     axs[1].set_ylabel(r"$|\omega_m|$, $|\omega_b|$ [Hz]")
+    from matplotlib.ticker import MaxNLocator
     for a, t in zip(axs, ("(a) swimming speed", "(b) motor (●) and body (▲) rates")):
+        a.xaxis.set_major_locator(MaxNLocator(5))
         a.set_xlabel(r"$|\tau|$ [g µm$^2$ s$^{-2}$]")
         a.set_xlim(left=0)
         a.set_ylim(bottom=0)
