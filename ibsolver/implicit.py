@@ -172,6 +172,12 @@ def _rigid_rate(r, d):
 
 
 @njit(cache=True)
+def _skew1(w):
+    """[w]_x of one vector (rotations.skew, compiled)."""
+    return np.array([[0.0, -w[2], w[1]], [w[2], 0.0, -w[0]], [-w[1], w[0], 0.0]])
+
+
+@njit(cache=True)
 def _exp_so3(w):
     """exp([w]_x) (Rodrigues; Taylor series below |w| = 1e-4 as in rotations.rodrigues)."""
     a2 = w @ w
@@ -180,7 +186,7 @@ def _exp_so3(w):
     else:
         a = np.sqrt(a2)
         c1, c2 = np.sin(a) / a, (1.0 - np.cos(a)) / a2
-    K = np.array([[0.0, -w[2], w[1]], [w[2], 0.0, -w[0]], [-w[1], w[0], 0.0]])
+    K = _skew1(w)
     return np.eye(3) + c1 * K + c2 * (K @ K)
 
 
@@ -213,9 +219,7 @@ def _centred(P):
 def _rigid_retract(P, d):
     r = _centred(P)
     w = _rigid_rate(r, d)
-    Wm = _exp_so3(w) - np.eye(3) - np.array([[0.0, -w[2], w[1]], [w[2], 0.0, -w[0]],
-                                             [-w[1], w[0], 0.0]])
-    return P + d + r @ Wm.T
+    return P + d + r @ (_exp_so3(w) - np.eye(3) - _skew1(w)).T
 
 
 @njit(cache=True)
