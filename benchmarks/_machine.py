@@ -40,3 +40,13 @@ def git_commit() -> str | None:
 def machine() -> dict[str, Any]:
     return {"cpu": cpu_name(), "cores": os.cpu_count(), "commit": git_commit(),
             "load_average": os.getloadavg()[0] if hasattr(os, "getloadavg") else None}
+
+
+def equal_torque_params(tau: float, integrator: Any) -> Any:
+    """SimulationParams of the default swimmer with both motors at the constant torque ``tau``
+    [g µm² s⁻²] (τ < 0 push, τ > 0 pull) and the given IntegratorParams: the setting most
+    integrator benchmarks start from."""
+    from ibsolver.params import SimulationParams, SwimmerParams
+    from ibsolver.structures.motor import TorqueSchedule
+    motors = (TorqueSchedule.constant(tau),) * 2
+    return SimulationParams(swimmer=SwimmerParams(motors=motors), integrator=integrator)

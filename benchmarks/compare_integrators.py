@@ -10,22 +10,25 @@ the same initial-value problem and can be compared sample by sample as well.
 from __future__ import annotations
 
 import json
+import os
 import platform
 import subprocess
 import sys
 
 import numpy as np
 
-from ibsolver.params import IntegratorParams, SimulationParams, SwimmerParams
-from ibsolver.simulation import run, summary
-from ibsolver.structures.motor import TorqueSchedule
+sys.path.insert(0, os.path.dirname(__file__))
+from _machine import equal_torque_params  # noqa: E402
+
+from ibsolver.params import IntegratorParams  # noqa: E402
+from ibsolver.simulation import run, summary  # noqa: E402
 
 
 def one(cfg: str, t_end: float, window: float, tau: float) -> dict:
     parts = cfg.split(":")
     ip = (IntegratorParams(method="euler", dt=float(parts[1])) if parts[0] == "euler" else
           IntegratorParams(method="rkc", dt=float(parts[1]), stages=int(parts[2])))
-    p = SimulationParams(swimmer=SwimmerParams(motors=(TorqueSchedule.constant(tau),) * 2), integrator=ip)
+    p = equal_torque_params(tau, ip)
     h = run(p, t_end, record_every=1e-5)
     a = h.arrays()
     t = a["t"]

@@ -24,11 +24,10 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 sys.path.insert(0, os.path.dirname(__file__))
-from _machine import machine  # noqa: E402
+from _machine import machine, equal_torque_params  # noqa: E402
 
-from ibsolver.params import IntegratorParams, SimulationParams, SwimmerParams  # noqa: E402
+from ibsolver.params import IntegratorParams  # noqa: E402
 from ibsolver.simulation import BodyGuess, Simulation  # noqa: E402
-from ibsolver.structures.motor import TorqueSchedule  # noqa: E402
 
 STATE = os.path.join(os.path.dirname(__file__), "..", "docs", "data",
                      "pull_contact_state_0.15625s.npz")
@@ -49,8 +48,7 @@ def one(dt: float, t_run: float, guard: bool) -> dict:
     st = np.load(STATE)
     kw = {} if guard else {"max_strain_change": 1e6}
     ip = IntegratorParams(method="imex", dt=dt, order=3, body_coupling="full", **kw)
-    p = SimulationParams(swimmer=SwimmerParams(motors=(TorqueSchedule.constant(0.0025),) * 2),
-                         integrator=ip)
+    p = equal_torque_params(0.0025, ip)
     sim = Simulation(p)
     sim.X, sim.D, sim.t = st["X"].copy(), st["D"].copy(), float(st["t"])
     sim.guess = BodyGuess(st["C"].copy(), st["R"].copy())

@@ -18,16 +18,14 @@ import time
 import numpy as np
 
 sys.path.insert(0, os.path.dirname(__file__))
-from _machine import machine  # noqa: E402
+from _machine import machine, equal_torque_params  # noqa: E402
 
-from ibsolver.params import IntegratorParams, SimulationParams, SwimmerParams  # noqa: E402
+from ibsolver.params import IntegratorParams  # noqa: E402
 from ibsolver.simulation import Simulation, advance  # noqa: E402
-from ibsolver.structures.motor import TorqueSchedule  # noqa: E402
 
 
 def _sim(ip: IntegratorParams) -> Simulation:
-    motors = (TorqueSchedule.constant(-0.0025),) * 2
-    return Simulation(SimulationParams(swimmer=SwimmerParams(motors=motors), integrator=ip))
+    return Simulation(equal_torque_params(-0.0025, ip))
 
 
 def main() -> None:

@@ -26,11 +26,10 @@ import time
 import numpy as np
 
 sys.path.insert(0, os.path.dirname(__file__))
-from _machine import machine  # noqa: E402
+from _machine import machine, equal_torque_params  # noqa: E402
 
-from ibsolver.params import IntegratorParams, SimulationParams, SwimmerParams  # noqa: E402
+from ibsolver.params import IntegratorParams  # noqa: E402
 from ibsolver.simulation import Simulation, advance  # noqa: E402
-from ibsolver.structures.motor import TorqueSchedule  # noqa: E402
 
 
 def load_revision(rev: str):
@@ -60,8 +59,7 @@ def main() -> None:
     ap.add_argument("--steps", type=int, default=8)
     a = ap.parse_args()
     ip = IntegratorParams(method="imex", dt=a.dt, order=a.order, body_coupling="full")
-    p = SimulationParams(swimmer=SwimmerParams(motors=(TorqueSchedule.constant(a.tau),) * 2),
-                         integrator=ip)
+    p = equal_torque_params(a.tau, ip)
     new = Simulation(p)
     advance(new, int(round(a.t0 / a.dt)), [])
     old = Simulation(p)

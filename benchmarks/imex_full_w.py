@@ -19,15 +19,14 @@ import numpy as np
 import scipy.linalg as sla
 
 sys.path.insert(0, os.path.dirname(__file__))
-from _machine import machine  # noqa: E402
+from _machine import machine, equal_torque_params  # noqa: E402
 from integrator_accuracy import window  # noqa: E402
 
 from ibsolver.fluids.stokeslet import mobility_matrix  # noqa: E402
 from ibsolver.implicit import RosenbrockW  # noqa: E402
 from ibsolver.kinematics import base_angles  # noqa: E402
-from ibsolver.params import IntegratorParams, SimulationParams, SwimmerParams  # noqa: E402
+from ibsolver.params import IntegratorParams  # noqa: E402
 from ibsolver.simulation import run  # noqa: E402
-from ibsolver.structures.motor import TorqueSchedule  # noqa: E402
 
 
 def full_solver(self, X, D, rep, h):
@@ -53,8 +52,7 @@ def full_solver(self, X, D, rep, h):
 if __name__ == "__main__":
     t_end, dt, save = float(sys.argv[1]), float(sys.argv[2]), sys.argv[3]
     RosenbrockW._solver = full_solver
-    p = SimulationParams(swimmer=SwimmerParams(motors=(TorqueSchedule.constant(-0.0025),) * 2),
-                         integrator=IntegratorParams(method="imex", dt=dt))
+    p = equal_torque_params(-0.0025, IntegratorParams(method="imex", dt=dt))
     w0 = time.perf_counter()
     h = run(p, t_end, record_every=1e-5)
     a = h.arrays()

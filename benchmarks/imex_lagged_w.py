@@ -22,13 +22,12 @@ import scipy.linalg as sla
 import scipy.sparse.linalg as spla
 
 sys.path.insert(0, os.path.dirname(__file__))
-from _machine import machine  # noqa: E402
+from _machine import machine, equal_torque_params  # noqa: E402
 
 from ibsolver.fluids.stokeslet import mobility_matrix  # noqa: E402
 from ibsolver.implicit import _add_mob_times_sparse  # noqa: E402
-from ibsolver.params import IntegratorParams, SimulationParams, SwimmerParams  # noqa: E402
+from ibsolver.params import IntegratorParams  # noqa: E402
 from ibsolver.simulation import Simulation  # noqa: E402
-from ibsolver.structures.motor import TorqueSchedule  # noqa: E402
 
 
 def block(sim, X, D, rep, h):
@@ -64,8 +63,7 @@ def turn_operator(sim, X_old, X_new):
 
 
 def main(t_start: float, dt: float) -> None:
-    p = SimulationParams(swimmer=SwimmerParams(motors=(TorqueSchedule.constant(-0.0025),) * 2),
-                         integrator=IntegratorParams(method="imex", dt=dt))
+    p = equal_torque_params(-0.0025, IntegratorParams(method="imex", dt=dt))
     sim = Simulation(p)
     while sim.t < t_start - 1e-12:
         sim.step()

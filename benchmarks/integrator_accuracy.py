@@ -22,12 +22,11 @@ import time
 import numpy as np
 
 sys.path.insert(0, os.path.dirname(__file__))
-from _machine import machine  # noqa: E402
+from _machine import machine, equal_torque_params  # noqa: E402
 
-from ibsolver.params import IntegratorParams, SimulationParams, SwimmerParams  # noqa: E402
+from ibsolver.params import IntegratorParams  # noqa: E402
 from ibsolver.kinematics import base_angles, window_means  # noqa: E402
 from ibsolver.simulation import History, Recorder, Simulation, advance  # noqa: E402
-from ibsolver.structures.motor import TorqueSchedule  # noqa: E402
 
 
 def parse_spec(spec: str) -> IntegratorParams:
@@ -50,7 +49,7 @@ def window(t, C, R, ang, t0: float, t1: float) -> dict:
 def one(spec: str, tau: float, t_end: float, windows, save: str | None) -> dict:
     """One run; a run that fails keeps its samples up to the failure and says where."""
     ip = parse_spec(spec)
-    p = SimulationParams(swimmer=SwimmerParams(motors=(TorqueSchedule.constant(tau),) * 2), integrator=ip)
+    p = equal_torque_params(tau, ip)
     w0 = time.perf_counter()
     sim = Simulation(p)
     h = History(E_ref=sim.model.E_ref.copy(), params=p)

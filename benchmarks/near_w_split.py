@@ -31,13 +31,12 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
 sys.path.insert(0, os.path.dirname(__file__))
-from _machine import machine  # noqa: E402
+from _machine import machine, equal_torque_params  # noqa: E402
 
 from ibsolver.fluids.ewald import closed_form_coefficients, near_table  # noqa: E402
 from ibsolver.fluids.stokeslet import mobility_matrix  # noqa: E402
-from ibsolver.params import IntegratorParams, SimulationParams, SwimmerParams  # noqa: E402
+from ibsolver.params import IntegratorParams  # noqa: E402
 from ibsolver.simulation import Simulation, advance  # noqa: E402
-from ibsolver.structures.motor import TorqueSchedule  # noqa: E402
 from ibsolver.structures.swimmer import forces_on_fluid  # noqa: E402
 
 TOL = 1e-4   # as the integrator's own near table (implicit.py): W needs a positive split only
@@ -99,8 +98,7 @@ def main() -> None:
     ap.add_argument("--dts", default="3.125e-5,1e-4")
     ap.add_argument("--out", default=None)
     args = ap.parse_args()
-    motors = (TorqueSchedule.constant(-0.0025),) * 2
-    sim = Simulation(SimulationParams(swimmer=SwimmerParams(motors=motors), integrator=IntegratorParams(
+    sim = Simulation(equal_torque_params(-0.0025, IntegratorParams(
         method="imex", dt=3.125e-5, order=3, body_coupling="full")))
     advance(sim, int(round(args.t_state / 3.125e-5)), [])
     model, imp = sim.model, sim.implicit
