@@ -97,8 +97,12 @@ class _FromDict:
         """Build from a flat table; unknown keys raise ValueError naming them."""
         d = {} if d is None else d
         _check_keys(cls, d)
+        # an integer given for a float field is that float (``range = 1`` is 1.0 µm), also
+        # where the default is None: the annotation says what the field holds
+        floats = {f.name for f in dataclasses.fields(cls)
+                  if str(f.type).split("|")[0].strip() == "float"}
         return cls(**{k: (float(v) if isinstance(v, int) and not isinstance(v, bool)
-                          and isinstance(getattr(cls, k, None), float) else v)
+                          and k in floats else v)
                       for k, v in d.items()})
 
 

@@ -135,6 +135,16 @@ def test_valid_minimal_case_loads_with_defaults():
     assert cfg["run"]["t_end"] > 0 and cfg["output"].trajectory_every > 0
 
 
+def test_an_integer_for_a_float_field_is_a_float_also_where_the_default_is_none():
+    # ``range = 1`` is 1.0 µm (resolved.json then writes 1.0); an integer field stays an int
+    _, cfg = load_case_data(tomllib.loads(
+        HEAD + "\n[swimmer.repulsion]\nrange = 1\nbody_skip = 3\n"
+        "[swimmer.attachment]\npolar_angle_deg = 60\n"))   # bases 1 range apart
+    rep = cfg["params"].swimmer.repulsion
+    assert type(rep.range) is float and rep.range == 1.0
+    assert type(rep.body_skip) is int and rep.body_skip == 3
+
+
 # Property-based fuzz: any TOML-representable junk in any table either loads or raises
 # CaseError — never another exception, never executed.
 scalars = st.one_of(st.none(), st.booleans(), st.integers(-10**6, 10**6),
