@@ -1,8 +1,9 @@
 #!/usr/bin/env bash
 # Build the project environment .venv/ from scratch on Debian 12 (bookworm).
 #
-# Route (see README "Installation"): PETSc/petsc4py, MPI, numpy, scipy, h5py and mpi4py come from
-# Debian's packages (PETSc 3.18 with hypre, MUMPS, SuperLU_dist; OpenMPI 4.1), because PyPI has no
+# Route (see README "Installation"): PETSc/petsc4py, MPI, numpy, scipy, h5py, mpi4py and mpi4py-fft
+# (the distributed FFT of the MAC blob route) come from Debian's packages (PETSc 3.18 with hypre,
+# MUMPS, SuperLU_dist; OpenMPI 4.1; mpi4py-fft 2.0.4 built against them), because PyPI has no
 # PETSc wheels and building PETSc from source takes well over 10 minutes here and has no hypre.
 # The venv sees them through --system-site-packages; pure-Python and wheel-only packages (numba,
 # pyvista/VTK, meshio, matplotlib, ...) are pip-installed on top, with numpy pinned to Debian's
@@ -13,6 +14,7 @@ cd "$(dirname "$0")/.."
 APT_PACKAGES=(
   python3 python3-venv python3-dev
   python3-numpy python3-scipy python3-h5py python3-mpi4py python3-petsc4py
+  python3-mpi4py-fft
   openmpi-bin libopenmpi-dev
   libosmesa6 libgl1 libxrender1
 )
@@ -47,6 +49,6 @@ sed "s/@NUMPY_VERSION@/$NUMPY_VERSION/" scripts/constraints.txt.in > .venv/const
 export PIP_DISABLE_PIP_VERSION_CHECK=1
 .venv/bin/python -m pip install -q -c .venv/constraints.txt -r scripts/requirements.txt
 .venv/bin/python -m pip install -q -c .venv/constraints.txt --no-deps --no-build-isolation -e .
-.venv/bin/python -c "import numpy, scipy, h5py, mpi4py, petsc4py, numba, meshio, pyvista, ibsolver" \
+.venv/bin/python -c "import numpy, scipy, h5py, mpi4py, mpi4py_fft, petsc4py, numba, meshio, pyvista, ibsolver" \
   || { echo "[setup] error: the environment does not import" >&2; exit 1; }
 echo "[setup] .venv ready (numpy $NUMPY_VERSION, petsc4py from $PETSC_PY)"
