@@ -45,8 +45,14 @@ discretisation of the smooth far part differs from the ``fft`` solver, an O((h/�
 the default ξ (``ewald_xi="auto"``: ewald.box_xi, the widest whose cutoff fits half the box) does
 not depend on h and the error falls at second order; where no ξ fits, the modes carry ψ̂_ε
 unsplit (logged; docs/grid.md, "The MAC blob route under refinement"). The periodic MAC
-operator is diagonal in k, so the mobility stays symmetric. The transforms are
-global and replicated on every rank (only the linear solve is distributed).
+operator is diagonal in k, so the mobility stays symmetric. On one process the transforms are
+numpy's, on the whole grid. On several ranks of the slab backend they are mpi4py-fft's
+distributed real transforms (``PFFT``, when it imports): real space in the solver's own z-slabs,
+Fourier space in slabs of the half-spectrum's k_y, so no rank holds a global field; each rank
+takes the markers' Fourier sums on its own modes only (a NUFFT of the mode box, modulated:
+spreading.fourier_sums_range), evaluates them back at the markers, adds the near part of its
+share of the targets, and one Allreduce of the (K, 6) values sums the ranks. The DMStag
+backend keeps global, replicated transforms (only its linear solve is distributed).
 
 Parallel: the grid is split into slabs of z-planes over the communicator's ranks (PETSc's row
 ownership equals the natural ordering then). Markers are replicated: each rank spreads onto its
@@ -71,6 +77,11 @@ from ibsolver.fluids.base import Array, Domain, GridSolver, build_settings, regi
 from ibsolver.fluids.mac_options import MACOptions
 from ibsolver.fluids.mac_operators import EDGE_SHIFT, FACE_SHIFT, edge_curl, face_curl_T
 from ibsolver.fluids.petsc_options import keep_unread, options_left
+
+try:  # optional: the blob route's distributed FFT (Debian's python3-mpi4py-fft)
+    from mpi4py_fft import PFFT as _PFFT
+except ImportError:  # pragma: no cover - then every rank transforms the whole grid
+    _PFFT = None
 
 try:
     import petsc4py
@@ -210,10 +221,42 @@ def _assemble_rows(n, h, mu, z0, z1, walls):
 
 
 def _slabs(nz: int, size: int) -> list[tuple[int, int]]:
+    """z-planes [z0, z1) per rank; the first nz mod size ranks take one more plane, as
+    mpi4py-fft's block distribution does (so the blob route's PFFT shares the slabs)."""
     if size > nz:
         raise ValueError(f"n: {size} ranks need at least {size} z-planes, got n3 = {nz}")
-    cuts = [nz * r // size for r in range(size + 1)]
-    return [(cuts[r], cuts[r + 1]) for r in range(size)]
+    q, r = divmod(nz, size)
+    cuts = [k * q + min(k, r) for k in range(size + 1)]
+    return [(cuts[k], cuts[k + 1]) for k in range(size)]
+
+
+def _use_pfft(size: int, backend: str) -> bool:
+    """The blob route transforms with mpi4py-fft on several ranks of the slab backend."""
+    return _PFFT is not None and size > 1 and backend == "slab"
+
+
+def _blob_modes(box, n, h, eps, near, rows: slice = slice(None)):
+    """Wavenumbers (sparse, kept modes; dropped ones set to 0), far filter s(k)/V (Nyquist
+    and k = 0 dropped), kept-mode mask and the faces' half-cell phases, on the FFT-order modes
+    with k_y index in ``rows`` (all: the whole grid; a slice: one rank's share)."""
+    keep, mask = _s.kept_modes(n)
+    k = [np.where(kp, kd, 0.0) for kd, kp in zip(_s.wavenumbers(box, n), keep)]
+    k[1] = k[1][rows]
+    mask = mask[:, rows]
+    ks = np.meshgrid(*k, indexing="ij", sparse=True)
+    kk = np.sqrt(ks[0] ** 2 + ks[1] ** 2 + ks[2] ** 2)
+    sym = _ew.mode_symbol(kk, eps, near) * mask / float(np.prod(box))
+    if 0 in range(int(n[1]))[rows]:
+        sym[0, 0, 0] = 0.0   # the mean force is removed, as by the null space
+    phase = [np.exp(1j * (ks[0] * sh[0] * h[0] + ks[1] * sh[1] * h[1] + ks[2] * sh[2] * h[2]))
+             for sh in FACE_SHIFT]
+    return ks, sym, mask, phase
+
+
+def _curl_half(k, a):
+    """½ i k × a for mode arrays a (3, ...) and sparse wavenumbers k."""
+    return 0.5j * np.stack([k[1] * a[2] - k[2] * a[1], k[2] * a[0] - k[0] * a[2],
+                            k[0] * a[1] - k[1] * a[0]])
 
 
 def _to_comm(comm: Any):
@@ -272,6 +315,7 @@ class MACStokes(GridSolver):
         self.last_residual = 0.0
         self.ksp = None
         self._near = None
+        self._pfft = None
         if o.kernel == "blob":
             self._setup_blob()
         if self._stag is not None:
@@ -416,21 +460,29 @@ class MACStokes(GridSolver):
         self._truncation = _ew.mode_truncation(o.box, o.n, o.eps, self._near)
         self.route = f"mac blob route: {route}; first dropped mode carries {self._truncation:.2g}"
         (LOG.info if self._truncation <= o.ewald_tol else LOG.warning)(self.route)
-        keep, mask = _s.kept_modes(o.n)
-        k = [np.where(kp, kd, 0.0) for kd, kp in zip(_s.wavenumbers(o.box, o.n), keep)]
-        ks = np.meshgrid(*k, indexing="ij", sparse=True)
-        kk = np.sqrt(ks[0] ** 2 + ks[1] ** 2 + ks[2] ** 2)
-        sym = _ew.mode_symbol(kk, o.eps, self._near) * mask / float(np.prod(o.box))
-        sym[0, 0, 0] = 0.0   # the mean force is removed, as by the null space
-        self._bk = ks
-        self._bsym = sym
-        self._bmask = mask
-        self._bphase = [np.exp(1j * (ks[0] * sh[0] * o.h[0] + ks[1] * sh[1] * o.h[1]
-                                     + ks[2] * sh[2] * o.h[2])) for sh in FACE_SHIFT]
         self._nufft = "finufft" if _s.have_finufft() else "direct"
+        rows = slice(None)
+        if _use_pfft(self.size, o.backend):
+            self._pfft = _PFFT(self._mpi, tuple(o.n), axes=(2, 0, 1), dtype=np.float64,
+                               grid=(1, 1, 0), collapse=True)   # r2c in y; z-slabs in, y out
+            zs = self._pfft.local_slice(False)[2]
+            if (zs.start, zs.stop) != (self.z0, self.z1):
+                raise RuntimeError(f"mac: mpi4py-fft's z-slab [{zs.start}, {zs.stop}) is not "
+                                   f"the solver's [{self.z0}, {self.z1})")
+            rows = self._pfft.local_slice(True)[1]
+            m_y = np.arange(rows.start, rows.stop)
+            # the half-spectrum in k_y: the k_y < 0 partners are the conjugates, so they
+            # count twice in a real sum, k_y = 0 once
+            self._bweight = np.where(m_y == 0, 1.0, 2.0)[None, :, None]
+            self._brows = rows
+        self._bk, self._bsym, self._bmask, self._bphase = _blob_modes(
+            o.box, o.n, o.h, o.eps, self._near, rows)
 
     def _blob_solve(self, X: Array, G: Array, M: Array | None) -> Array:
-        """The far modes (û, ω̂) stacked (6, n1, n2, n3) by the blob route (module docstring)."""
+        """The far modes (û, ω̂) stacked (6, n1, n2, n3) by the blob route (module docstring);
+        with mpi4py-fft, this rank's share of the half-spectrum."""
+        if self._pfft is not None:
+            return self._blob_solve_pfft(X, G, M)
         o = self.opts
         kx, ky, kz = self._bk
         t0 = time.perf_counter()
@@ -459,9 +511,38 @@ class MACStokes(GridSolver):
         self.timings.update(spread=t1 - t0, solve=t2 - t1)
         return np.concatenate([uh, wh])
 
+    def _mode_box(self) -> tuple[tuple[int, int, int], tuple[int, int, int]]:
+        """First mode and mode counts of this rank's share (x, z centred; y its rows)."""
+        n = self.opts.n
+        r = self._brows
+        return (-(n[0] // 2), r.start, -(n[2] // 2)), (n[0], r.stop - r.start, n[2])
+
+    def _blob_solve_pfft(self, X: Array, G: Array, M: Array | None) -> Array:
+        """:meth:`_blob_solve` on this rank's modes and z-slab only (mpi4py-fft)."""
+        o = self.opts
+        t0 = time.perf_counter()
+        C = G if M is None else np.concatenate([G, M], axis=1)
+        start, count = self._mode_box()
+        S = np.fft.ifftshift(_s.fourier_sums_range(X, C, o.box, start, count,
+                                                   method=self._nufft, tol=1e-13), axes=(1, 3))
+        gh = S[:3] if M is None else S[:3] + _curl_half(self._bk, S[3:])
+        # backward is unnormalised (Σ_k e^{ik·x}) and returns its own buffer: copied
+        g = np.stack([self._pfft.backward(gh[c] * self._bsym * self._bphase[c]).copy()
+                      for c in range(3)])
+        t1 = time.perf_counter()
+        u = self.solve_grid(g)
+        t2 = time.perf_counter()
+        N = float(np.prod(o.n))
+        uh = np.stack([self._pfft.forward(u[c], normalize=False) / N
+                       * np.conj(self._bphase[c]) * self._bmask for c in range(3)])
+        self.timings.update(spread=t1 - t0, solve=t2 - t1)
+        return np.concatenate([uh, _curl_half(self._bk, uh)])
+
     def _blob_interpolate(self, uw: Array, T: Array, X: Array, G: Array, M: Array | None
                           ) -> tuple[Array, Array]:
         """(U, W) at T from the blob route's far modes plus its near part (module docstring)."""
+        if self._pfft is not None:
+            return self._blob_interpolate_pfft(uw, T, X, G, M)
         o = self.opts
         t2 = time.perf_counter()
         out = _s.fourier_eval_real(uw, T, o.box, method=self._nufft, tol=1e-13)
@@ -471,6 +552,27 @@ class MACStokes(GridSolver):
             _ew.near_field(self._near, o.box, T, X, G, M, U, W)
         self.timings.update(interpolate=t3 - t2, near=time.perf_counter() - t3)
         return U, W
+
+    def _blob_interpolate_pfft(self, uw: Array, T: Array, X: Array, G: Array, M: Array | None
+                               ) -> tuple[Array, Array]:
+        """This rank's modes evaluated at all targets, the near part at its block of targets,
+        summed over the ranks by one Allreduce."""
+        o = self.opts
+        t2 = time.perf_counter()
+        F = np.fft.fftshift(uw * self._bweight, axes=(1, 3))
+        out = np.ascontiguousarray(_s.fourier_eval_range(
+            F, T, o.box, self._mode_box()[0], method=self._nufft, tol=1e-13).real)
+        t3 = time.perf_counter()
+        if self._near is not None:
+            lo, hi = (T.shape[0] * r // self.size for r in (self.rank, self.rank + 1))
+            U, W = np.zeros((hi - lo, 3)), np.zeros((hi - lo, 3))
+            _ew.near_field(self._near, o.box, T[lo:hi], X, G, M, U, W)
+            out[lo:hi, :3] += U
+            out[lo:hi, 3:] += W
+        t4 = time.perf_counter()
+        self._mpi.Allreduce(out.copy(), out)
+        self.timings.update(interpolate=t3 - t2 + time.perf_counter() - t4, near=t4 - t3)
+        return np.ascontiguousarray(out[:, :3]), np.ascontiguousarray(out[:, 3:])
 
     def _options(self) -> Mapping[str, Any]:
         o = self.opts
@@ -498,6 +600,9 @@ class MACStokes(GridSolver):
             self.ksp = None
             if self._stag is not None:
                 self._stag.destroy()
+        if not self._closed and self._pfft is not None:
+            self._pfft.destroy()
+            self._pfft = None
         super().close()
 
     # ---------------------------------------------------------------- folds / windows

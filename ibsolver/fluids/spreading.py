@@ -34,6 +34,9 @@ Both are done with FINUFFT when it is installed (``method="finufft"``, relative 
 the test reference). The direct sum is separable: e^{−ik·X} = e^{−ik₁x}e^{−ik₂y}e^{−ik₃z}.
 :func:`fourier_sums_real` / :func:`fourier_eval_real` carry two real components per complex
 transform (real strengths give Hermitian sums), halving the transforms.
+:func:`fourier_sums_range` / :func:`fourier_eval_range` do the same on any box of consecutive
+integer modes m_d ∈ [a_d, a_d + M_d) — one rank's share of a distributed FFT — as a centred
+NUFFT of M_d modes with the strengths (or the values) modulated by e^{∓i m0·x}, m0 the box's centre.
 """
 from __future__ import annotations
 
@@ -48,7 +51,8 @@ from ibsolver.fluids import kernels as _k
 Array = NDArray[np.float64]
 
 __all__ = ["spread", "interpolate", "fourier_sums", "fourier_eval", "have_finufft",
-           "wavenumbers", "fourier_sums_real", "fourier_eval_real"]
+           "wavenumbers", "fourier_sums_real", "fourier_eval_real", "fourier_sums_range",
+           "fourier_eval_range"]
 
 try:  # optional dependency: exact (to tol) fast Fourier-side spreading of the blob
     import finufft as _finufft
@@ -377,3 +381,83 @@ def fourier_eval_real(F: Array, X: Array, box: Sequence[float], *, method: str =
     Fp[:Q] = F
     u = fourier_eval(Fp[:h] + 1j * Fp[h:], X, box, method=method, tol=tol, nufft_opts=nufft_opts)
     return np.concatenate([u.real, u.imag], axis=1)[:, :Q]
+
+
+def _range_centre(start: Sequence[int], count: Sequence[int]) -> NDArray[np.int64]:
+    """m0 with FINUFFT's centred modes m' = −⌊M/2⌋ … ⌈M/2⌉ − 1 shifted onto [a, a + M)."""
+    return np.asarray(start, dtype=np.int64) + np.asarray(count, dtype=np.int64) // 2
+
+
+def _range_wavenumbers(box, start, count) -> list[Array]:
+    return [2.0 * np.pi * np.arange(int(start[d]), int(start[d]) + int(count[d])) / float(box[d])
+            for d in range(3)]
+
+
+def fourier_sums_range(X: Array, C: Array, box: Sequence[float], start: Sequence[int],
+                       count: Sequence[int], *, method: str = "finufft", tol: float = 1e-14,
+                       nufft_opts: dict | None = None) -> Array:
+    """Return S[c, m] = Σ_j C[j, c] e^{−i k_m·X_j}, k_m = 2π m / L, for the modes
+    m_d = start_d … start_d + count_d − 1 (in that order, not FFT order).
+
+    Parameters
+    ----------
+    X : (P, 3) array
+        Source positions [µm].
+    C : (P, Q) array
+        Real or complex strengths.
+    box : 3 floats
+        Box edges [µm].
+    start, count : 3 ints each
+        The first mode and the number of modes per dimension (count may be 0).
+    method, tol, nufft_opts
+        As in :func:`fourier_sums`.
+
+    Returns
+    -------
+    (Q, count1, count2, count3) complex array.
+    """
+    X = np.ascontiguousarray(X, dtype=np.float64)
+    C = np.ascontiguousarray(np.asarray(C).reshape(X.shape[0], -1), dtype=np.complex128)
+    count = tuple(int(v) for v in count)
+    if min(count) == 0 or X.shape[0] == 0:
+        return np.zeros((C.shape[1],) + count, dtype=np.complex128)
+    if method == "finufft":
+        if _finufft is None:
+            raise ImportError("fourier_sums_range: method 'finufft' needs the finufft package")
+        x = _scaled(X, box)
+        m0 = _range_centre(start, count)
+        mod = np.exp(-1j * (m0[0] * x[0] + m0[1] * x[1] + m0[2] * x[2]))
+        out = _finufft.nufft3d1(x[0], x[1], x[2], np.ascontiguousarray((C * mod[:, None]).T),
+                                count, isign=-1, eps=tol, modeord=0, **(nufft_opts or {}))
+        return np.asarray(out).reshape((C.shape[1],) + count)
+    if method == "direct":
+        k = _range_wavenumbers(box, start, count)
+        e = [np.exp(-1j * np.outer(X[:, d], k[d])) for d in range(3)]
+        return np.einsum("pq,pa,pb,pc->qabc", C, e[0], e[1], e[2], optimize=True)
+    raise ValueError(f"method: expected 'finufft' or 'direct', got {method!r}")
+
+
+def fourier_eval_range(F: Array, X: Array, box: Sequence[float], start: Sequence[int], *,
+                       method: str = "finufft", tol: float = 1e-14,
+                       nufft_opts: dict | None = None) -> Array:
+    """Return u[p, c] = Σ_m F[c, m] e^{+i k_m·X_p} (complex) over the modes of
+    :func:`fourier_sums_range` (F's shape gives the counts), its adjoint: (P, Q)."""
+    X = np.ascontiguousarray(X, dtype=np.float64)
+    F = np.ascontiguousarray(F, dtype=np.complex128)
+    count = F.shape[1:]
+    if min(count) == 0 or X.shape[0] == 0:
+        return np.zeros((X.shape[0], F.shape[0]), dtype=np.complex128)
+    if method == "finufft":
+        if _finufft is None:
+            raise ImportError("fourier_eval_range: method 'finufft' needs the finufft package")
+        x = _scaled(X, box)
+        m0 = _range_centre(start, count)
+        out = _finufft.nufft3d2(x[0], x[1], x[2], F, isign=1, eps=tol, modeord=0,
+                                **(nufft_opts or {}))
+        mod = np.exp(1j * (m0[0] * x[0] + m0[1] * x[1] + m0[2] * x[2]))
+        return np.asarray(out).reshape(F.shape[0], X.shape[0]).T * mod[:, None]
+    if method == "direct":
+        k = _range_wavenumbers(box, start, count)
+        e = [np.exp(1j * np.outer(X[:, d], k[d])) for d in range(3)]
+        return np.einsum("qabc,pa,pb,pc->pq", F, e[0], e[1], e[2], optimize=True)
+    raise ValueError(f"method: expected 'finufft' or 'direct', got {method!r}")
