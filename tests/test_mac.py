@@ -377,3 +377,87 @@ def test_angular_velocity_poiseuille_walls(kernel, wall_err):
     interior = (z >= half) & (z <= L[2] - half)
     assert err[interior].max() < 1e-10, err[interior].max()
     assert abs(err.max() - wall_err) < 2e-3, err.max()
+
+
+# ------------------------------------------------------------------ the blob route's mode shares
+def test_fourier_sums_range_equal_the_full_sums():
+    """One rank's share of the modes (a box of consecutive m, spreading.fourier_sums_range and
+    its adjoint) equals the full mode set's direct sums there (a separate code path: FFT
+    order, no modulation), for FINUFFT and the direct sum; empty boxes give zeros."""
+    from ibsolver.fluids import spreading as sp
+    rng = np.random.default_rng(5)
+    box, n = (3.0, 4.0, 5.0), (8, 7, 6)
+    X = rng.uniform(-4.0, 9.0, (9, 3))                       # outside the box too
+    C = rng.standard_normal((9, 4))
+    full = sp.fourier_sums(X, C, box, n, method="direct")    # FFT order
+    F = rng.standard_normal((4,) + n) + 1j * rng.standard_normal((4,) + n)
+    for start, count in [((-4, 0, -3), (8, 4, 6)), ((-1, -3, 1), (3, 2, 2)), ((2, 1, -2), (1, 3, 4))]:
+        idx = [np.arange(start[d], start[d] + count[d]) % n[d] for d in range(3)]  # FFT order
+        ref = full[np.ix_(range(4), *idx)]
+        sub = F[np.ix_(range(4), *idx)]
+        mask = np.zeros(n, bool)
+        mask[np.ix_(*idx)] = True
+        ref_eval = sp.fourier_eval(F * mask, X, box, method="direct")
+        for method in ("finufft", "direct"):
+            S = sp.fourier_sums_range(X, C, box, start, count, method=method, tol=1e-14)
+            assert np.abs(S - ref).max() < 1e-12 * np.abs(full).max(), method
+            u = sp.fourier_eval_range(sub, X, box, start, method=method, tol=1e-14)
+            assert np.abs(u - ref_eval).max() < 1e-12 * np.abs(ref_eval).max(), method
+    assert not sp.fourier_sums_range(X, C, box, (0, 0, 0), (8, 0, 6)).any()
+    assert not sp.fourier_eval_range(np.zeros((4, 8, 0, 6)), X, box, (0, 0, 0)).any()
+
+
+def _blob_markers():
+    rng = np.random.default_rng(0)
+    X = rng.random((14, 3)) * 8.0
+    X[:3] = [[0.05, 7.97, 3.0], [7.9, 0.1, 7.95], [-0.1, 8.2, 16.3]]   # across the boundary
+    G, M = rng.standard_normal((2, 14, 3))
+    return X, G, M
+
+
+@pytest.mark.parametrize("n", [(24, 24, 24), (20, 18, 15)])
+def test_blob_route_distributed_transforms_on_one_process(monkeypatch, n):
+    """The mpi4py-fft route (the one several ranks take), forced onto one process, gives the
+    numpy route's velocities: forces and torques, and forces alone."""
+    pytest.importorskip("mpi4py_fft")
+    from ibsolver.fluids import mac
+    X, G, M = _blob_markers()
+    kw = dict(mu=0.8, eps=0.3, box=8.0, n=n, kernel="blob", ewald_tol=1e-6,
+              petsc={"ksp_rtol": 1e-12})
+    ref = make_solver("mac", **kw)
+    assert ref._pfft is None            # one process: numpy's transforms of the whole grid
+    monkeypatch.setattr(mac, "_use_pfft", lambda size, backend: True)
+    s = make_solver("mac", **kw)
+    assert s._pfft is not None
+    for MM in (M, None):
+        a, b = ref.velocities(X, G, MM), s.velocities(X, G, MM)
+        for x, y in zip(a, b):
+            assert np.abs(x - y).max() < 1e-12 * np.abs(x).max()
+    ref.close()
+    s.close()
+
+
+def test_blob_route_one_process_is_the_global_pipeline():
+    """On one process the blob route is, bit for bit, the global pipeline (docs/grid.md):
+    type-1 sums, the far symbol and half-cell phase, an inverse FFT, the exact MAC solve, the
+    FFT back with the adjoint phase, ½ i k × û, type-2 evaluation and the near part."""
+    from ibsolver.fluids import ewald as ew
+    from ibsolver.fluids import spreading as sp
+    from ibsolver.fluids.mac import _blob_modes, _curl_half
+    X, G, M = _blob_markers()
+    L, n, eps, mu = 8.0, (20, 18, 16), 0.3, 0.8
+    s = make_solver("mac", mu=mu, eps=eps, box=L, n=n, kernel="blob", ewald_tol=1e-6,
+                    linear_solver="fft")
+    U, W = s.velocities(X, G, M)
+    o = s.opts
+    k, sym, mask, phase = _blob_modes(o.box, n, o.h, eps, s._near)
+    S = sp.fourier_sums_real(X, np.concatenate([G, M], 1), o.box, n, tol=1e-13)
+    gh = S[:3] + _curl_half(k, S[3:])
+    N = float(np.prod(n))
+    g = np.stack([np.fft.ifftn(gh[c] * sym * phase[c]).real * N for c in range(3)])
+    u, _ = mac_fft_solve(g, o.h, mu)
+    uh = np.stack([np.fft.fftn(u[c]) / N * np.conj(phase[c]) * mask for c in range(3)])
+    out = sp.fourier_eval_real(np.concatenate([uh, _curl_half(k, uh)]), X, o.box, tol=1e-13)
+    Ur, Wr = np.ascontiguousarray(out[:, :3]), np.ascontiguousarray(out[:, 3:])
+    ew.near_field(s._near, o.box, X, X, G, M, Ur, Wr)
+    assert np.array_equal(U, Ur) and np.array_equal(W, Wr)

@@ -239,10 +239,10 @@ def _blob_modes(box, n, h, eps, near, rows: slice = slice(None)):
     """Wavenumbers (sparse, kept modes; dropped ones set to 0), far filter s(k)/V (Nyquist
     and k = 0 dropped), kept-mode mask and the faces' half-cell phases, on the FFT-order modes
     with k_y index in ``rows`` (all: the whole grid; a slice: one rank's share)."""
-    keep, mask = _s.kept_modes(n)
+    keep = _s.kept_axes(n)
     k = [np.where(kp, kd, 0.0) for kd, kp in zip(_s.wavenumbers(box, n), keep)]
-    k[1] = k[1][rows]
-    mask = mask[:, rows]
+    k[1], keep[1] = k[1][rows], keep[1][rows]   # only this share's modes are built
+    mask = keep[0][:, None, None] & keep[1][None, :, None] & keep[2][None, None, :]
     ks = np.meshgrid(*k, indexing="ij", sparse=True)
     kk = np.sqrt(ks[0] ** 2 + ks[1] ** 2 + ks[2] ** 2)
     sym = _ew.mode_symbol(kk, eps, near) * mask / float(np.prod(box))

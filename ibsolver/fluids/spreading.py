@@ -258,10 +258,15 @@ def wavenumbers(box: Sequence[float], n: Sequence[int]) -> list[Array]:
     return [2.0 * np.pi * np.fft.fftfreq(int(n[d]), d=float(box[d]) / int(n[d])) for d in range(3)]
 
 
-def kept_modes(n: Sequence[int]) -> tuple[list[NDArray[np.bool_]], NDArray[np.bool_]]:
+def kept_axes(n: Sequence[int]) -> list[NDArray[np.bool_]]:
     """The conjugate-symmetric mode set of the Fourier-side sums, |m_d| < n_d/2 (Nyquist
-    dropped): per-dimension (n_d,) masks in FFT order and their (n1, n2, n3) product."""
-    keep = [np.abs(np.fft.fftfreq(int(m)) * int(m)) < int(m) / 2.0 for m in n]
+    dropped), per dimension: (n_d,) masks in FFT order."""
+    return [np.abs(np.fft.fftfreq(int(m)) * int(m)) < int(m) / 2.0 for m in n]
+
+
+def kept_modes(n: Sequence[int]) -> tuple[list[NDArray[np.bool_]], NDArray[np.bool_]]:
+    """:func:`kept_axes` and their (n1, n2, n3) product."""
+    keep = kept_axes(n)
     return keep, keep[0][:, None, None] & keep[1][None, :, None] & keep[2][None, None, :]
 
 
