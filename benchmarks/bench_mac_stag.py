@@ -5,10 +5,15 @@ process, so ``ru_maxrss`` is that configuration's peak), builds the periodic MAC
 BKP6 kernel and default PETSc options, and times one marker evaluation (1000 markers, forces and
 torques) after a warm-up: spreading, solve, interpolation (max over ranks of the min of
 ``--repeat`` runs). Memory: peak RSS per rank (resource.getrusage) after the imports (baseline)
-and at the end. Writes one JSON file. Usage:
+and at the end. Writes one JSON file. ``--kernel blob`` runs the blob route instead (ε =
+``--eps`` in the unit box, ewald_xi "auto"); ``--blob-fft global`` then keeps its far part's
+transforms global and replicated on every rank (the route before mpi4py-fft), for comparison.
+Usage:
 
     .venv/bin/python benchmarks/bench_mac_stag.py --sizes 32 64 --ranks 1 2 4 \
         --out benchmarks/results/mac-stag-DATE.json
+    .venv/bin/python benchmarks/bench_mac_stag.py --kernel blob --sizes 64 --ranks 1 2 \
+        --backends slab --out benchmarks/results/mac-blob-memory-DATE.json
 """
 from __future__ import annotations
 
@@ -41,12 +46,15 @@ def weak_grid(m: int, ranks: int) -> tuple[tuple[int, int, int], tuple[int, int,
     return tuple(m * q for q in p), tuple(p)
 
 
-def child(backend: str, N: int, repeat: int, weak: bool = False) -> None:
+def child(backend: str, N: int, repeat: int, weak: bool = False, kernel: str = "bkp6",
+          eps: float = 0.05, blob_fft: str = "auto") -> None:
     import numpy as np
     from mpi4py import MPI
 
     importlib.import_module("ibsolver.fluids.mac_stag")   # PETSc and numba: in the baseline
-    from ibsolver.fluids import make_solver
+    from ibsolver.fluids import mac, make_solver
+    if blob_fft == "global":   # the replicated transforms, as before mpi4py-fft
+        mac._use_pfft = lambda size, nz: False
     comm = MPI.COMM_WORLD
     base = rss_mb()
     if weak:   # N³ cells and 1000 markers per rank, h = 1/N, the decomposition fixed
@@ -55,7 +63,9 @@ def child(backend: str, N: int, repeat: int, weak: bool = False) -> None:
     else:
         n, box, K, extra = N, (1.0, 1.0, 1.0), 1000, {}
     t0 = time.perf_counter()
-    s = make_solver("mac", mu=1.0, box=box, n=n, kernel="bkp6", backend=backend, comm=comm,
+    if kernel == "blob":
+        extra["eps"] = eps
+    s = make_solver("mac", mu=1.0, box=box, n=n, kernel=kernel, backend=backend, comm=comm,
                     **extra)
     setup = time.perf_counter() - t0
     rng = np.random.default_rng(0)
@@ -71,13 +81,17 @@ def child(backend: str, N: int, repeat: int, weak: bool = False) -> None:
                 best[k] = min(best.get(k, np.inf), v)
     its = s.last_iterations
     info = s.info().options
+    dist_fft = getattr(s, "_pfft", None) is not None
     s.close()
     row = {"rank": comm.rank, "rss_base_mb": base, "rss_peak_mb": rss_mb(), "setup_s": setup,
            **{f"{k}_s": v for k, v in best.items()}}
     rows = comm.gather(row)
     if comm.rank == 0:
         print("RESULT " + json.dumps({"backend": backend, "N": N, "n": n, "markers": K,
-                                      "weak": weak, "ranks": comm.size,
+                                      "weak": weak, "ranks": comm.size, "kernel": kernel,
+                                      "eps": eps if kernel == "blob" else None,
+                                      "blob_fft": blob_fft if kernel == "blob" else None,
+                                      "distributed_fft": dist_fft if kernel == "blob" else None,
                                       "iterations": its,
                                       "proc_sizes": info.get("proc_sizes"), "per_rank": rows}))
 
@@ -117,10 +131,14 @@ def main() -> None:
                     help="PETSc -log_view of each run into DIR (messages, lengths, reductions)")
     ap.add_argument("--petsc", default="", help="more PETSc options for every run, e.g. "
                     "'-mac_fieldsplit_u_pc_type mg' (the solver's prefix is mac_)")
+    ap.add_argument("--kernel", choices=["bkp6", "blob"], default="bkp6")
+    ap.add_argument("--eps", type=float, default=0.05, help="blob width (unit box) [µm]")
+    ap.add_argument("--blob-fft", choices=["auto", "global"], default="auto",
+                    help="global: the blob route's far part replicated on every rank")
     ap.add_argument("--child", nargs=2, default=None)
     a = ap.parse_args()
     if a.child:
-        child(a.child[0], int(a.child[1]), a.repeat, a.weak)
+        child(a.child[0], int(a.child[1]), a.repeat, a.weak, a.kernel, a.eps, a.blob_fft)
         return
     env = dict(os.environ, OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1",
                NUMBA_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1", OMP_NUM_THREADS="1")
@@ -132,7 +150,8 @@ def main() -> None:
         for N in a.sizes:
             for K in a.ranks:
                 cmd = ["mpirun", "--oversubscribe", "-n", str(K), sys.executable, __file__,
-                       "--child", backend, str(N), "--repeat", str(a.repeat)] + (
+                       "--child", backend, str(N), "--repeat", str(a.repeat),
+                       "--kernel", a.kernel, "--eps", str(a.eps), "--blob-fft", a.blob_fft] + (
                            ["--weak"] if a.weak else [])
                 log = None
                 env["PETSC_OPTIONS"] = a.petsc

@@ -415,10 +415,12 @@ def _blob_markers():
     return X, G, M
 
 
+@pytest.mark.parametrize("backend", ["slab", "dmstag"])
 @pytest.mark.parametrize("n", [(24, 24, 24), (20, 18, 15)])
-def test_blob_route_distributed_transforms_on_one_process(monkeypatch, n):
-    """The mpi4py-fft route (the one several ranks take), forced onto one process, gives the
-    numpy route's velocities: forces and torques, and forces alone."""
+def test_blob_route_distributed_transforms_on_one_process(monkeypatch, n, backend):
+    """The mpi4py-fft route (the one several ranks take; on DMStag with its slab ↔ box
+    scatter), forced onto one process, gives the slab backend's numpy route's velocities:
+    forces and torques, and forces alone."""
     pytest.importorskip("mpi4py_fft")
     from ibsolver.fluids import mac
     X, G, M = _blob_markers()
@@ -426,8 +428,8 @@ def test_blob_route_distributed_transforms_on_one_process(monkeypatch, n):
               petsc={"ksp_rtol": 1e-12})
     ref = make_solver("mac", **kw)
     assert ref._pfft is None            # one process: numpy's transforms of the whole grid
-    monkeypatch.setattr(mac, "_use_pfft", lambda size, backend: True)
-    s = make_solver("mac", **kw)
+    monkeypatch.setattr(mac, "_use_pfft", lambda size, nz: True)
+    s = make_solver("mac", backend=backend, **kw)
     assert s._pfft is not None
     for MM in (M, None):
         a, b = ref.velocities(X, G, MM), s.velocities(X, G, MM)

@@ -202,7 +202,7 @@ def run(comm, ranks=None):
         s = make_solver("mac", backend="dmstag", petsc={"ksp_rtol": 1e-12}, comm=comm,
                         ranks=ranks if comm.Get_size() > 1 else None, **kw)
         U, W = s.velocities(X, G, M)
-        out[name] = (np.concatenate([U, W], 1), s._stag.proc_sizes)
+        out[name] = (np.concatenate([U, W], 1), s._stag.proc_sizes, s._pfft is not None)
         s.close()
     return out
 
@@ -213,7 +213,7 @@ if __name__ == "__main__":
     if MPI.COMM_WORLD.rank == 0:
         assert all(np.array_equal(r[k], allres[0][k]) for r in allres for k in r)
         np.savez(sys.argv[1], **{k: v[0] for k, v in res.items()})
-        print(json.dumps({k: v[1] for k, v in res.items()}))
+        print(json.dumps({k: v[1:] for k, v in res.items()}))
 """
 
 
@@ -250,6 +250,11 @@ def test_ranks_equal_one_rank(tmp_path, one_rank, ranks, procs):
     assert proc.returncode == 0, proc.stdout + proc.stderr
     import json
     used = json.loads(proc.stdout.strip().splitlines()[-1])
+    # the blob route's far part on mpi4py-fft's slabs (scattered to the DM's boxes)
+    import importlib.util
+    have = importlib.util.find_spec("mpi4py_fft") is not None
+    assert all(pfft == (name == "blob" and have) for name, (_, pfft) in used.items())
+    used = {k: v[0] for k, v in used.items()}
     if procs != "auto":
         assert all(tuple(v) == tuple(int(p) for p in procs.split(",")) for v in used.values())
     else:

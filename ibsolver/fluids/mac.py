@@ -46,13 +46,13 @@ the default ξ (``ewald_xi="auto"``: ewald.box_xi, the widest whose cutoff fits 
 not depend on h and the error falls at second order; where no ξ fits, the modes carry ψ̂_ε
 unsplit (logged; docs/grid.md, "The MAC blob route under refinement"). The periodic MAC
 operator is diagonal in k, so the mobility stays symmetric. On one process the transforms are
-numpy's, on the whole grid. On several ranks of the slab backend they are mpi4py-fft's
-distributed real transforms (``PFFT``, when it imports): real space in the solver's own z-slabs,
-Fourier space in slabs of the half-spectrum's k_y, so no rank holds a global field; each rank
-takes the markers' Fourier sums on its own modes only (a NUFFT of the mode box, modulated:
+numpy's, on the whole grid. On several ranks they are mpi4py-fft's distributed real
+transforms (``PFFT``, when it imports; ranks ≤ n₃): real space in z-slabs (the slab backend's
+own; on the DMStag backend one PETSc scatter moves them to and from the DM's boxes), Fourier
+space in slabs of the half-spectrum's k_y, so no rank holds a global field; each rank takes the
+markers' Fourier sums on its own modes only (a NUFFT of the mode box, modulated:
 spreading.fourier_sums_range), evaluates them back at the markers, adds the near part of its
-share of the targets, and one Allreduce of the (K, 6) values sums the ranks. The DMStag
-backend keeps global, replicated transforms (only its linear solve is distributed).
+share of the targets, and one Allreduce of the (K, 6) values sums the ranks.
 
 Parallel: the grid is split into slabs of z-planes over the communicator's ranks (PETSc's row
 ownership equals the natural ordering then). Markers are replicated: each rank spreads onto its
@@ -230,9 +230,9 @@ def _slabs(nz: int, size: int) -> list[tuple[int, int]]:
     return [(cuts[k], cuts[k + 1]) for k in range(size)]
 
 
-def _use_pfft(size: int, backend: str) -> bool:
-    """The blob route transforms with mpi4py-fft on several ranks of the slab backend."""
-    return _PFFT is not None and size > 1 and backend == "slab"
+def _use_pfft(size: int, nz: int) -> bool:
+    """The blob route transforms with mpi4py-fft on several ranks (each needs a z-plane)."""
+    return _PFFT is not None and 1 < size <= nz
 
 
 def _blob_modes(box, n, h, eps, near, rows: slice = slice(None)):
@@ -320,6 +320,8 @@ class MACStokes(GridSolver):
             self._setup_blob()
         if self._stag is not None:
             self._setup_stag()
+            if self._pfft is not None:
+                self._stag.slab_io(*self._bz, self.b)
         elif o.linear_solver == "krylov":
             self._setup_petsc()
 
@@ -462,11 +464,12 @@ class MACStokes(GridSolver):
         (LOG.info if self._truncation <= o.ewald_tol else LOG.warning)(self.route)
         self._nufft = "finufft" if _s.have_finufft() else "direct"
         rows = slice(None)
-        if _use_pfft(self.size, o.backend):
+        if _use_pfft(self.size, o.n[2]):
             self._pfft = _PFFT(self._mpi, tuple(o.n), axes=(2, 0, 1), dtype=np.float64,
                                grid=(1, 1, 0), collapse=True)   # r2c in y; z-slabs in, y out
             zs = self._pfft.local_slice(False)[2]
-            if (zs.start, zs.stop) != (self.z0, self.z1):
+            self._bz = (zs.start, zs.stop)   # DMStag: its boxes ↔ these slabs (mac_stag.py)
+            if self._stag is None and self._bz != (self.z0, self.z1):
                 raise RuntimeError(f"mac: mpi4py-fft's z-slab [{zs.start}, {zs.stop}) is not "
                                    f"the solver's [{self.z0}, {self.z1})")
             rows = self._pfft.local_slice(True)[1]
@@ -530,7 +533,12 @@ class MACStokes(GridSolver):
         g = np.stack([self._pfft.backward(gh[c] * self._bsym * self._bphase[c]).copy()
                       for c in range(3)])
         t1 = time.perf_counter()
-        u = self.solve_grid(g)
+        if self._stag is not None:   # the slabs into the DM's boxes and back (one scatter)
+            self._stag.scatter_slab(g, self.b)
+            self._krylov(self.b, self.x)
+            u = self._stag.gather_slab(self.x)
+        else:
+            u = self.solve_grid(g)
         t2 = time.perf_counter()
         N = float(np.prod(o.n))
         uh = np.stack([self._pfft.forward(u[c], normalize=False) / N

@@ -293,6 +293,42 @@ class StagGrid:
         vec.set(0.0)
         self.dmw.localToGlobal(lv, vec, addv=PETSc.InsertMode.INSERT_VALUES)
 
+    def slab_io(self, z0: int, z1: int, vec: PETSc.Vec) -> None:
+        """Set up the exchange between this rank's z-slab [z0, z1) of a periodic face field
+        (the blob route's mpi4py-fft layout; a Vec in the natural order ((k n₂ + j) n₁ + i) 3 + c)
+        and the owned faces of DMStag vectors laid out like ``vec``: one PETSc scatter."""
+        if self.walls:
+            raise ValueError("walls: the blob route's slab exchange is for the periodic box")
+        g, (n1, n2, _) = self.g, self.n
+        I, J, K = (a.ravel() for a in np.meshgrid(
+            *[np.arange(g.s[d], g.s[d] + g.m[d]) for d in range(3)], indexing="ij"))
+        nat = np.concatenate([((K * n2 + J) * n1 + I) * 3 + c for c in range(3)])
+        loc = np.concatenate([g.local_index(I, J, K, g.face_slot[c]) for c in range(3)])
+        glob = self.dm.getLGMap().apply(loc.astype(PETSc.IntType))
+        comm = self.dm.getComm()
+        slab = PETSc.Vec().createMPI((3 * n1 * n2 * (z1 - z0), PETSc.DETERMINE), comm=comm)
+        src = PETSc.IS().createGeneral(nat.astype(PETSc.IntType), comm=comm)
+        dst = PETSc.IS().createGeneral(glob, comm=comm)
+        self._slab = (slab, PETSc.Scatter().create(slab, src, vec, dst), (z1 - z0, n2, n1, 3))
+        src.destroy()
+        dst.destroy()
+
+    def scatter_slab(self, g, vec: PETSc.Vec) -> None:
+        """Write this rank's slab (3, n1, n2, z1 − z0) of a face field into the owned faces of
+        ``vec`` (other entries 0), wherever the DM puts them."""
+        slab, sc, _ = self._slab
+        slab.setArray(np.ascontiguousarray(g.transpose(3, 2, 1, 0)).ravel())
+        vec.set(0.0)
+        sc.scatter(slab, vec, addv=PETSc.InsertMode.INSERT_VALUES,
+                   mode=PETSc.ScatterMode.FORWARD)
+
+    def gather_slab(self, vec: PETSc.Vec):
+        """This rank's slab (3, n1, n2, z1 − z0) of the face field of ``vec``."""
+        slab, sc, shape = self._slab
+        sc.scatter(vec, slab, addv=PETSc.InsertMode.INSERT_VALUES,
+                   mode=PETSc.ScatterMode.REVERSE)
+        return slab.getArray(readonly=True).reshape(shape).transpose(3, 2, 1, 0).copy()
+
     def gather_full(self, vec: PETSc.Vec):
         """The face field (3, n1, n2, n3) of ``vec`` on every rank (interior faces; Allreduce).
         Holds the global field: for the blob route and checks only."""
@@ -409,6 +445,8 @@ class StagGrid:
         return out
 
     def destroy(self) -> None:
-        for obj in (self.lw, self.dmw, self.dm, getattr(self, "_fdm", None)):
+        slab = getattr(self, "_slab", None)
+        for obj in (self.lw, self.dmw, self.dm, getattr(self, "_fdm", None)) + (
+                slab[:2] if slab else ()):
             if obj is not None:
                 obj.destroy()
