@@ -4,10 +4,11 @@ For each (backend, N, ranks) it starts ``mpirun -n ranks`` on itself (one config
 process, so ``ru_maxrss`` is that configuration's peak), builds the periodic MAC solver with the
 BKP6 kernel and default PETSc options, and times one marker evaluation (1000 markers, forces and
 torques) after a warm-up: spreading, solve, interpolation (max over ranks of the min of
-``--repeat`` runs). Memory: peak RSS per rank (resource.getrusage) after the imports (baseline)
-and at the end. Writes one JSON file. ``--kernel blob`` runs the blob route instead (ε =
-``--eps`` in the unit box, ewald_xi "auto"); ``--blob-fft global`` then keeps its far part's
-transforms global and replicated on every rank (the route before mpi4py-fft), for comparison.
+``--repeat`` runs). Memory: peak RSS per rank (resource.getrusage) after the imports (baseline),
+after the solver's setup, and at the end. Writes one JSON file. ``--kernel blob`` runs the blob
+route instead (ε = ``--eps`` in the unit box, ewald_xi "auto"); ``--blob-fft global`` then keeps
+its far part's transforms global and replicated on every rank (the route before mpi4py-fft),
+for comparison.
 Usage:
 
     .venv/bin/python benchmarks/bench_mac_stag.py --sizes 32 64 --ranks 1 2 4 \
@@ -68,6 +69,7 @@ def child(backend: str, N: int, repeat: int, weak: bool = False, kernel: str = "
     s = make_solver("mac", mu=1.0, box=box, n=n, kernel=kernel, backend=backend, comm=comm,
                     **extra)
     setup = time.perf_counter() - t0
+    after_setup = rss_mb()
     rng = np.random.default_rng(0)
     X = rng.uniform(0, 1, (K, 3)) * np.asarray(box)
     G, M = rng.standard_normal((K, 3)), rng.standard_normal((K, 3))
@@ -83,7 +85,8 @@ def child(backend: str, N: int, repeat: int, weak: bool = False, kernel: str = "
     info = s.info().options
     dist_fft = getattr(s, "_pfft", None) is not None
     s.close()
-    row = {"rank": comm.rank, "rss_base_mb": base, "rss_peak_mb": rss_mb(), "setup_s": setup,
+    row = {"rank": comm.rank, "rss_base_mb": base, "rss_setup_mb": after_setup,
+           "rss_peak_mb": rss_mb(), "setup_s": setup,
            **{f"{k}_s": v for k, v in best.items()}}
     rows = comm.gather(row)
     if comm.rank == 0:
@@ -174,7 +177,8 @@ def main() -> None:
                 pr = r["per_rank"]
                 print(f"{backend:6s} N={N:3d} ranks={K}: peak RSS/rank "
                       f"{max(x['rss_peak_mb'] for x in pr):7.1f} MB (base "
-                      f"{max(x['rss_base_mb'] for x in pr):6.1f}); spread "
+                      f"{max(x['rss_base_mb'] for x in pr):6.1f}, setup "
+                      f"{max(x['rss_setup_mb'] for x in pr):6.1f}); spread "
                       f"{max(x['spread_s'] for x in pr):.3f} solve "
                       f"{max(x['solve_s'] for x in pr):.3f} interp "
                       f"{max(x['interpolate_s'] for x in pr):.3f} s, {r['iterations']} its, "
