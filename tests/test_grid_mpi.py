@@ -108,7 +108,8 @@ def run(comm):
             U, W = s.velocities(X, G, MM)
             out.append(np.concatenate([U, W], 1))
         f = s._pfft
-        shapes.append({"pfft": f is not None, "grid": seen, "modes": list(s._solve(X, G, M).shape),
+        shapes.append({"pfft": f is not None, "far": s.info().options["far_transforms"],
+                       "grid": seen, "modes": list(s._solve(X, G, M).shape),
                        "held": [list(a.shape) for a in [s._bsym, s._bmask] + s._bphase],
                        "fft": [] if f is None else [list(a.shape) for x in f.xfftn for a in (
                            x.forward.input_array, x.forward.output_array,
@@ -157,12 +158,12 @@ def test_blob_route_distributed_far_part(tmp_path, ranks):
         err = np.abs(many[i] - one[i]).max() / np.abs(one[i]).max()
         assert err < 1e-10, (i, err)
     for g, n in enumerate(ns["GRIDS"]):
-        assert not one_shapes[g]["pfft"]        # one process: numpy's global transforms
+        assert not one_shapes[g]["pfft"] and one_shapes[g]["far"] == "numpy"   # one process
         half = n[1] // 2 + 1
         z, rows = [], []
         for r in range(ranks):
             sh = shapes[r][g]
-            assert sh["pfft"]
+            assert sh["pfft"] and sh["far"] == "mpi4py-fft"
             m = sh["grid"][0][3]
             assert all(tuple(x) == (3, n[0], n[1], m) for x in sh["grid"])
             ky = sh["modes"][2]

@@ -456,7 +456,8 @@ class MACStokes(GridSolver):
 
     def _setup_blob(self) -> None:
         """Mode symbols of the blob route: the far filter s(k)/V (Nyquist and k = 0 dropped),
-        the half-cell phases of each face component, and the near table."""
+        the half-cell phases of each face component, and the near table; on several ranks the
+        distributed FFT and this rank's share of the modes (module docstring)."""
         o = self.opts
         self._near, route = _ew.mac_split(o.box, o.n, o.eps, self.mu, o.ewald_xi, o.ewald_tol)
         self._truncation = _ew.mode_truncation(o.box, o.n, o.eps, self._near)
@@ -593,7 +594,8 @@ class MACStokes(GridSolver):
             d.update(ewald_xi=None if self._near is None else self._near.xi,
                      ewald_rc=None if self._near is None else self._near.rc,
                      ewald_tol=o.ewald_tol, ewald_route="unsplit" if self._near is None
-                     else "split", mode_truncation=self._truncation)
+                     else "split", mode_truncation=self._truncation,
+                     far_transforms="mpi4py-fft" if self._pfft is not None else "numpy")
         if self.ksp is not None:
             d["petsc"] = dict(self.resolved_options)
             d["ksp_type"] = self.ksp.getType()
