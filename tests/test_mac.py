@@ -405,6 +405,8 @@ def test_fourier_sums_range_equal_the_full_sums():
             assert np.abs(u - ref_eval).max() < 1e-12 * np.abs(ref_eval).max(), method
     assert not sp.fourier_sums_range(X, C, box, (0, 0, 0), (8, 0, 6)).any()
     assert not sp.fourier_eval_range(np.zeros((4, 8, 0, 6)), X, box, (0, 0, 0)).any()
+    with pytest.raises(ValueError, match="method"):
+        sp.fourier_sums_range(X, C, box, (0, 0, 0), (8, 0, 6), method="fft")
 
 
 def _blob_markers():

@@ -388,6 +388,11 @@ def fourier_eval_real(F: Array, X: Array, box: Sequence[float], *, method: str =
     return np.concatenate([u.real, u.imag], axis=1)[:, :Q]
 
 
+def _check_method(method: str) -> None:
+    if method not in ("finufft", "direct"):
+        raise ValueError(f"method: expected 'finufft' or 'direct', got {method!r}")
+
+
 def _range_centre(start: Sequence[int], count: Sequence[int]) -> NDArray[np.int64]:
     """m0 with FINUFFT's centred modes m' = −⌊M/2⌋ … ⌈M/2⌉ − 1 shifted onto [a, a + M)."""
     return np.asarray(start, dtype=np.int64) + np.asarray(count, dtype=np.int64) // 2
@@ -424,6 +429,7 @@ def fourier_sums_range(X: Array, C: Array, box: Sequence[float], start: Sequence
     X = np.ascontiguousarray(X, dtype=np.float64)
     C = np.ascontiguousarray(np.asarray(C).reshape(X.shape[0], -1), dtype=np.complex128)
     count = tuple(int(v) for v in count)
+    _check_method(method)
     if min(count) == 0 or X.shape[0] == 0:
         return np.zeros((C.shape[1],) + count, dtype=np.complex128)
     if method == "finufft":
@@ -450,6 +456,7 @@ def fourier_eval_range(F: Array, X: Array, box: Sequence[float], start: Sequence
     X = np.ascontiguousarray(X, dtype=np.float64)
     F = np.ascontiguousarray(F, dtype=np.complex128)
     count = F.shape[1:]
+    _check_method(method)
     if min(count) == 0 or X.shape[0] == 0:
         return np.zeros((X.shape[0], F.shape[0]), dtype=np.complex128)
     if method == "finufft":
