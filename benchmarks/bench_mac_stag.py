@@ -4,11 +4,17 @@ For each (backend, N, ranks) it starts ``mpirun -n ranks`` on itself (one config
 process, so ``ru_maxrss`` is that configuration's peak), builds the periodic MAC solver with the
 BKP6 kernel and default PETSc options, and times one marker evaluation (1000 markers, forces and
 torques) after a warm-up: spreading, solve, interpolation (max over ranks of the min of
-``--repeat`` runs). Memory: peak RSS per rank (resource.getrusage) after the imports (baseline)
-and at the end. Writes one JSON file. Usage:
+``--repeat`` runs). Memory: peak RSS per rank (resource.getrusage) after the imports (baseline),
+after the solver's setup, and at the end. Writes one JSON file. ``--kernel blob`` runs the blob
+route instead (ε = ``--eps`` in the unit box, ewald_xi "auto"); ``--blob-fft global`` then keeps
+its far part's transforms global and replicated on every rank (the route before mpi4py-fft),
+for comparison.
+Usage:
 
     .venv/bin/python benchmarks/bench_mac_stag.py --sizes 32 64 --ranks 1 2 4 \
         --out benchmarks/results/mac-stag-DATE.json
+    .venv/bin/python benchmarks/bench_mac_stag.py --kernel blob --sizes 64 --ranks 1 2 \
+        --backends slab --out benchmarks/results/mac-blob-memory-DATE.json
 """
 from __future__ import annotations
 
@@ -41,12 +47,15 @@ def weak_grid(m: int, ranks: int) -> tuple[tuple[int, int, int], tuple[int, int,
     return tuple(m * q for q in p), tuple(p)
 
 
-def child(backend: str, N: int, repeat: int, weak: bool = False) -> None:
+def child(backend: str, N: int, repeat: int, weak: bool = False, kernel: str = "bkp6",
+          eps: float = 0.05, blob_fft: str = "auto") -> None:
     import numpy as np
     from mpi4py import MPI
 
     importlib.import_module("ibsolver.fluids.mac_stag")   # PETSc and numba: in the baseline
-    from ibsolver.fluids import make_solver
+    from ibsolver.fluids import mac, make_solver
+    if blob_fft == "global":   # the replicated transforms, as before mpi4py-fft
+        mac._use_pfft = lambda size, nz: False
     comm = MPI.COMM_WORLD
     base = rss_mb()
     if weak:   # N³ cells and 1000 markers per rank, h = 1/N, the decomposition fixed
@@ -55,9 +64,12 @@ def child(backend: str, N: int, repeat: int, weak: bool = False) -> None:
     else:
         n, box, K, extra = N, (1.0, 1.0, 1.0), 1000, {}
     t0 = time.perf_counter()
-    s = make_solver("mac", mu=1.0, box=box, n=n, kernel="bkp6", backend=backend, comm=comm,
+    if kernel == "blob":
+        extra["eps"] = eps
+    s = make_solver("mac", mu=1.0, box=box, n=n, kernel=kernel, backend=backend, comm=comm,
                     **extra)
     setup = time.perf_counter() - t0
+    after_setup = rss_mb()
     rng = np.random.default_rng(0)
     X = rng.uniform(0, 1, (K, 3)) * np.asarray(box)
     G, M = rng.standard_normal((K, 3)), rng.standard_normal((K, 3))
@@ -71,13 +83,18 @@ def child(backend: str, N: int, repeat: int, weak: bool = False) -> None:
                 best[k] = min(best.get(k, np.inf), v)
     its = s.last_iterations
     info = s.info().options
+    dist_fft = getattr(s, "_pfft", None) is not None
     s.close()
-    row = {"rank": comm.rank, "rss_base_mb": base, "rss_peak_mb": rss_mb(), "setup_s": setup,
+    row = {"rank": comm.rank, "rss_base_mb": base, "rss_setup_mb": after_setup,
+           "rss_peak_mb": rss_mb(), "setup_s": setup,
            **{f"{k}_s": v for k, v in best.items()}}
     rows = comm.gather(row)
     if comm.rank == 0:
         print("RESULT " + json.dumps({"backend": backend, "N": N, "n": n, "markers": K,
-                                      "weak": weak, "ranks": comm.size,
+                                      "weak": weak, "ranks": comm.size, "kernel": kernel,
+                                      "eps": eps if kernel == "blob" else None,
+                                      "blob_fft": blob_fft if kernel == "blob" else None,
+                                      "distributed_fft": dist_fft if kernel == "blob" else None,
                                       "iterations": its,
                                       "proc_sizes": info.get("proc_sizes"), "per_rank": rows}))
 
@@ -117,10 +134,14 @@ def main() -> None:
                     help="PETSc -log_view of each run into DIR (messages, lengths, reductions)")
     ap.add_argument("--petsc", default="", help="more PETSc options for every run, e.g. "
                     "'-mac_fieldsplit_u_pc_type mg' (the solver's prefix is mac_)")
+    ap.add_argument("--kernel", choices=["bkp6", "blob"], default="bkp6")
+    ap.add_argument("--eps", type=float, default=0.05, help="blob width (unit box) [µm]")
+    ap.add_argument("--blob-fft", choices=["auto", "global"], default="auto",
+                    help="global: the blob route's far part replicated on every rank")
     ap.add_argument("--child", nargs=2, default=None)
     a = ap.parse_args()
     if a.child:
-        child(a.child[0], int(a.child[1]), a.repeat, a.weak)
+        child(a.child[0], int(a.child[1]), a.repeat, a.weak, a.kernel, a.eps, a.blob_fft)
         return
     env = dict(os.environ, OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1",
                NUMBA_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1", OMP_NUM_THREADS="1")
@@ -132,7 +153,8 @@ def main() -> None:
         for N in a.sizes:
             for K in a.ranks:
                 cmd = ["mpirun", "--oversubscribe", "-n", str(K), sys.executable, __file__,
-                       "--child", backend, str(N), "--repeat", str(a.repeat)] + (
+                       "--child", backend, str(N), "--repeat", str(a.repeat),
+                       "--kernel", a.kernel, "--eps", str(a.eps), "--blob-fft", a.blob_fft] + (
                            ["--weak"] if a.weak else [])
                 log = None
                 env["PETSC_OPTIONS"] = a.petsc
@@ -155,7 +177,8 @@ def main() -> None:
                 pr = r["per_rank"]
                 print(f"{backend:6s} N={N:3d} ranks={K}: peak RSS/rank "
                       f"{max(x['rss_peak_mb'] for x in pr):7.1f} MB (base "
-                      f"{max(x['rss_base_mb'] for x in pr):6.1f}); spread "
+                      f"{max(x['rss_base_mb'] for x in pr):6.1f}, setup "
+                      f"{max(x['rss_setup_mb'] for x in pr):6.1f}); spread "
                       f"{max(x['spread_s'] for x in pr):.3f} solve "
                       f"{max(x['solve_s'] for x in pr):.3f} interp "
                       f"{max(x['interpolate_s'] for x in pr):.3f} s, {r['iterations']} its, "
