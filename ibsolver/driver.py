@@ -37,7 +37,8 @@ from ibsolver.io.checkpoint import load_latest_checkpoint
 from ibsolver.io.fields import grid_points
 from ibsolver.params import FieldSpec, OutputParams, SimulationParams, TracerSpec  # noqa: F401 (re-exported)
 from ibsolver.kinematics import SUMMARY_TURNS, base_angles
-from ibsolver.simulation import BodyGuess, History, Observer, Simulation, StepEvent, advance, summary
+from ibsolver.simulation import (BodyGuess, History, Observer, Simulation, StepEvent, advance, summary,
+                                 wall_residual)
 from ibsolver.structures import rod
 from ibsolver.structures.swimmer import net_force_torque, total_energy
 
@@ -90,10 +91,11 @@ class _Trajectory(Observer):
     motor rates between the last two frames for the progress line."""
 
     def __init__(self, sim: Simulation, writer: Any, output: OutputParams, out: Path,
-                 tracers: "_Tracers | None", old_keys: set | None) -> None:
+                 tracers: "_Tracers | None", old_keys: set | None,
+                 old_diag: set | None = None) -> None:
         super().__init__(every=output.trajectory_every)
         self.sim, self.writer, self.out, self.vtk = sim, writer, out, output.vtk
-        self.tracers, self.old_keys = tracers, old_keys
+        self.tracers, self.old_keys, self.old_diag = tracers, old_keys, old_diag
         self.faces = io.surface_triangles(sim.model.Z) if output.vtk else None
         self.speed, self.rates = 0.0, np.zeros(sim.model.layout.n_flagella)
         self._last: tuple[float, np.ndarray, np.ndarray, np.ndarray] | None = None
@@ -108,12 +110,18 @@ class _Trajectory(Observer):
         nb, (nf, m) = writer.layout["n_body"], (writer.layout["n_flagella"], writer.layout["n_points"])
         extra["flagellar_force"] = np.asarray(ev.G)[nb:].reshape(nf, m, 3)
         extra["flagellar_torque"] = np.asarray(ev.T)[nb:].reshape(nf, m, 3)
-        f, q = _net(ev.X, ev.G, ev.T)
+        f, q = net_force_torque(ev.X, ev.G, ev.T)
         frame = io.frame_from_state(ev.X, D, rep.C, rep.R, writer.layout, **extra)
         if self.old_keys is not None:
             frame = {k: v for k, v in frame.items() if k in self.old_keys}
-        writer.append(ev.t, ev.step, frame, diagnostics={
-            "net_force": f, "net_torque": q, "rigid_iterations": float(rep.rigid_iterations)})
+        diag = {"net_force": float(np.abs(f).max()), "net_torque": float(np.abs(q).max()),
+                "rigid_iterations": float(rep.rigid_iterations)}
+        if rep.f_wall is not None:          # a wall's contact: an external force (not net zero)
+            diag["wall_force"] = float(np.abs(rep.f_wall).max())
+            diag["force_residual"] = wall_residual(f, q, rep)
+        if self.old_diag:                   # a file from before some diagnostics: keep its own
+            diag = {k: v for k, v in diag.items() if k in self.old_diag}
+        writer.append(ev.t, ev.step, frame, diagnostics=diag)
         if self.vtk:
             io.write_vtk_frame(self.out / "vtk", frame, step=ev.step, faces=self.faces, t=ev.t)
         if self._last is not None and ev.t > self._last[0]:
@@ -273,12 +281,13 @@ def drive(params: SimulationParams, out: Path, t_end: float, output: OutputParam
     clock = {"next_traj": 0.0, "next_field": 0.0}
     text = (provenance or {}).get("case_text")
     case_hash = hashlib.sha256(text.encode("utf-8")).hexdigest() if text is not None else None
-    old_keys = None
+    old_keys = old_diag = None
     if resume:
         writer, state = _resume(sim, h5, ckpt, case_hash, log)
         P = state.get("tracers") if P is not None else None
         clock = {k: float(state[k]) for k in clock}
         old_keys = set(writer.frame_keys) or None   # a file from before some series: keep its keys
+        old_diag = set(writer.diagnostic_keys) or None
     else:
         static = {"Z": sim.model.Z, "ZF": sim.model.ZF, "E_ref": sim.model.E_ref,
                   "eps": np.asarray(sim.model.eps, dtype=float)}
@@ -286,7 +295,7 @@ def drive(params: SimulationParams, out: Path, t_end: float, output: OutputParam
                                      provenance or io.provenance(), static=static,
                                      extra_series=_extra_series(sim))
     tracers = _Tracers(P) if P is not None else None
-    traj = _Trajectory(sim, writer, output, out, tracers, old_keys)
+    traj = _Trajectory(sim, writer, output, out, tracers, old_keys, old_diag)
     field = _Field(output.field, writer, C0) if output.field is not None else None
     traj.next, field_next = clock["next_traj"], clock["next_field"]
     if field is not None:
@@ -362,12 +371,6 @@ def _run_summary(h5: Path, params: SimulationParams, sim: Simulation,
     return s
 
 
-def _net(X: np.ndarray, G: np.ndarray, T: np.ndarray) -> tuple[float, float]:
-    """Max-norm of the net force and of the net torque (about the origin) on the fluid."""
-    f, q = net_force_torque(X, G, T)
-    return float(np.abs(f).max()), float(np.abs(q).max())
-
-
 def _extra_series(sim: Simulation) -> dict[str, tuple]:
     return {k: (io.schema.KNOWN_SERIES[k].shape, u) for k, u in EXTRA_SERIES.items()}
 
@@ -403,6 +406,9 @@ def summary_from_run(h5: Path, params: SimulationParams, turns: float = SUMMARY_
         hist.tau = r.series("motor_torque")
         hist.net_force = r.series("net_force")
         hist.net_torque = r.series("net_torque")
+        if "wall_force" in r.diagnostics:
+            hist.wall_force = r.series("wall_force")
+            hist.force_residual = r.series("force_residual")
         hist.n_steps = int(r.steps[-1]) if r.n_frames else 0
         hist.wall = float(r.wall_times[-1]) if r.n_frames else 0.0
     s = summary(hist, turns=turns)

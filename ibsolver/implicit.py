@@ -32,10 +32,11 @@ W = I + h A K (h = γ dt), all of it local, none of it a fluid solve:
 * K = −∂F/∂Y of the local terms: each flagellum's exact Jacobian of its own forces and torques
   plus its attachment at a frozen body pose (:func:`rod_jacobian`; or the Gauss–Newton
   stiffness :func:`rod_stiffness`, ``jacobian = "model"``, without the stress-dependent terms:
-  about as accurate, docs/results.md), the repulsion of flagellar points in contact, α I on the
-  body, and the body pose q = (C, R) eliminated as the rigid solve does: the Gauss–Newton
-  terms of the body springs and the attachment residuals C + R Z^F − X_0 (β) and D³_0 − E (γ)
-  give K = H_yy − H_yq H_qq⁻¹ H_qy, a rank-6 correction (:func:`pose_coupling`).
+  about as accurate, docs/results.md), the repulsion of flagellar points in contact and
+  their contact with a wall of the fluid (C/D e_z e_zᵀ), α I on the body (the wall contact of
+  body markers is explicit), and the body pose q = (C, R) eliminated as the rigid solve does:
+  the Gauss–Newton terms of the body springs and the attachment residuals C + R Z^F − X_0 (β)
+  and D³_0 − E (γ) give K = H_yy − H_yq H_qq⁻¹ H_qy, a rank-6 correction (:func:`pose_coupling`).
 * W⁻¹, a direct solve: P = I + h A H_yy is block-diagonal — the body block (I + h α M_Z)⁻¹ is
   fixed in the body frame (formed once per h, rotated with R), the flagella block is factorized
   every step (single precision: W only has to be the same for all stages) — and the rank-6
@@ -695,7 +696,8 @@ class RosenbrockW:
         """K_F of all flagella, [x of all points; θ of all points]: each flagellum's own
         (local Jacobian or Gauss–Newton stiffness, attachment at the frozen pose) and the
         repulsion between flagellar points in contact (C/D n nᵀ per pair, the pairs of
-        contact.repulsion_forces)."""
+        contact.repulsion_forces) and with the fluid's walls (C/D e_z e_zᵀ within D of one,
+        contact.wall_stiffness)."""
         lay, M, nF = self.model.layout, self.M, self.nF
         ap, rp = self.model.params.attachment, self.model.repulsion
         m = 3 * nF * M
@@ -733,6 +735,13 @@ class RosenbrockW:
                 cols.append((3 * q_[:, None, None] + 0 * np.arange(3)[None, :, None]
                              + np.arange(3)[None, None, :]).ravel())
                 vals.append((sgn * blk).ravel())
+        if rp.walls and rp.strength > 0 and nF:
+            # the wall contact, exact: C/D e_z e_zᵀ at each flagellar point within D of a wall
+            kw = contact.wall_stiffness(X[lay.flagella], rp)
+            on = np.flatnonzero(kw)
+            rows.append(3 * on + 2)
+            cols.append(3 * on + 2)
+            vals.append(kw[on])
         return sp.csc_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
                              shape=(2 * m, 2 * m))
 

@@ -27,7 +27,7 @@ from ibsolver.fluids import make_solver
 from ibsolver.implicit import RosenbrockW
 from ibsolver.params import SimulationParams
 from ibsolver.structures.swimmer import (ForceReport, build_model, forces_on_fluid, initial_pose,
-                                         initial_state, net_force_torque)
+                                         initial_state, net_force_torque, with_walls)
 
 Array = NDArray[np.float64]
 
@@ -73,6 +73,8 @@ class Simulation:
             fp = params.fluid
             solver = make_solver(fp.solver, mu=fp.mu, eps=self.model.eps, **fp.solver_settings())
         self.solver = solver
+        # the steric wall contact: the walls of the solver's domain (none in free space)
+        self.model = with_walls(self.model, solver.domain.walls)
         self.X, self.D, C, R = initial_state(self.model, *initial_pose(params.swimmer))
         self.guess = BodyGuess(C, R)
         self.t = 0.0
@@ -242,7 +244,9 @@ class History:
 
     t (K,) [s]; C (K, 3) [um]; R (K, 3, 3); base_frames (K, n_F, 3, 3) triads of each
     flagellum's first point; tau (K, n_F); net_force (K,), net_torque (K,): max-norm of the total
-    force/torque on the fluid; E_ref (n_F, 3) body-frame attachment normals; snapshots: list of
+    force/torque on the fluid; wall_force, force_residual (K,) only when the fluid has a wall:
+    max-norm of the wall contact's total force on the fluid, and of the net force and torque
+    besides it (the round-off check of the balance); E_ref (n_F, 3) body-frame attachment normals; snapshots: list of
     (t, X, D) at the snapshot cadence; wall (float) seconds; params the SimulationParams."""
 
     E_ref: Array
@@ -254,6 +258,8 @@ class History:
     tau: list = field(default_factory=list)
     net_force: list = field(default_factory=list)
     net_torque: list = field(default_factory=list)
+    wall_force: list = field(default_factory=list)
+    force_residual: list = field(default_factory=list)
     snapshots: list = field(default_factory=list)
     wall: float = 0.0
     n_steps: int = 0
@@ -269,10 +275,21 @@ class History:
         self.tau.append(rep.tau.copy())
         self.net_force.append(float(np.abs(f).max()))
         self.net_torque.append(float(np.abs(q).max()))
+        if rep.f_wall is not None:
+            self.wall_force.append(float(np.abs(rep.f_wall).max()))
+            self.force_residual.append(wall_residual(f, q, rep))
 
     def arrays(self) -> dict[str, Array]:
         return {k: np.asarray(getattr(self, k)) for k in
-                ("t", "C", "R", "base_frames", "tau", "net_force", "net_torque")}
+                ("t", "C", "R", "base_frames", "tau", "net_force", "net_torque", "wall_force",
+                 "force_residual")}
+
+
+def wall_residual(f: Array, q: Array, rep: ForceReport) -> float:
+    """Max-norm of the net force f and torque q on the fluid less the wall contact's share
+    (rep.f_wall, rep.q_wall): what is left is round-off, the rest of the swimmer's forces being
+    internal."""
+    return float(max(np.abs(f - rep.f_wall).max(), np.abs(q - rep.q_wall).max()))
 
 
 class Recorder(Observer):
@@ -356,7 +373,10 @@ def summary(hist: History, turns: float = kinematics.SUMMARY_TURNS) -> dict[str,
       steady_state    whether the run's second half holds ``turns`` motor turns; when not, a
                       ``note`` says so (the speed and rates are then means of a transient)
       window_s        the averaging window [s]
-      max_net_force, max_net_torque   over all samples (round-off check)
+      max_net_force, max_net_torque   over all samples (round-off check, but near a wall)
+      max_wall_force, max_force_residual   only when the fluid has a wall: the largest total
+                      force of the wall contact on the fluid (then the net force) and the
+                      largest net force/torque besides it (round-off check)
       n_steps, n_evals, wall_s
     """
     a = hist.arrays()
@@ -381,6 +401,9 @@ def summary(hist: History, turns: float = kinematics.SUMMARY_TURNS) -> dict[str,
         "window_s": w["duration_s"],
         "max_net_force": float(np.max(a["net_force"])),
         "max_net_torque": float(np.max(a["net_torque"])),
+        **({"max_wall_force": float(np.max(a["wall_force"])),
+            "max_force_residual": float(np.max(a["force_residual"]))}
+           if len(a["wall_force"]) else {}),
         "n_steps": hist.n_steps,
         "n_evals": hist.n_evals,
         "wall_s": hist.wall,

@@ -333,6 +333,11 @@ class TrajectoryWriter:
         """The frame keys the file holds (fixed by its first frame; () before it)."""
         return tuple(self._f["frames"])
 
+    @property
+    def diagnostic_keys(self) -> tuple[str, ...]:
+        """The diagnostics the file holds (fixed by its first frame; () before it)."""
+        return tuple(self._f["diagnostics"])
+
     def counts(self) -> dict[str, Any]:
         """{'n_frames': int, 'field_frames': {name: int}}: store it in a checkpoint's meta and
         pass it back as ``open_for_resume(path, **counts)``."""

@@ -89,6 +89,12 @@ DIAGNOSTICS: dict[str, SeriesSpec] = {
     "net_torque": SeriesSpec((), "g um^2 s^-2",
                              "max-norm of the net torque (about the origin) on the fluid"),
     "rigid_iterations": SeriesSpec((), "1", "iterations of the rigid-body solve of the frame"),
+    "wall_force": SeriesSpec((), "g um s^-2",
+                             "max-norm of the total force of the steric wall contact on the "
+                             "fluid (only when the fluid has a wall)"),
+    "force_residual": SeriesSpec((), "g um s^-2",
+                                 "max-norm of the net force and torque on the fluid less the "
+                                 "wall contact's (only when the fluid has a wall; round-off)"),
 }
 
 # Grid fields written by the driver: values (T_f, nz, ny, nx, 3).

@@ -13,6 +13,12 @@ two points apart (C [g um s^-2] is the force of one pair at contact, D [um] its 
   * flagellum points with index > ``body_skip`` (s > L' = body_skip ds) and body markers.
 Each pair force is equal and opposite (adds no net force and no net torque).
 
+Wall contact (docs/wall.md, "Steric wall contact"): the same law between every marker and each
+no-slip wall of the fluid's domain (``walls``: one height z0, fluid above; or two, fluid
+between), d the marker's distance to the wall: C max(1 - d/D, 0) along the wall's normal into
+the fluid. It is an external force: the swimmer is not force-free while it touches a wall (the
+net force on the fluid is the wall's reaction).
+
 Arrays: points (n, 3) [um]; forces (n, 3) [g um s^-2] ON THE FLUID at those points.
 """
 from __future__ import annotations
@@ -26,7 +32,7 @@ from numpy.typing import NDArray
 
 Array = NDArray[np.float64]
 
-__all__ = ["attachment", "RepulsionParams", "repulsion_forces"]
+__all__ = ["attachment", "RepulsionParams", "repulsion_forces", "wall_forces", "wall_stiffness"]
 
 
 @njit(cache=True)
@@ -42,12 +48,15 @@ def attachment(X0: Array, D3_0: Array, YF: Array, E: Array, beta: float,
 class RepulsionParams:
     """Steric repulsion: strength C [g um s^-2] (pair force at contact), range D [um],
     ``n_exclude`` same-flagellum neighbours skipped on each side, ``body_skip`` first points of
-    each flagellum that do not feel the body (the paper's L' = 5 ds)."""
+    each flagellum that do not feel the body (the paper's L' = 5 ds); ``walls``: the heights z
+    [um] of the fluid domain's no-slip planes (fluids/base.Domain.walls: () none, (z0,) fluid
+    above, (z_lo, z_hi) between), which every marker is repelled from by the same law."""
 
     strength: float
     range: float
     n_exclude: int
     body_skip: int = 5
+    walls: tuple[float, ...] = ()
 
     def __post_init__(self) -> None:
         if not (self.strength >= 0 and np.isfinite(self.strength)):
@@ -56,6 +65,9 @@ class RepulsionParams:
             raise ValueError(f"range: must be > 0, got {self.range}")
         if self.n_exclude < 0 or self.body_skip < 0:
             raise ValueError(f"n_exclude/body_skip: must be >= 0, got {self.n_exclude}, {self.body_skip}")
+        w = tuple(self.walls)
+        if len(w) > 2 or not all(np.isfinite(w)) or list(w) != sorted(w) or len(set(w)) < len(w):
+            raise ValueError(f"walls: at most 2 finite ascending heights [um], got {self.walls!r}")
 
 
 @njit(cache=True, inline="always")
@@ -138,3 +150,39 @@ def repulsion_forces(XF: Array, n_points: int, XB: Array, params: RepulsionParam
                       body_half=float(body_half_length), body_radius=float(body_radius),
                       GF=GF, GB=GB)
     return GF, GB
+
+
+@njit(cache=True)
+def _wall_kernel(P, walls, C, D, G, K):
+    # wall 0 is the floor (fluid above: normal +e_z), wall 1 the ceiling (normal -e_z); the
+    # force on the fluid at a marker moves it along the force, so it points into the fluid
+    for i in range(P.shape[0]):
+        for w in range(walls.shape[0]):
+            n = 1.0 if w == 0 else -1.0
+            d = n * (P[i, 2] - walls[w])
+            if d < D:
+                G[i, 2] += n * C * (1.0 - d / D)
+                K[i] += C / D
+
+
+def _wall_terms(P: Array, params: RepulsionParams) -> tuple[Array, Array]:
+    P = np.ascontiguousarray(P, dtype=np.float64).reshape(-1, 3)
+    G, K = np.zeros_like(P), np.zeros(P.shape[0])
+    if params.walls and params.strength > 0:
+        _wall_kernel(P, np.asarray(params.walls, dtype=np.float64), float(params.strength),
+                     float(params.range), G, K)
+    return G, K
+
+
+def wall_forces(P: Array, params: RepulsionParams) -> Array:
+    """Forces (n, 3) [g um s^-2] on the fluid at points P (n, 3) [um] from the steric contact
+    with the walls ``params.walls``: C (1 - d/D) along the wall's normal into the fluid for a
+    point at distance d < D from a wall (D = ``params.range``, C = ``params.strength``, the
+    pair repulsion's law with the wall in place of the other point); zero without walls."""
+    return _wall_terms(P, params)[0]
+
+
+def wall_stiffness(P: Array, params: RepulsionParams) -> Array:
+    """k (n,) [g s^-2]: K = -dG/dP of :func:`wall_forces` is k e_z e_z^T at each point, exactly
+    (the normal is fixed): C/D within D of a wall (summed over walls), else 0."""
+    return _wall_terms(P, params)[1]

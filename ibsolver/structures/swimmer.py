@@ -14,10 +14,13 @@ Body frame: capsule axis e_z, flagellated pole at z < 0; the body-first directio
 
 :func:`forces_on_fluid` returns (G, T) (N, 3): force [g um s^-2] and torque [g um^2 s^-2] exerted
 ON THE FLUID at every marker, after solving the body balance for (C, R). Their sums (force, and
-torque about the origin including X x G) vanish to round-off (tests/test_swimmer.py).
+torque about the origin including X x G) vanish to round-off (tests/test_swimmer.py), except
+for the steric contact with a wall of the fluid (:func:`with_walls`): an external force, whose
+total on the fluid is the ForceReport's ``f_wall`` (tests/test_wall_contact.py).
 """
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 from typing import Any
 
@@ -31,7 +34,7 @@ from ibsolver.structures import body, contact, motor, rod
 Array = NDArray[np.float64]
 
 __all__ = ["Layout", "SwimmerModel", "build_model", "initial_pose", "initial_state", "forces_on_fluid",
-           "ForceReport", "net_force_torque", "total_energy"]
+           "ForceReport", "net_force_torque", "total_energy", "with_walls"]
 
 
 @dataclass(frozen=True)
@@ -111,6 +114,15 @@ def build_model(params: SwimmerParams) -> SwimmerModel:
     return SwimmerModel(params, layout, Z, ZF, E, rp, eps, rep)
 
 
+def with_walls(model: SwimmerModel, walls: tuple[float, ...]) -> SwimmerModel:
+    """The model whose markers are repelled from the no-slip walls ``walls`` (the heights of the
+    fluid solver's ``Domain.walls``) by the repulsion's law (contact.wall_forces); () none."""
+    walls = tuple(float(w) for w in walls)
+    if walls == model.repulsion.walls:
+        return model
+    return dataclasses.replace(model, repulsion=dataclasses.replace(model.repulsion, walls=walls))
+
+
 def initial_pose(sp: Any) -> tuple[Array, Array]:
     """(C, R) at t = 0 from SwimmerParams' position, orientation (body axis) and roll [deg]:
     R = rotation_taking(e_z, orientation) · R_z(roll) (roll turns the flagella about the axis)."""
@@ -158,7 +170,9 @@ def reference_flagellum(fp: Any, base: Array, normal: Array, phase_axis: Array |
 @dataclass(frozen=True)
 class ForceReport:
     """What one force evaluation found: the solved body pose, the motor torques and the
-    attachment loads (rod side), and the rigid solve's iteration count."""
+    attachment loads (rod side), the rigid solve's iteration count; f_wall, q_wall (3,) the
+    total force and torque (about the origin) of the wall contact on the fluid (None when the
+    fluid has no wall)."""
 
     C: Array
     R: Array
@@ -166,13 +180,15 @@ class ForceReport:
     f_attach: Array     # (n_F, 3) attachment force on each rod's first point
     n_attach: Array     # (n_F, 3) attachment torque on each rod's first point
     rigid_iterations: int
+    f_wall: Array | None = None
+    q_wall: Array | None = None
 
 
 def forces_on_fluid(model: SwimmerModel, X: Array, D: Array, t: float, C_guess: Array,
                     R_guess: Array) -> tuple[Array, Array, ForceReport]:
     """All forces G and torques T (N, 3) on the fluid at the markers, at time t [s].
 
-    Order: rod elasticity, steric repulsion, then the body balance (solved for C, R with the
+    Order: rod elasticity, steric repulsion (pairs, then the walls), then the body balance (solved for C, R with the
     attachment and motor reactions that depend on them), then the rod-side attachment and motor
     terms at the solved pose. (C_guess, R_guess): start of the rigid solve (the last pose).
     """
@@ -190,6 +206,13 @@ def forces_on_fluid(model: SwimmerModel, X: Array, D: Array, t: float, C_guess: 
             body_radius=p.body.radius)
         G[lay.flagella] += GF
         G[lay.body] += GB
+    f_wall = q_wall = None
+    if model.repulsion.walls:
+        # on every marker; the body's markers pass it to the fluid as they do GB (the rigid copy
+        # follows them through its springs), so the rigid solve below is unchanged
+        Gw = contact.wall_forces(X, model.repulsion)
+        G += Gw
+        f_wall, q_wall = net_force_torque(X, Gw, np.zeros_like(Gw))
     base = [lay.base_index(n) for n in range(lay.n_flagella)]
     X0 = X[base]
     D3 = D[:, 0, 2, :]
@@ -203,7 +226,7 @@ def forces_on_fluid(model: SwimmerModel, X: Array, D: Array, t: float, C_guess: 
                                                      beta, gamma)
     G[base] += f_hat
     T[base] += n_hat + t_motor
-    return G, T, ForceReport(C, R, tau, f_hat, n_hat, info.iterations)
+    return G, T, ForceReport(C, R, tau, f_hat, n_hat, info.iterations, f_wall, q_wall)
 
 
 def attachment_and_motor(C: Array, R: Array, ZF: Array, E_ref: Array, X0: Array, D3: Array,
