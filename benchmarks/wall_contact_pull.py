@@ -2,13 +2,17 @@
 "The pull at the wall with the contact"): how close the flagella come to the wall, how long and
 how hard they touch it, and whether the two flagella come together (a bundle), in windows.
 
-    python benchmarks/wall_contact_pull.py RUN [--window 0.02] [--json OUT.json] [--plot OUT.png]
+    python benchmarks/wall_contact_pull.py RUN [--window 0.02] [--phases T0 T1 ...]
+                                               [--json OUT.json] [--plot OUT.png]
 
 RUN: a run directory (run.h5) of a case with ``[fluid] wall``. Per frame: the lowest flagellar
 point and body marker above the wall, the flagellar points within the contact range D, the wall
 contact's force on the fluid (the ``wall_force`` diagnostic), the filaments' separation
 (postprocess.bundle, in helix radii); per window their extremes and means, and the speed
-along the body axis from the centroid's displacement.
+along the body axis from the centroid's displacement; per phase [T_k, T_k+1] (``--phases``) the
+near-wall observables of postprocess.wall and the mode classifier's summary (postprocess
+summary --since T_k --until T_k+1: its speed, rates and mode are means over the phase's last 5
+motor turns).
 """
 from __future__ import annotations
 
@@ -23,7 +27,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from ibsolver import io  # noqa: E402
 from postprocess.bundle import bundle_series  # noqa: E402
-from postprocess.data import load_run  # noqa: E402
+from postprocess.data import load_run, truncate  # noqa: E402
+from postprocess.summary import jsonable, summarize_run  # noqa: E402
+from postprocess.wall import near_wall_summary  # noqa: E402
 
 
 def gaps(Xf: np.ndarray, Xb: np.ndarray, z0: float) -> tuple[np.ndarray, np.ndarray]:
@@ -59,20 +65,42 @@ def windows(t, lo_f, lo_b, n_on, fw, sep, C, R, width):
     return out
 
 
+def phase(run, t0: float, t1: float, z0: float) -> dict:
+    """Near-wall observables over [t0, t1] and the classifier's summary of that episode."""
+    k = (run.t >= t0 - 1e-9) & (run.t <= t1 + 1e-9)
+    s = summarize_run(truncate(run, t1, t0))
+    b = s["bundle"]
+    return {"t0": t0, "t1": t1, "near_wall": near_wall_summary(run.t[k], run.C[k],
+                                                                run.R[k][:, :, 2], z0),
+            "speed_um_per_s": s["speed_um_per_s"], "motor_rate_hz": s["motor_rate_hz"],
+            "body_rate_hz": s["body_rate_hz"], "mode": s["mode"], "mode_reason": s["mode_reason"],
+            "separation_helix_radii": b["separation_helix_radii"],
+            "bundled_fraction": b["bundled_fraction"], "n_bundles": b["n_bundles"],
+            "flagella_tilt_deg": b["tilt_deg"], "summary_window": s["window"]}
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("run")
     ap.add_argument("--window", type=float, default=0.02, help="window width [s]")
+    ap.add_argument("--phases", type=float, nargs="*", default=[],
+                    help="phase boundaries [s] for the near-wall and mode summaries")
+    ap.add_argument("--z0", type=float, default=None,
+                    help="the plane for a run without a wall (a free-space control): its "
+                         "gaps are measured from it, its wall force is 0")
     ap.add_argument("--json")
     ap.add_argument("--plot")
     a = ap.parse_args(argv)
     run = load_run(a.run)
     cfg = run.config.get("params", {})
-    z0 = float(cfg["fluid"]["wall"])
+    wall = cfg["fluid"].get("wall")
+    if (wall is None) == (a.z0 is None):
+        ap.error("--z0: give it for a run without a wall (only then)")
+    z0 = float(a.z0 if wall is None else wall)
     D = float(cfg["swimmer"]["repulsion"]["range"])
     C_ = float(cfg["swimmer"]["repulsion"]["strength"])
     with io.RunReader(Path(a.run) / "run.h5" if Path(a.run).is_dir() else a.run) as r:
-        fw = r.series("wall_force")
+        fw = r.series("wall_force") if wall is not None else np.zeros(r.n_frames)
     lo_f, lo_b = gaps(run.Xf, run.X_body, z0)
     n_on = in_contact(run.Xf, z0, D)
     bs = bundle_series(run, max_frames=400)
@@ -89,8 +117,9 @@ def main(argv=None) -> int:
            "lowest_flagellum_um": float(lo_f.min()), "lowest_body_um": float(lo_b.min()),
            "crossed": bool(lo_f.min() <= 0 or lo_b.min() <= 0),
            "wall_force_max": float(fw.max()), "wall_force_max_over_C": float(fw.max() / C_),
-           "windows": windows(run.t, lo_f, lo_b, n_on, fw, sep_in, run.C, run.R, a.window)}
-    text = json.dumps(res, indent=1)
+           "windows": windows(run.t, lo_f, lo_b, n_on, fw, sep_in, run.C, run.R, a.window),
+           "phases": [phase(run, t0, t1, z0) for t0, t1 in zip(a.phases, a.phases[1:])]}
+    text = json.dumps(jsonable(res), indent=1)
     print(text)
     if a.json:
         Path(a.json).write_text(text + "\n")
@@ -111,7 +140,9 @@ def main(argv=None) -> int:
         ax[2].plot(sep_t * 1e3, sep, lw=0.8)
         ax[2].set_ylabel("filament separation\n[helix radii]")
         ax[2].set_xlabel("t [ms]")
-        fig.suptitle(f"pull at the wall with the steric contact ({Path(a.run).name})", fontsize=10)
+        what = "at the wall with the steric contact" if wall is not None else \
+            f"in free space, heights from the plane z = {z0:g}"
+        fig.suptitle(f"pull {what} ({Path(a.run).name})", fontsize=10)
         fig.tight_layout()
         fig.savefig(a.plot, dpi=120)
     return 0
