@@ -246,8 +246,8 @@ class History:
     flagellum's first point; tau (K, n_F); net_force (K,), net_torque (K,): max-norm of the total
     force/torque on the fluid; wall_force, force_residual (K,) only when the fluid has a wall:
     max-norm of the wall contact's total force on the fluid, and of the net force and torque
-    besides it (the round-off check of the balance); E_ref (n_F, 3) body-frame attachment normals; snapshots: list of
-    (t, X, D) at the snapshot cadence; wall (float) seconds; params the SimulationParams."""
+    besides it (the round-off check of the balance); E_ref (n_F, 3) body-frame attachment
+    normals; snapshots: list of (t, X, D) at the snapshot cadence; wall (float) seconds; params the SimulationParams."""
 
     E_ref: Array
     params: SimulationParams
@@ -373,7 +373,7 @@ def summary(hist: History, turns: float = kinematics.SUMMARY_TURNS) -> dict[str,
       steady_state    whether the run's second half holds ``turns`` motor turns; when not, a
                       ``note`` says so (the speed and rates are then means of a transient)
       window_s        the averaging window [s]
-      max_net_force, max_net_torque   over all samples (round-off check, but near a wall)
+      max_net_force, max_net_torque   over all samples (round-off; with a wall, its reaction)
       max_wall_force, max_force_residual   only when the fluid has a wall: the largest total
                       force of the wall contact on the fluid (then the net force) and the
                       largest net force/torque besides it (round-off check)
