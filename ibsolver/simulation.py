@@ -247,7 +247,8 @@ class History:
     force/torque on the fluid; wall_force, force_residual (K,) only when the fluid has a wall:
     max-norm of the wall contact's total force on the fluid, and of the net force and torque
     besides it (the round-off check of the balance); E_ref (n_F, 3) body-frame attachment
-    normals; snapshots: list of (t, X, D) at the snapshot cadence; wall (float) seconds; params the SimulationParams."""
+    normals; snapshots: list of (t, X, D) at the snapshot cadence; wall (float) seconds;
+    params the SimulationParams."""
 
     E_ref: Array
     params: SimulationParams
