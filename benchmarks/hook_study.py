@@ -5,9 +5,10 @@ Usage:
   python benchmarks/hook_study.py OUT.json NAME=RUN_DIR [NAME=RUN_DIR ...]
 
 For each run: the steady-state summary (postprocess summary: last 5 motor turns, mode), and for
-each window of WINDOWS that the run covers, the hook measures of benchmarks/hook_whirl.py (base
-tilt, transverse spectrum, hook bend, base-triad spin relative to the body, kinematics) and the
-filament separation [helix radii] and tilts of postprocess.bundle over the window's frames.
+each window of WINDOWS (SHORT_WINDOWS for runs under 10 ms) that the run covers, the hook
+measures of benchmarks/hook_whirl.py (base tilt, transverse spectrum, hook bend, base-triad spin
+relative to the body, kinematics) and the filament separation [helix radii] and tilts of
+postprocess.bundle over the window's frames.
 """
 from __future__ import annotations
 
@@ -26,6 +27,8 @@ from postprocess.summary import jsonable, summarize_run  # noqa: E402
 
 #: analysis windows [s]: the transient, then the (quasi-)steady stretches of 60 ms runs
 WINDOWS = ((0.0, 0.01), (0.01, 0.02), (0.02, 0.04), (0.04, 0.06), (0.06, 0.08), (0.08, 0.1))
+#: for runs shorter than 10 ms (the |τ| = 0.006 starts, where a hook folds within 1 ms)
+SHORT_WINDOWS = ((0.0, 5e-4), (5e-4, 1e-3), (1e-3, 1.5e-3), (1.5e-3, 2e-3), (2e-3, 5e-3))
 SUMMARY_KEYS = ("t_end", "window", "speed_um_per_s", "motor_rate_hz", "body_rate_hz", "mode",
                 "mode_reason", "mode_halves", "steady_state", "energy", "torsion")
 BUNDLE_KEYS = ("separation_helix_radii", "bundled_fraction", "winding_turns", "radius_ratio",
@@ -35,7 +38,7 @@ BUNDLE_KEYS = ("separation_helix_radii", "bundled_fraction", "winding_turns", "r
 def window_rows(path: str, run) -> list[dict]:
     """Hook and bundle measures per window of WINDOWS inside the run."""
     rows = []
-    for t0, t1 in WINDOWS:
+    for t0, t1 in (WINDOWS if run.t[-1] >= WINDOWS[0][1] - 1e-9 else SHORT_WINDOWS):
         if t1 > run.t[-1] + 1e-9:
             break
         b = bundle_series(truncate(run, t1, t0))
