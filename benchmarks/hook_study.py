@@ -3,6 +3,8 @@ attachment sensitivity (session 10)"): the numbers of its tables, per run and pe
 
 Usage:
   python benchmarks/hook_study.py OUT.json NAME=RUN_DIR [NAME=RUN_DIR ...]
+  python benchmarks/hook_study.py --figure OUT.png NAME=RUN_DIR [NAME=RUN_DIR ...]
+      (hook bend and base-triad turns relative to the body against t, every flagellum)
 
 For each run: the steady-state summary (postprocess summary: last 5 motor turns, mode), and for
 each window of WINDOWS (SHORT_WINDOWS for runs under 10 ms) that the run covers, the hook
@@ -19,10 +21,13 @@ import sys
 import numpy as np
 
 sys.path.insert(0, os.path.dirname(__file__))
-from hook_whirl import from_run  # noqa: E402
+from hook_whirl import from_run, hook_points  # noqa: E402
+
+from ibsolver import io  # noqa: E402
+from ibsolver.kinematics import base_angles  # noqa: E402
 
 from postprocess.bundle import bundle_series  # noqa: E402
-from postprocess.data import load_run, truncate  # noqa: E402
+from postprocess.data import load_run, run_file, truncate  # noqa: E402
 from postprocess.summary import jsonable, summarize_run  # noqa: E402
 
 #: analysis windows [s]: the transient, then the (quasi-)steady stretches of 60 ms runs
@@ -63,7 +68,40 @@ def study(path: str) -> dict:
             "windows": window_rows(path, run)}
 
 
+def hook_series(path: str) -> dict:
+    """t [s], hook bend [deg] (K, n) and base-triad turns relative to the body (K, n)."""
+    with io.RunReader(run_file(path)) as r:
+        t, R, D, E = np.asarray(r.times), r.series("R"), r.series("D_flagella"), r.static("E_ref")
+        fl = ((r.config or {}).get("params") or {})["swimmer"]["flagellum"]
+    j = hook_points(fl["hook_length"], fl["ds"])
+    bend = np.degrees(np.arccos(np.clip(np.einsum("kna,kna->kn", D[:, :, 0, 2], D[:, :, j, 2]), -1, 1)))
+    return {"t": t, "bend": bend, "turns": base_angles(R, D[:, :, 0], E) / (2 * np.pi)}
+
+
+def figure(out_png: str, runs: list[tuple[str, str]]) -> None:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    fig, ax = plt.subplots(1, 2, figsize=(11, 4))
+    for k, (name, path) in enumerate(runs):
+        s = hook_series(path)
+        for n in range(s["bend"].shape[1]):
+            kw = {"color": f"C{k}", "ls": "-" if n == 0 else "--", "label": name if n == 0 else None}
+            ax[0].plot(1e3 * s["t"], s["bend"][:, n], **kw)
+            ax[1].plot(1e3 * s["t"], s["turns"][:, n], **kw)
+    ax[0].set(xlabel="t [ms]", ylabel="hook bend [deg]", title="angle from D3 at the base to D3 at the hook's end")
+    ax[1].set(xlabel="t [ms]", ylabel="base-triad turns relative to the body",
+              title="spin of the base triad (+ = CCW seen from the distal end)")
+    fig.text(0.5, 0.005, "solid: flagellum 0, dashed: flagellum 1", ha="center", fontsize=8)
+    ax[0].legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(out_png, dpi=110)
+
+
 if __name__ == "__main__":
-    out = {name: study(p) for name, p in (a.split("=", 1) for a in sys.argv[2:])}
-    with open(sys.argv[1], "w") as f:
-        json.dump(jsonable(out), f, indent=1)
+    if sys.argv[1] == "--figure":
+        figure(sys.argv[2], [tuple(a.split("=", 1)) for a in sys.argv[3:]])
+    else:
+        out = {name: study(p) for name, p in (a.split("=", 1) for a in sys.argv[2:])}
+        with open(sys.argv[1], "w") as f:
+            json.dump(jsonable(out), f, indent=1)
