@@ -7,10 +7,6 @@ The grid is split into slabs of z-planes; markers are replicated and each rank s
 interpolates on its own planes (mac.py). Launches ``mpirun -n 2`` (as root it needs the
 OMPI_ALLOW_RUN_AS_ROOT variables, set here for the child only).
 """
-import os
-import shutil
-import subprocess
-import sys
 
 import numpy as np
 import pytest
@@ -57,18 +53,9 @@ if __name__ == "__main__":
 
 
 @pytest.mark.parametrize("ranks", [2, 3])
-def test_ranks_equal_one_rank(tmp_path, ranks):
-    mpirun = shutil.which("mpirun") or "/usr/bin/mpirun"
-    if not os.path.exists(mpirun):
-        pytest.skip("mpirun not found")
-    script = tmp_path / "mac_mpi.py"
-    script.write_text(SCRIPT)
-    env = dict(os.environ, OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1",
-               PYTHONPATH=os.getcwd() + os.pathsep + os.environ.get("PYTHONPATH", ""))
+def test_ranks_equal_one_rank(tmp_path, run_mpi_script, ranks):
     out = tmp_path / "many.npy"
-    proc = subprocess.run([mpirun, "--oversubscribe", "-n", str(ranks), sys.executable, str(script),
-                           str(out)], env=env, capture_output=True, text=True, timeout=300)
-    assert proc.returncode == 0, proc.stdout + proc.stderr
+    run_mpi_script(SCRIPT, "mac_mpi.py", ranks, out)
     two = np.load(out)
     # one rank, in this process
     ns = {}
@@ -129,24 +116,15 @@ if __name__ == "__main__":
 
 
 @pytest.mark.parametrize("ranks", [2, 3])
-def test_blob_route_distributed_far_part(tmp_path, ranks):
+def test_blob_route_distributed_far_part(tmp_path, run_mpi_script, ranks):
     """The blob route on 2, 3 ranks (z-slabs 12/12 and 8/7, 8/8/8 and 5/5/5 of the two grids)
     gives one rank's forces-and-torques and forces-only velocities to 1e−10, markers across
     the periodic boundary, and every grid or mode array a rank holds is its own share: its
     z-slab in real space, its k_y-rows of the half-spectrum in Fourier space, shares that
     partition the grid."""
     pytest.importorskip("mpi4py_fft")
-    mpirun = shutil.which("mpirun") or "/usr/bin/mpirun"
-    if not os.path.exists(mpirun):
-        pytest.skip("mpirun not found")
-    script = tmp_path / "blob_mpi.py"
-    script.write_text(BLOB_SCRIPT)
-    env = dict(os.environ, OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1",
-               PYTHONPATH=os.getcwd() + os.pathsep + os.environ.get("PYTHONPATH", ""))
     out = tmp_path / "many.npy"
-    proc = subprocess.run([mpirun, "--oversubscribe", "-n", str(ranks), sys.executable, str(script),
-                           str(out)], env=env, capture_output=True, text=True, timeout=300)
-    assert proc.returncode == 0, proc.stdout + proc.stderr
+    proc = run_mpi_script(BLOB_SCRIPT, "blob_mpi.py", ranks, out)
     import json
     shapes = json.loads(proc.stdout.strip().splitlines()[-1])
     ns = {}

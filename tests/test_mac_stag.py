@@ -6,10 +6,6 @@ same matrix up to the permutation of the four unknowns per cell), the exact FFT-
 MAC solve, the slab backend's marker velocities, and 1 rank vs 2, 3, 4 ranks with
 decompositions in one and two directions (mpirun, oversubscribed).
 """
-import os
-import shutil
-import subprocess
-import sys
 
 import numpy as np
 import pytest
@@ -235,19 +231,9 @@ def one_rank():
 @pytest.mark.mpi
 @pytest.mark.parametrize("ranks, procs", [(2, "auto"), (3, "auto"), (4, "2,2,1"),
                                           (4, "1,2,2")])
-def test_ranks_equal_one_rank(tmp_path, one_rank, ranks, procs):
-    mpirun = shutil.which("mpirun") or "/usr/bin/mpirun"
-    if not os.path.exists(mpirun):
-        pytest.skip("mpirun not found")
-    script = tmp_path / "stag_mpi.py"
-    script.write_text(SCRIPT)
-    env = dict(os.environ, OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1",
-               PYTHONPATH=os.getcwd() + os.pathsep + os.environ.get("PYTHONPATH", ""))
+def test_ranks_equal_one_rank(tmp_path, run_mpi_script, one_rank, ranks, procs):
     out = tmp_path / "many.npz"
-    proc = subprocess.run([mpirun, "--oversubscribe", "-n", str(ranks), sys.executable,
-                           str(script), str(out), procs], env=env, capture_output=True,
-                          text=True, timeout=600)
-    assert proc.returncode == 0, proc.stdout + proc.stderr
+    proc = run_mpi_script(SCRIPT, "stag_mpi.py", ranks, out, procs, timeout=600)
     import json
     used = json.loads(proc.stdout.strip().splitlines()[-1])
     # the blob route's far part on mpi4py-fft's slabs (scattered to the DM's boxes)
