@@ -465,3 +465,14 @@ def test_blob_route_one_process_is_the_global_pipeline():
     Ur, Wr = np.ascontiguousarray(out[:, :3]), np.ascontiguousarray(out[:, 3:])
     ew.near_field(s._near, o.box, X, X, G, M, Ur, Wr)
     assert np.array_equal(U, Ur) and np.array_equal(W, Wr)
+
+
+def test_global_far_part_is_named(monkeypatch):
+    """On several ranks the blob route says why it falls back to global transforms."""
+    from ibsolver.fluids import mac
+    assert mac._global_far_part(1, 16) is None
+    monkeypatch.setattr(mac, "_PFFT", object())
+    assert mac._global_far_part(2, 16) is None
+    assert "z-planes" in mac._global_far_part(17, 16)
+    monkeypatch.setattr(mac, "_PFFT", None)
+    assert "not installed" in mac._global_far_part(2, 16)

@@ -235,6 +235,15 @@ def _use_pfft(size: int, nz: int) -> bool:
     return _PFFT is not None and 1 < size <= nz
 
 
+def _global_far_part(size: int, nz: int) -> str | None:
+    """Why the blob route on ``size`` ranks transforms the whole grid on every rank (None: it
+    does not — one rank, or mpi4py-fft's distributed transforms)."""
+    if size == 1 or _use_pfft(size, nz):
+        return None
+    return ("mpi4py-fft is not installed" if _PFFT is None
+            else f"more ranks than the grid's {nz} z-planes")
+
+
 def _blob_modes(box, n, h, eps, near, rows: slice = slice(None)):
     """Wavenumbers (sparse, kept modes; dropped ones set to 0), far filter s(k)/V (Nyquist
     and k = 0 dropped), kept-mode mask and the faces' half-cell phases, on the FFT-order modes
@@ -465,6 +474,10 @@ class MACStokes(GridSolver):
         (LOG.info if self._truncation <= o.ewald_tol else LOG.warning)(self.route)
         self._nufft = "finufft" if _s.have_finufft() else "direct"
         rows = slice(None)
+        why = _global_far_part(self.size, o.n[2])
+        if why:   # a change of route must be visible: every rank then holds the whole far field
+            LOG.warning("mac blob route on %d ranks: %s, so every rank transforms the whole "
+                        "grid (the far field is not distributed)", self.size, why)
         if _use_pfft(self.size, o.n[2]):
             self._pfft = _PFFT(self._mpi, tuple(o.n), axes=(2, 0, 1), dtype=np.float64,
                                grid=(1, 1, 0), collapse=True)   # r2c in y; z-slabs in, y out
