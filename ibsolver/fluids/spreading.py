@@ -393,9 +393,12 @@ def _check_method(method: str) -> None:
         raise ValueError(f"method: expected 'finufft' or 'direct', got {method!r}")
 
 
-def _range_centre(start: Sequence[int], count: Sequence[int]) -> NDArray[np.int64]:
-    """m0 with FINUFFT's centred modes m' = −⌊M/2⌋ … ⌈M/2⌉ − 1 shifted onto [a, a + M)."""
-    return np.asarray(start, dtype=np.int64) + np.asarray(count, dtype=np.int64) // 2
+def _modulation(x: Sequence[Array], start: Sequence[int], count: Sequence[int],
+                sign: int) -> Array:
+    """e^{sign i m0·x} at the scaled points x, m0 = a + ⌊M/2⌋: it shifts FINUFFT's centred
+    modes m' = −⌊M/2⌋ … ⌈M/2⌉ − 1 onto the box [a, a + M)."""
+    m0 = np.asarray(start, dtype=np.int64) + np.asarray(count, dtype=np.int64) // 2
+    return np.exp(sign * 1j * (m0[0] * x[0] + m0[1] * x[1] + m0[2] * x[2]))
 
 
 def _range_wavenumbers(box, start, count) -> list[Array]:
@@ -436,16 +439,13 @@ def fourier_sums_range(X: Array, C: Array, box: Sequence[float], start: Sequence
         if _finufft is None:
             raise ImportError("fourier_sums_range: method 'finufft' needs the finufft package")
         x = _scaled(X, box)
-        m0 = _range_centre(start, count)
-        mod = np.exp(-1j * (m0[0] * x[0] + m0[1] * x[1] + m0[2] * x[2]))
+        mod = _modulation(x, start, count, -1)
         out = _finufft.nufft3d1(x[0], x[1], x[2], np.ascontiguousarray((C * mod[:, None]).T),
                                 count, isign=-1, eps=tol, modeord=0, **(nufft_opts or {}))
         return np.asarray(out).reshape((C.shape[1],) + count)
-    if method == "direct":
-        k = _range_wavenumbers(box, start, count)
-        e = [np.exp(-1j * np.outer(X[:, d], k[d])) for d in range(3)]
-        return np.einsum("pq,pa,pb,pc->qabc", C, e[0], e[1], e[2], optimize=True)
-    raise ValueError(f"method: expected 'finufft' or 'direct', got {method!r}")
+    k = _range_wavenumbers(box, start, count)                       # "direct"
+    e = [np.exp(-1j * np.outer(X[:, d], k[d])) for d in range(3)]
+    return np.einsum("pq,pa,pb,pc->qabc", C, e[0], e[1], e[2], optimize=True)
 
 
 def fourier_eval_range(F: Array, X: Array, box: Sequence[float], start: Sequence[int], *,
@@ -463,13 +463,10 @@ def fourier_eval_range(F: Array, X: Array, box: Sequence[float], start: Sequence
         if _finufft is None:
             raise ImportError("fourier_eval_range: method 'finufft' needs the finufft package")
         x = _scaled(X, box)
-        m0 = _range_centre(start, count)
         out = _finufft.nufft3d2(x[0], x[1], x[2], F, isign=1, eps=tol, modeord=0,
                                 **(nufft_opts or {}))
-        mod = np.exp(1j * (m0[0] * x[0] + m0[1] * x[1] + m0[2] * x[2]))
+        mod = _modulation(x, start, count, +1)
         return np.asarray(out).reshape(F.shape[0], X.shape[0]).T * mod[:, None]
-    if method == "direct":
-        k = _range_wavenumbers(box, start, count)
-        e = [np.exp(1j * np.outer(X[:, d], k[d])) for d in range(3)]
-        return np.einsum("qabc,pa,pb,pc->pq", F, e[0], e[1], e[2], optimize=True)
-    raise ValueError(f"method: expected 'finufft' or 'direct', got {method!r}")
+    k = _range_wavenumbers(box, start, count)                       # "direct"
+    e = [np.exp(1j * np.outer(X[:, d], k[d])) for d in range(3)]
+    return np.einsum("qabc,pa,pb,pc->pq", F, e[0], e[1], e[2], optimize=True)
